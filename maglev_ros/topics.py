@@ -1,0 +1,71 @@
+"""Topic names, message types and field layouts of the testbed (no rclpy import).
+
+This is the interface contract between nodes: any node may be replaced by real hardware or
+another implementation that publishes and subscribes the same topics. Every message is a
+standard ROS 2 type, stamped, in SI units. ``JointState`` messages carry named scalar channels:
+``name[i]`` labels ``position[i]`` (``velocity`` and ``effort`` are left empty).
+
+Lockstep protocol (``clock_mode = lockstep``), one control step ``k`` at ``t_k = k*T``:
+
+1. the plant publishes ``/clock`` = ``t_k``; the aero node answers every clock tick with its
+   state for ``t_{k+1}`` (and, at the first tick, for ``t_0`` as well), so lift is never on the
+   critical path;
+2. once it has the lift for ``t_k``, the plant publishes ``PLANT_STATE`` stamped ``t_k``;
+3. the sensor answers each plant state with exactly one ``SENSOR_MEASUREMENT`` stamped ``t_k``
+   (with latency L steps its values are those sampled at ``t_{k-L}``);
+4. the controller answers each measurement with exactly one ``CONTROLLER_COMMAND`` carrying
+   the measurement's stamp;
+5. the plant takes step k only when the command stamped ``t_k`` has arrived, applies
+   ``u_{k-d}`` (``d = control_delay_steps``) over ``[t_k, t_{k+1})`` and goes to step k+1.
+"""
+from __future__ import annotations
+
+__all__ = ['CLOCK', 'PLANT_STATE', 'AERO_STATE', 'SENSOR_MEASUREMENT', 'CONTROLLER_COMMAND', 'DIAGNOSTICS',
+           'MONITOR_EIGENVALUES', 'MONITOR_MARGINS', 'TOPIC_TYPES', 'PLANT_STATE_FIELDS', 'AERO_STATE_FIELDS',
+           'SENSOR_FIELDS_IDEAL', 'SENSOR_FIELDS_REALISTIC', 'COMMAND_FIELDS', 'stamp_of_step', 'channels']
+
+CLOCK = '/clock'
+PLANT_STATE = '/maglev/plant/state'
+AERO_STATE = '/maglev/aero/state'
+SENSOR_MEASUREMENT = '/maglev/sensor/measurement'
+CONTROLLER_COMMAND = '/maglev/controller/command'
+DIAGNOSTICS = '/diagnostics'
+MONITOR_EIGENVALUES = '/maglev/monitor/eigenvalues'
+MONITOR_MARGINS = '/maglev/monitor/margins'
+
+TOPIC_TYPES: dict[str, str] = {
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+    PLANT_STATE: 'sensor_msgs/msg/JointState',
+    AERO_STATE: 'sensor_msgs/msg/JointState',
+    SENSOR_MEASUREMENT: 'sensor_msgs/msg/JointState',
+    CONTROLLER_COMMAND: 'sensor_msgs/msg/JointState',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    MONITOR_EIGENVALUES: 'sensor_msgs/msg/JointState',
+    MONITOR_MARGINS: 'sensor_msgs/msg/JointState',
+}
+"""Every testbed topic and its ROS 2 type name."""
+
+# gap (m), gap_rate (m/s), current (A), gap_acceleration (m/s^2, at t_k with the lift of t_k),
+# voltage (V, applied over the step that ended at t_k), lift (N, positive down, at t_k)
+PLANT_STATE_FIELDS = ('gap', 'gap_rate', 'current', 'gap_acceleration', 'voltage', 'lift')
+# speed (m/s), wind_speed (m/s, steady head wind plus gust), lift (N, positive down)
+AERO_STATE_FIELDS = ('speed', 'wind_speed', 'lift')
+# ideal mode: the exact sampled values, gap rate included
+SENSOR_FIELDS_IDEAL = ('gap', 'gap_acceleration', 'current', 'gap_rate')
+# realistic mode: no gap rate; the controller estimates it
+SENSOR_FIELDS_REALISTIC = ('gap', 'gap_acceleration', 'current')
+# voltage (V, commanded total V0 + u after saturation), bias_voltage (V, V0)
+COMMAND_FIELDS = ('voltage', 'bias_voltage')
+
+
+def stamp_of_step(step: int, control_rate: float) -> int:
+    """Stamp (integer ns) of control step ``k``: ``round(k * 1e9 / control_rate)``.
+
+    All nodes use this one function, so stamps can be compared exactly in the handshake.
+    """
+    return int(round(step * 1e9 / control_rate))
+
+
+def channels(names, values) -> dict[str, float]:
+    """``{name: value}`` of a JointState's ``name``/``position`` pair."""
+    return dict(zip(names, values))
