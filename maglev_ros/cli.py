@@ -1,4 +1,4 @@
-"""``maglev`` command line: dispatches to the sub-command modules in :mod:`maglev_ros.commands`.
+"""maglev: command line of the maglev_ros testbed (dispatches to maglev_ros.commands.*).
 
 User errors (:class:`maglev_ros.params.ConfigError`) are printed as one line and exit with
 status 2; no traceback.

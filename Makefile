@@ -1,0 +1,31 @@
+# Two commands on a fresh machine:  `make demo`  and  `make test`  (both set up .venv first).
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# Every ROS process started from here talks over shared memory only: no UDP, no multicast.
+# Opt into the network by running with FASTDDS_BUILTIN_TRANSPORTS=DEFAULT (or UDPv4).
+export FASTDDS_BUILTIN_TRANSPORTS ?= SHM
+
+.PHONY: setup demo test bench clean
+
+$(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -r requirements.txt
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+setup: $(VENV)/.installed
+
+demo: setup
+	$(BIN)/maglev analyze tables
+	$(BIN)/maglev analyze figures --out out/figures
+
+test: setup
+	$(BIN)/python -m pytest -q tests
+
+bench: setup
+	$(BIN)/python benchmarks/run_all.py
+
+clean:
+	rm -rf out runs build install log .pytest_cache
