@@ -140,7 +140,7 @@ _PARAMS: tuple[Param, ...] = (
        -0.009, 0.009, group='plant'),
     _p('plant_substeps', 10, '', 'RK4 sub-steps per control step', 1, 10000, group='plant'),
     _p('contact_gap', 0.002, 'm', 'gap at which the magnet touches the rail (skids); gap is clamped here',
-       0.0, 0.1, group='plant'),
+       0.0, 0.1, low_open=True, group='plant'),
     _p('stop_gap', 0.03, 'm', 'gap of the lower mechanical stop; gap is clamped here', 0.0, 1.0,
        low_open=True, group='plant'),
     _p('voltage_limit', 1000.0, 'V', 'amplifier saturation: |V| <= voltage_limit', 0.0, 1.0e5,
@@ -316,6 +316,8 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"config file '{path}' not found") from None
     except OSError as exc:
         raise ConfigError(f"config file '{path}' cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file '{path}' is not a text (UTF-8) file") from None
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:

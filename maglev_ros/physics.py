@@ -323,8 +323,16 @@ def speed_for_load(p: MaglevParams, load: ArrayLike) -> tuple[np.ndarray, np.nda
 
 
 def critical_speed_A(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
-    """Critical speed of type A (Hopf), closed form. Returns ``(speed m/s, reached)``."""
-    return speed_for_load(p, critical_load_A(p))
+    """Critical speed of type A (Hopf), closed form. Returns ``(speed m/s, reached)``.
+
+    Reached only as a *loss* of stability: the Hopf margin ``a1*a2 - a3`` is
+    ``c*((R*kd/L0 - kp) + (ka*kd + m*R)*c)`` with ``c = I0/(delta0*m)``, so a boundary at positive
+    current needs ``kp > R*kd/L0`` (``I_A > 0``; ``F_A`` alone squares the sign away), and it is
+    crossed towards instability only while the current falls, i.e. under upward lift (C_L < 0).
+    """
+    speed, reached = speed_for_load(p, critical_load_A(p))
+    reached = reached & (p.kp - p.resistance * p.kd / inductance(p) > 0) & (p.lift_coefficient < 0)
+    return np.where(reached, speed, np.nan), reached
 
 
 def critical_speed_B(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
@@ -332,8 +340,13 @@ def critical_speed_B(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
 
     Note: the study's printed formula (its Eq. 22) divides by an extra ``delta0^2``; that is
     dimensionally wrong and does not reproduce its Table 3. This is the corrected formula.
+
+    Reached only as a loss of stability: ``a3 = c*(kp - m*R*c)`` falls through zero only while the
+    current grows, i.e. under downward lift (C_L > 0); it needs ``kp > 0``.
     """
-    return speed_for_load(p, critical_load_B(p))
+    speed, reached = speed_for_load(p, critical_load_B(p))
+    reached = reached & (p.kp > 0) & (p.lift_coefficient > 0)
+    return np.where(reached, speed, np.nan), reached
 
 
 @dataclass(frozen=True)
@@ -361,9 +374,14 @@ def critical_speeds(p: MaglevParams) -> dict[str, CriticalSpeed]:
 
 
 def max_holdable_speed(p: MaglevParams) -> float:
-    """Speed (m/s) beyond which upward lift exceeds the weight (inf for downward or no lift)."""
+    """Speed (m/s) beyond which upward lift exceeds the weight (inf for downward or no lift).
+
+    0 when the magnet cannot be held even at rest (``m*g + F_lift(0) <= 0``).
+    """
     v, reached = speed_for_load(p, 0.0)
-    return float(v) if bool(reached) else math.inf
+    if bool(reached):
+        return float(v)
+    return 0.0 if not bool(equilibrium(p, 0.0).exists) else math.inf
 
 
 class Instability(NamedTuple):
