@@ -1,0 +1,242 @@
+"""recorder: write every testbed topic to a ROS 2 MCAP file (serialized, no re-encoding).
+
+Subscribes (raw, serialized) to every topic of :data:`maglev_ros.topics.TOPIC_TYPES` at start
+and to any other ``/maglev/*`` topic discovered later, and writes them with
+:class:`maglev_ros.mcap_io.McapRecordingWriter`: log time = receive time (wall clock, ns),
+publish time = the message's header stamp (``/clock``: its ``clock`` field), or the publisher's
+send time for types without a stamp. The offered QoS of the publishers goes into the channel
+metadata, as rosbag2 does.
+
+Parameters: ``output_path`` (required), ``params_file`` (the run's parameter YAML, embedded in
+the ``maglev_run`` metadata record), ``scenario``, ``seed``, ``run_info`` (JSON object of extra
+strings for the metadata record), ``compression`` (zstd|lz4|none), ``chunk_duration`` (s),
+``discovery_period`` (s), ``report_period`` (s).
+
+SIGINT / SIGTERM / normal shutdown finish the file (summary, footer); after SIGKILL everything
+up to the last closed chunk (at most ``chunk_duration`` of data) is recoverable with
+``maglev replay --recover PATH``.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .. import __version__
+from .. import mcap_io
+from .. import topics as T
+
+DISCOVER_PREFIX = '/maglev/'
+
+
+def _message_class(type_name: str):
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def _duration_pair(duration) -> tuple[int, int]:
+    ns = int(duration.nanoseconds)
+    if ns <= 0 and ns != 0:
+        return mcap_io.QosSpec().deadline
+    sec, nsec = divmod(ns, 1_000_000_000)
+    if sec >= 0x7FFFFFFF:  # DDS / rmw "infinite"
+        return mcap_io.QosSpec().deadline
+    return sec, nsec
+
+
+def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
+    """rclpy QoS profile -> :class:`mcap_io.QosSpec` (the form rosbag2 records)."""
+    def name(policy) -> str:
+        return policy.name.lower() if hasattr(policy, 'name') else 'unknown'
+    return mcap_io.QosSpec(
+        history=name(profile.history), depth=int(profile.depth), reliability=name(profile.reliability),
+        durability=name(profile.durability), deadline=_duration_pair(profile.deadline),
+        lifespan=_duration_pair(profile.lifespan), liveliness=name(profile.liveliness),
+        liveliness_lease_duration=_duration_pair(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def subscription_qos(topic: str) -> QoSProfile:
+    """QoS the recorder subscribes with: the named profile of :mod:`maglev_ros.qos` if there is one."""
+    try:
+        from .. import qos as named
+    except ImportError:
+        named = None
+    if named is not None:
+        for attr in ('recorder_qos', 'qos_for_topic', 'for_topic', 'profile_for'):
+            fn = getattr(named, attr, None)
+            if callable(fn):
+                try:
+                    return fn(topic)
+                except (KeyError, ValueError, TypeError):
+                    break
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    """Thin rclpy wrapper: raw subscriptions -> :class:`mcap_io.McapRecordingWriter`."""
+
+    def __init__(self):
+        super().__init__('recorder')
+        self.declare_parameter('output_path', '', ParameterDescriptor(
+            description='MCAP file to write (parent folders are created)'))
+        self.declare_parameter('params_file', '', ParameterDescriptor(
+            description="the run's parameter YAML, embedded in the maglev_run metadata record"))
+        self.declare_parameter('scenario', '', ParameterDescriptor(description='scenario name or file'))
+        self.declare_parameter('seed', -1, ParameterDescriptor(description='random seed of the run (-1: none)'))
+        self.declare_parameter('run_info', '{}', ParameterDescriptor(
+            description='JSON object of extra metadata strings'))
+        self.declare_parameter('compression', 'zstd', ParameterDescriptor(description='zstd | lz4 | none'))
+        self.declare_parameter('chunk_duration', 0.5, ParameterDescriptor(
+            description='max seconds of data in one chunk (bounds the loss on SIGKILL)',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)]))
+        self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
+            description='s between looks for new /maglev/* topics',
+            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)]))
+        self.declare_parameter('report_period', 0.0, ParameterDescriptor(
+            description='s between progress lines (0: only the final one)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
+        gp = self.get_parameter
+        out = gp('output_path').value
+        if not out:
+            raise ValueError("parameter 'output_path' is required (e.g. -p output_path:=runs/run.mcap)")
+        self.output_path = Path(out)
+        self.output_path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {'package': 'maglev_ros', 'package_version': __version__,
+                'scenario': gp('scenario').value, 'seed': str(gp('seed').value),
+                'start_time_ns': str(time.time_ns()), 'node': self.get_fully_qualified_name()}
+        params_file = gp('params_file').value
+        if params_file:
+            meta['params_file'] = params_file
+            try:
+                meta['parameters_yaml'] = Path(params_file).read_text(encoding='utf-8')
+            except OSError as exc:
+                self.get_logger().warning(f'cannot read params_file {params_file}: {exc.strerror}')
+        try:
+            extra = json.loads(gp('run_info').value or '{}')
+            meta.update({str(k): v if isinstance(v, str) else json.dumps(v) for k, v in extra.items()})
+        except (json.JSONDecodeError, AttributeError):
+            self.get_logger().warning('run_info is not a JSON object; ignored')
+        self.writer = mcap_io.McapRecordingWriter(self.output_path, compression=gp('compression').value,
+                                                  chunk_duration=gp('chunk_duration').value, run_metadata=meta)
+        self._subs: dict[str, object] = {}
+        self._types: dict[str, str] = {}
+        self._stamp: dict[str, object] = {}
+        self._last_seq: dict[str, int] = {}
+        self.gaps: dict[str, int] = {}
+        self._t0 = time.monotonic()
+        for topic, type_name in T.TOPIC_TYPES.items():
+            self._subscribe(topic, type_name)
+        self.create_timer(gp('discovery_period').value, self._discover)
+        self.create_timer(min(0.1, gp('chunk_duration').value / 2), self._flush_stale)
+        rp = gp('report_period').value
+        if rp > 0:
+            self.create_timer(rp, self._report)
+        self.get_logger().info(f'recording {len(self._subs)} topics to {self.output_path}')
+
+    # -- subscriptions
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        if topic in self._subs:
+            return
+        try:
+            cls = _message_class(type_name)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warning(f'cannot record {topic}: type {type_name} not importable')
+            self._subs[topic] = None
+            return
+        self._types[topic] = type_name
+        self._stamp[topic] = mcap_io.stamp_reader(type_name)
+
+        def callback(data: bytes, info: dict, topic=topic) -> None:
+            self._on_message(topic, data, info)
+        self._subs[topic] = self.create_subscription(cls, topic, callback, subscription_qos(topic), raw=True)
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic not in self._subs and topic.startswith(DISCOVER_PREFIX) and types:
+                self.get_logger().info(f'discovered {topic} [{types[0]}]')
+                self._subscribe(topic, types[0])
+
+    def _offered_qos(self, topic: str) -> list[mcap_io.QosSpec]:
+        try:
+            infos = self.get_publishers_info_by_topic(topic)
+        except Exception:  # noqa: BLE001 - graph queries can fail during shutdown
+            infos = []
+        return [qos_spec(i.qos_profile) for i in infos] or [qos_spec(subscription_qos(topic))]
+
+    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
+        log_time = time.time_ns()
+        w = self.writer
+        if w.finished:
+            return
+        if topic not in w.topics:
+            w.add_channel(topic, self._types[topic], self._offered_qos(topic))
+        reader = self._stamp[topic]
+        stamp = reader(data) if reader is not None else None
+        if stamp is None:
+            stamp = int(info.get('source_timestamp', log_time)) if isinstance(info, dict) else log_time
+        seq = int(info.get('publication_sequence_number', 0)) if isinstance(info, dict) else 0
+        last = self._last_seq.get(topic)
+        if last is not None and seq > last + 1:
+            self.gaps[topic] = self.gaps.get(topic, 0) + (seq - last - 1)
+        self._last_seq[topic] = seq
+        w.write(topic, data, log_time, stamp, seq & 0xFFFFFFFF)
+
+    def _flush_stale(self) -> None:
+        self.writer.flush_if_older(time.time_ns())
+
+    def summary(self) -> str:
+        counts = self.writer.counts
+        total = sum(counts.values())
+        parts = ', '.join(f'{t}: {n}' for t, n in sorted(counts.items()))
+        gaps = f'; sequence gaps: {self.gaps}' if self.gaps else '; no sequence gaps'
+        return f'recorder: {total} messages to {self.output_path} ({parts}){gaps}'
+
+    def _report(self) -> None:
+        self.get_logger().info(self.summary())
+
+    def finish(self) -> None:
+        """Write counts as metadata and finish the file (idempotent)."""
+        if self.writer.finished:
+            return
+        self.writer.add_metadata('maglev_recorder', {
+            'counts': json.dumps(self.writer.counts), 'sequence_gaps': json.dumps(self.gaps),
+            'stop_time_ns': str(time.time_ns())})
+        self.writer.finish()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, mcap_io.McapError) as exc:
+        print(f'recorder: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        # a second signal must not interrupt writing the summary and footer
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        if node is not None:
+            node.finish()
+            print(node.summary(), flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
