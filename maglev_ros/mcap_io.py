@@ -696,8 +696,11 @@ class McapRecordingReader:
                 self.report.bytes_readable = before
                 kind = 'truncated' if stream.tell() >= len(self._data) or 'EndOfFile' in type(exc).__name__ \
                     else 'corrupt record'
-                detail = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
-                self._damage(f'{kind} at byte {before} of {len(self._data)} ({detail})')
+                if kind == 'truncated':
+                    self._damage(f'truncated: records end at byte {before} of {len(self._data)}')
+                else:
+                    detail = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+                    self._damage(f'corrupt record at byte {before} of {len(self._data)} ({detail})')
                 break
             self.report.bytes_readable = stream.tell()
             if isinstance(record, Chunk):

@@ -1,0 +1,49 @@
+"""Test helper process: subscribe (raw) to topics and dump what arrives as JSON.
+
+``python collector.py OUT.json IDLE_S TIMEOUT_S TOPIC:TYPE ...`` prints ``ready`` once its
+subscriptions exist, then collects until IDLE_S seconds pass without a message (after the
+first one) or TIMEOUT_S in all, and writes ``[[topic, receive_ns, hex_data], ...]``.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.VOLATILE)
+
+
+def main() -> int:
+    out, idle, timeout = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+    rclpy.init()
+    node = rclpy.create_node('collector')
+    got: list = []
+    for spec in sys.argv[4:]:
+        topic, type_name = spec.split(':')
+        package, kind, name = type_name.split('/')
+        cls = getattr(importlib.import_module(f'{package}.{kind}'), name)
+        node.create_subscription(cls, topic, lambda data, topic=topic: got.append((topic, time.time_ns(), data)),
+                                 QOS, raw=True)
+    print('ready', flush=True)
+    start = last = time.monotonic()
+    n = 0
+    while time.monotonic() - start < timeout:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if len(got) != n:
+            n, last = len(got), time.monotonic()
+        elif n and time.monotonic() - last > idle:
+            break
+    with open(out, 'w') as f:
+        json.dump([[t, ns, d.hex()] for t, ns, d in got], f)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
