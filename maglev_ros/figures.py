@@ -128,10 +128,12 @@ def write_figures(out: str | os.PathLike) -> list[Path]:
     for name, which, direction, ka in FIGURES:
         _eigen_vs_speed(plt, out / name, which, direction, ka)
         written.append(out / name)
-    sweeps = (('fig10_critical_speed_A_vs_kp.png', 'A', 'kp', np.linspace(15000.0, 30000.0, 301), 'V/m'),
-              ('fig11_critical_speed_A_vs_kd.png', 'A', 'kd', np.linspace(300.0, 800.0, 301), 'V s/m'),
-              ('fig12_critical_speed_A_vs_ka.png', 'A', 'ka', np.linspace(30.0, 80.0, 301), 'V s^2/m'),
-              ('fig13_critical_speed_B_vs_kp.png', 'B', 'kp', np.linspace(15000.0, 30000.0, 301), 'V/m'))
+    # gain ranges around the defaults; where a curve ends the loop is already unstable at rest
+    # (e.g. kp > 20.4e3: F_A > m*g) or the boundary is never reached
+    sweeps = (('fig10_critical_speed_A_vs_kp.png', 'A', 'kp', np.linspace(10000.0, 21000.0, 441), 'V/m'),
+              ('fig11_critical_speed_A_vs_kd.png', 'A', 'kd', np.linspace(450.0, 1000.0, 441), 'V s/m'),
+              ('fig12_critical_speed_A_vs_ka.png', 'A', 'ka', np.linspace(45.0, 100.0, 441), 'V s^2/m'),
+              ('fig13_critical_speed_B_vs_kp.png', 'B', 'kp', np.linspace(17000.0, 30000.0, 441), 'V/m'))
     for name, kind, gain, values, unit in sweeps:
         _speed_vs_gain(plt, out / name, kind, gain, values, unit)
         written.append(out / name)
