@@ -1,7 +1,7 @@
 """Test helper process: publishes JointState, Clock and DiagnosticArray at a fixed rate.
 
-``python fake_publisher.py COUNT RATE [TOPIC_PREFIX]`` waits until every topic has a subscriber,
-then publishes COUNT messages per topic at RATE Hz (stamps k/RATE s; values a deterministic
+``python fake_publisher.py COUNT RATE [extra] [nowait=TOPIC,...]`` waits until every topic
+(but the ``nowait`` ones) has a subscriber, then publishes COUNT messages per topic at RATE Hz (stamps k/RATE s; values a deterministic
 function of k, see :func:`values`), waits 1 s and prints one JSON line with the counts.
 """
 from __future__ import annotations
@@ -35,7 +35,11 @@ def stamp_ns(k: int, rate: float) -> int:
 
 def main() -> int:
     count, rate = int(sys.argv[1]), float(sys.argv[2])
-    extra = len(sys.argv) > 3 and sys.argv[3] == 'extra'
+    extra = 'extra' in sys.argv[3:]
+    nowait = set()
+    for arg in sys.argv[3:]:
+        if arg.startswith('nowait='):
+            nowait.update(arg.split('=', 1)[1].split(','))
     rclpy.init()
     node = rclpy.create_node('fake_publisher')
     pubs = {STATE: node.create_publisher(JointState, STATE, QOS),
@@ -44,7 +48,8 @@ def main() -> int:
     if extra:
         pubs[EXTRA] = node.create_publisher(JointState, EXTRA, QOS)
     end = time.monotonic() + 30
-    while any(p.get_subscription_count() == 0 for p in pubs.values()) and time.monotonic() < end:
+    while any(p.get_subscription_count() == 0 for t, p in pubs.items() if t not in nowait) \
+            and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
     time.sleep(0.3)  # let discovery settle
     sent = {t: 0 for t in pubs}

@@ -1,0 +1,104 @@
+"""rerun_bridge: stream the testbed topics to rerun (live view, or an ``.rrd`` file).
+
+Subscribes to the JointState topics of :mod:`maglev_ros.topics` and ``/diagnostics`` and feeds
+:class:`maglev_ros.rerun_view.RerunView` (timeline ``sim_time`` from the header stamps).
+Parameters: ``sink`` (``spawn`` | ``connect`` | ``rrd``), ``url`` (viewer address for
+``connect``; empty = rerun's default local address), ``rrd_path`` (for ``rrd``),
+``flush_period`` (s between sends of buffered samples).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from .. import rerun_view
+from .. import topics as T
+
+JOINT_STATE_TOPICS = [t for t, ty in T.TOPIC_TYPES.items() if ty == 'sensor_msgs/msg/JointState']
+
+
+def _qos(topic: str) -> QoSProfile:
+    try:
+        from .recorder_node import subscription_qos
+        return subscription_qos(topic)
+    except ImportError:
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+
+class RerunBridgeNode(Node):
+    """Thin wrapper: topic callbacks -> RerunView."""
+
+    def __init__(self, sink: str | None = None, rrd_path: str | None = None, url: str | None = None):
+        super().__init__('rerun_bridge')
+        self.declare_parameter('sink', sink or 'spawn', ParameterDescriptor(description='spawn | connect | rrd'))
+        self.declare_parameter('url', url or '', ParameterDescriptor(description='viewer gRPC address for connect'))
+        self.declare_parameter('rrd_path', rrd_path or '', ParameterDescriptor(description='.rrd file for sink rrd'))
+        self.declare_parameter('flush_period', 0.2, ParameterDescriptor(
+            description='s between sends of buffered samples',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)]))
+        gp = self.get_parameter
+        self.view = rerun_view.RerunView(gp('sink').value, path=gp('rrd_path').value or None,
+                                         url=gp('url').value or None)
+        for topic in JOINT_STATE_TOPICS:
+            self.create_subscription(JointState, topic, lambda m, topic=topic: self._joint_state(topic, m),
+                                     _qos(topic))
+        self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, _qos(T.DIAGNOSTICS))
+        self.create_timer(gp('flush_period').value, self.view.flush)
+        self.get_logger().info(f'streaming {len(JOINT_STATE_TOPICS) + 1} topics to rerun ({gp("sink").value})')
+
+    @staticmethod
+    def _stamp(msg) -> int:
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    def _joint_state(self, topic: str, msg: JointState) -> None:
+        self.view.joint_state(topic, self._stamp(msg), msg.name, msg.position)
+
+    def _diagnostics(self, msg: DiagnosticArray) -> None:
+        self.view.diagnostics(self._stamp(msg), [(s.level if isinstance(s.level, int) else ord(s.level),
+                                                  s.name, s.message) for s in msg.status])
+
+
+def run(node_kwargs: dict | None = None, args=None, duration: float | None = None) -> int:
+    """Spin a bridge until Ctrl-C / SIGTERM (or ``duration`` s); the view is always closed."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RerunBridgeNode(**(node_kwargs or {}))
+        if duration is not None:
+            import time
+            end = time.monotonic() + duration
+            while rclpy.ok() and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+        else:
+            rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except rerun_view.RerunMissing as exc:
+        print(f'rerun_bridge: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        if node is not None:
+            node.view.close()
+            print(f'rerun_bridge: {sum(node.view.counts.values())} samples sent', flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main(args=None) -> int:
+    return run(args=args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
