@@ -85,7 +85,7 @@ def _find_msg_file(package: str, kind: str, name: str, search: Sequence[Path]) -
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         try:
             candidate = Path(get_package_share_directory(package)) / kind / f'{name}.msg'
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError, ValueError):  # OSError: AMENT_PREFIX_PATH unset
             candidate = None
         if candidate is not None and candidate.is_file():
             return candidate
@@ -696,7 +696,10 @@ class McapRecordingReader:
                 self.report.bytes_readable = before
                 kind = 'truncated' if stream.tell() >= len(self._data) or 'EndOfFile' in type(exc).__name__ \
                     else 'corrupt record'
-                if kind == 'truncated':
+                if before >= len(self._data):
+                    self._damage(f'no footer: the file ends after the record at byte {before} '
+                                 f'(the writer did not finish: killed?)')
+                elif kind == 'truncated':
                     self._damage(f'truncated: records end at byte {before} of {len(self._data)}')
                 else:
                     detail = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
@@ -718,7 +721,8 @@ class McapRecordingReader:
             else:
                 yield from self._handle(record, wanted)
         self.report.complete = saw_footer and not self.report.errors
-        if not saw_footer and not any(e.startswith(('truncated', 'corrupt record')) for e in self.report.errors):
+        if not saw_footer and not any(e.startswith(('truncated', 'corrupt record', 'no footer'))
+                                      for e in self.report.errors):
             self._damage('no footer (file not finished)')
         if self.report.messages == 0 and not self.report.complete and wanted is None:
             if not self.schemas and not self.channels:
