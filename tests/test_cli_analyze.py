@@ -5,6 +5,7 @@ Wall time: about 20 s on a shared 2-core machine (30 Python processes; figures a
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 
@@ -18,7 +19,7 @@ P0 = ph.MaglevParams()
 
 def run(cmd, *args, check=True, timeout=120):
     proc = subprocess.run([*cmd, 'analyze', *args], capture_output=True, text=True, timeout=timeout,
-                          env={**__import__('os').environ, 'OPENBLAS_NUM_THREADS': '1'})
+                          env={**os.environ, 'OPENBLAS_NUM_THREADS': '1'})
     if check:
         assert proc.returncode == 0, proc.stderr
     return proc
