@@ -190,6 +190,8 @@ _PARAMS: tuple[Param, ...] = (
        'gives no gap rate', 0.1, 1.0e5, group='controller'),
     _p('stale_timeout', 0.05, 's', 'input age after which the controller holds its safe output', 0.0, 60.0,
        low_open=True, group='controller'),
+    _p('latency_compensation', False, '', 'realistic mode: predict gap, gap rate and acceleration over the '
+       'sensor latency from the accelerometer (docs/logic.md)', group='controller'),
     # --- monitor --------------------------------------------------------------------------------
     _p('monitor_rate', 10.0, 'Hz', 'rate of monitor estimates and diagnostics', 0.1, 1000.0, group='monitor'),
     _p('warn_margin', 0.10, '', 'WARN when the speed margin to critical falls below this fraction', 0.0, 1.0,
