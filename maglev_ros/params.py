@@ -135,6 +135,12 @@ _PARAMS: tuple[Param, ...] = (
     _p('duration', 10.0, 's', 'simulated duration of a run', 0.0, 1.0e6, low_open=True, group='loop'),
     _p('handshake_timeout', 2.0, 's', 'wall time a node waits for a peer before declaring it stale',
        0.01, 600.0, group='loop'),
+    _p('summary_path', '', '', 'plant: write the run summary (JSON) to this file at the end (empty: none)',
+       group='loop'),
+    _p('state_log_path', '', '', 'plant: dump every step (t, gap, gap rate, current, voltage, lift) to this .npz '
+       '(empty: none)', group='loop'),
+    _p('wait_for_nodes', 'aero,sensor,controller', '', 'plant: comma-separated node names that must be up '
+       'before step 0', group='loop'),
     # --- plant limits and start (SPEC.md section 1) ---------------------------------------------
     _p('initial_gap_offset', 0.0005, 'm', 'initial gap minus nominal gap (the excitation of a run)',
        -0.009, 0.009, group='plant'),
