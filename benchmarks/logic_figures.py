@@ -66,3 +66,11 @@ for fc in (200, 50, 20, 5):
     x = run({'sensor_mode': 'realistic', 'velocity_filter_cutoff': fc})
     print(f'f_c {fc} Hz: gap std {x[:, 0].std():.3g} m, rate error std {(x[:, 2] - x[:, 1]).std():.3g} m/s, '
           f'feedback voltage std {x[:, 3].std():.3g} V')
+print('## latency compensation (latency_compensation=true)')
+for L in (1, 2, 3):
+    for comp in (0, L):
+        lm = LoopModel(velocity='complementary', latency_steps=L, prediction_steps=comp)
+        print(f'L={L} prediction_steps={comp}: v_A,eff {lm.critical_speeds(p).A.speed_kmh:.2f} km/h')
+for comp in (False, True):
+    x = run({'sensor_mode': 'realistic', 'latency_compensation': comp})
+    print(f'noise, compensation {comp}: gap std {x[:, 0].std():.3g} m, feedback voltage std {x[:, 3].std():.3g} V')

@@ -15,6 +15,9 @@ Control law (SPEC.md sections 2-3)::
   with the lift of the step (holds the gap at ``delta0`` as the study assumes);
   ``bias_mode = integral``: ``V0 = R*I0(weight only) + integral_gain * sum(z*dt)``, with
   anti-windup.
+* ``latency_compensation`` (realistic mode, off by default): the ``L``-step-old sample is
+  predicted to the current step from the accelerometer before the law is applied; it brings the
+  1 kHz, 1 ms-latency loop's v_A back from 548.1 to 668.7 km/h (docs/logic.md).
 
 :class:`LoopModel` / :func:`estimator_closed_loop_matrix` give the discrete closed loop with the
 estimator, the sensor latency, the command delay and the integral built in, and its critical
@@ -100,6 +103,16 @@ class RateEstimator:
         """Last estimate (m/s)."""
         return self._v
 
+    @property
+    def primed(self) -> bool:
+        """Whether a previous sample is held."""
+        return self._z_prev is not None
+
+    @property
+    def previous_acceleration(self) -> float:
+        """Acceleration of the last sample fed (m/s^2; 0 before the first)."""
+        return self._acc_prev
+
     def update(self, z: float, acceleration: float, dt: float) -> float:
         """Feed the gap deviation ``z`` (m) and acceleration (m/s^2) of a new sample ``dt`` after the last."""
         if self._z_prev is None:
@@ -163,10 +176,13 @@ class GapController:
         Output saturation ``|V| <= voltage_limit``.
     velocity_filter_cutoff : float, Hz
         Crossover of the :class:`RateEstimator` used when a measurement has no ``gap_rate``.
+    prediction_steps : int
+        Latency compensation (``latency_compensation``, realistic mode): the measurement is ``P``
+        steps old; predict it to now from the accelerometer (see :meth:`feedback`). 0: off.
     """
 
     def __init__(self, physics: MaglevParams, *, bias_mode: str = 'feedforward', integral_gain: float = 0.0,
-                 voltage_limit: float = 1000.0, velocity_filter_cutoff: float = 200.0):
+                 voltage_limit: float = 1000.0, velocity_filter_cutoff: float = 200.0, prediction_steps: int = 0):
         if bias_mode not in ('feedforward', 'integral'):
             raise ValueError(f"bias_mode must be 'feedforward' or 'integral', got {bias_mode!r}")
         if not voltage_limit > 0:
@@ -178,17 +194,25 @@ class GapController:
         self.integral_gain = float(integral_gain)
         self.voltage_limit = float(voltage_limit)
         self.estimator = RateEstimator(velocity_filter_cutoff)
+        if int(prediction_steps) != prediction_steps or prediction_steps < 0:
+            raise ValueError(f'prediction_steps must be an integer >= 0, got {prediction_steps!r}')
+        self.prediction_steps = int(prediction_steps)
         self.weight_bias = float(equilibrium(physics, lift=0.0).voltage)  # V0 holding the weight alone
         self.reset()
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'GapController':
-        """Build from a parameter mapping (missing keys take the schema defaults)."""
+        """Build from a parameter mapping (missing keys take the schema defaults).
+
+        ``prediction_steps`` is ``round(sensor_latency*control_rate)`` when ``latency_compensation``
+        is true and ``sensor_mode`` is realistic, else 0.
+        """
         c = params.defaults()
         c.update(cfg)
         return cls(MaglevParams.from_mapping(c), bias_mode=params.validate_value('bias_mode', c['bias_mode']),
                    integral_gain=float(c['integral_gain']), voltage_limit=float(c['voltage_limit']),
-                   velocity_filter_cutoff=float(c['velocity_filter_cutoff']))
+                   velocity_filter_cutoff=float(c['velocity_filter_cutoff']),
+                   prediction_steps=_prediction_steps(c))
 
     def reset(self) -> None:
         """Back to the start: no lift known, integral zero, estimator unprimed."""
@@ -244,17 +268,30 @@ class GapController:
         return float(eq.voltage)
 
     def feedback(self, measurement: Mapping[str, float], dt: float) -> float:
-        """``u = kp*z + kd*dz + ka*z''`` (V) from one measurement (advances the estimator)."""
+        """``u = kp*z + kd*dz + ka*z''`` (V) from one measurement (advances the estimator).
+
+        With ``prediction_steps = P > 0`` and an estimated rate, the ``P``-step-old sample is
+        predicted to now (``tau = P*dt``): ``a' = a + P*(a - a_prev)`` (linear extrapolation),
+        ``z' = z + tau*dz_hat + tau^2/2*a``, ``dz' = dz_hat + tau*(a + a')/2``, and
+        ``u = kp*z' + kd*dz' + ka*a'``.
+        """
         gap = float(measurement['gap'])
         acc = float(measurement['gap_acceleration'])
         z = gap - self.nominal_gap
         rate = measurement.get('gap_rate')
-        if rate is None:
-            dz = self.estimator.update(z, acc, dt)
-            self._rate_source = 'estimated'
-        else:
-            dz = float(rate)
+        if rate is not None:
             self._rate_source = 'measured'
+            return self.kp * z + self.kd * float(rate) + self.ka * acc
+        acc_prev = self.estimator.previous_acceleration if self.estimator.primed else acc
+        dz = self.estimator.update(z, acc, dt)
+        self._rate_source = 'estimated'
+        if self.prediction_steps:
+            steps = self.prediction_steps
+            tau = steps * dt
+            acc_pred = acc + steps * (acc - acc_prev)
+            z = z + tau * dz + 0.5 * tau * tau * acc
+            dz = dz + 0.5 * tau * (acc + acc_pred)
+            acc = acc_pred
         return self.kp * z + self.kd * dz + self.ka * acc
 
     def command(self, measurement: Mapping[str, float], lift: float | None, dt: float) -> tuple[float, float]:
@@ -343,7 +380,8 @@ class GapController:
 
 def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, delay_steps: int = 0,
                                  latency_steps: int = 0, velocity: str = 'complementary',
-                                 cutoff_hz: float = 200.0, integral_gain: float = 0.0) -> np.ndarray:
+                                 cutoff_hz: float = 200.0, integral_gain: float = 0.0,
+                                 prediction_steps: int = 0) -> np.ndarray:
     """One-step transition matrix of the loop as it runs, at operating current ``I0``.
 
     The plant is SPEC.md section 7's exact ZOH discretisation (:func:`sampled.discretize` of
@@ -369,6 +407,8 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     cutoff_hz : float
         Estimator crossover (``complementary``) or low-pass corner (``lowpass``).
     integral_gain : float, V/(m s)
+    prediction_steps : int
+        Latency compensation of :meth:`GapController.feedback` (0: off).
 
     Returns
     -------
@@ -376,7 +416,8 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     """
     if not (control_rate > 0 and math.isfinite(control_rate)):
         raise ValueError(f'control_rate must be a positive number of Hz, got {control_rate!r}')
-    for name, val in (('delay_steps', delay_steps), ('latency_steps', latency_steps)):
+    for name, val in (('delay_steps', delay_steps), ('latency_steps', latency_steps),
+                      ('prediction_steps', prediction_steps)):
         if int(val) != val or val < 0:
             raise ValueError(f'{name} must be an integer >= 0, got {val!r}')
     if velocity not in VELOCITY_SOURCES:
@@ -392,7 +433,8 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     ki_m = np.broadcast_to(lin.current_gain, shape) / m
     kp, kd, ka = (np.broadcast_to(g, shape) for g in (p.kp, p.kd, p.ka))
 
-    needs_prev = velocity != 'measured'
+    npred = int(prediction_steps)
+    needs_prev = velocity != 'measured' or npred > 0
     hist = lat + (1 if needs_prev else 0)
     nx = 3 * (hist + 1)
     idx = nx
@@ -425,10 +467,11 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
         return r
 
     zl, al = z_row(lat), a_row(lat)
+    if needs_prev:
+        zp, ap = z_row(lat + 1), a_row(lat + 1)
     if velocity == 'measured':
         est = v_row(lat)
     else:
-        zp, ap = z_row(lat + 1), a_row(lat + 1)
         diff = (zl - zp) / t
         alpha = _alpha(cutoff_hz, t)
         if velocity == 'difference':
@@ -443,7 +486,13 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
             corrected = diff + t * (al / 3.0 + ap / 6.0)
             pred = ev + 0.5 * t * (al + ap)
             est = alpha * pred + (1.0 - alpha) * corrected
-    gain = kp[..., None] * zl + kd[..., None] * est + ka[..., None] * al
+    if npred:
+        tau = npred * t
+        a_pred = al + npred * (al - ap)
+        gain = (kp[..., None] * (zl + tau * est + 0.5 * tau * tau * al)
+                + kd[..., None] * (est + 0.5 * tau * (al + a_pred)) + ka[..., None] * a_pred)
+    else:
+        gain = kp[..., None] * zl + kd[..., None] * est + ka[..., None] * al
     if ii is not None:
         gain[..., ii] += 1.0
 
@@ -484,6 +533,8 @@ class LoopModel:
     cutoff_hz : float
     integral_gain : float, V/(m s)
         0 for the feed-forward bias.
+    prediction_steps : int
+        Latency compensation (``latency_compensation``), 0: off.
     """
 
     control_rate: float = 1000.0
@@ -492,12 +543,13 @@ class LoopModel:
     velocity: str = 'measured'
     cutoff_hz: float = 200.0
     integral_gain: float = 0.0
+    prediction_steps: int = 0
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'LoopModel':
         """The loop a config runs: ideal sensor -> measured rate, no latency; realistic -> the
-        estimator and ``round(sensor_latency*control_rate)`` steps; integral only for
-        ``bias_mode = integral``."""
+        estimator and ``round(sensor_latency*control_rate)`` steps (predicted away when
+        ``latency_compensation``); integral only for ``bias_mode = integral``."""
         c = params.defaults()
         c.update(cfg)
         rate = float(c['control_rate'])
@@ -506,12 +558,13 @@ class LoopModel:
                    latency_steps=_latency_steps(float(c['sensor_latency']), rate) if realistic else 0,
                    velocity='complementary' if realistic else 'measured',
                    cutoff_hz=float(c['velocity_filter_cutoff']),
-                   integral_gain=float(c['integral_gain']) if c['bias_mode'] == 'integral' else 0.0)
+                   integral_gain=float(c['integral_gain']) if c['bias_mode'] == 'integral' else 0.0,
+                   prediction_steps=_prediction_steps(c))
 
     def matrix(self, p: MaglevParams, current) -> np.ndarray:
         """Transition matrix at operating current(s) ``current`` (A)."""
         return estimator_closed_loop_matrix(p, current, self.control_rate, self.delay_steps, self.latency_steps,
-                                            self.velocity, self.cutoff_hz, self.integral_gain)
+                                            self.velocity, self.cutoff_hz, self.integral_gain, self.prediction_steps)
 
     def multipliers(self, p: MaglevParams, speed=0.0, *, current=None) -> np.ndarray:
         """Eigenvalues ``mu`` of the loop, by descending modulus (NaN where no equilibrium)."""
@@ -549,6 +602,13 @@ class LoopModel:
     def first_instability(self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001) -> Instability:
         """First loss of stability as speed grows (see :func:`physics.scan_first_instability`)."""
         return scan_first_instability(p, max_speed, points, abscissa=self.abscissa(p))
+
+
+def _prediction_steps(c: Mapping[str, Any]) -> int:
+    """Latency-compensation steps of a (full) config: the sensor latency in steps, if enabled."""
+    if c['sensor_mode'] != 'realistic' or not params.validate_value('latency_compensation', c['latency_compensation']):
+        return 0
+    return _latency_steps(float(c['sensor_latency']), float(c['control_rate']))
 
 
 def _critical_speeds(p: MaglevParams, abscissa, max_speed: float, points: int) -> SampledCriticalSpeeds:

@@ -1,6 +1,6 @@
 """Unit tests of maglev_ros.control: the law, the bias, the estimator, the loop model, and the
 pure-Python closed loop (physics.rk4_step + SensorModel + GapController, 1 kHz) against the
-sampled-data analysis. No ROS. Wall time ~10 s (about 230 s of simulated 1 kHz loop)."""
+sampled-data analysis. No ROS. Wall time ~10 s (about 270 s of simulated 1 kHz loop)."""
 from __future__ import annotations
 
 import math
@@ -129,6 +129,20 @@ def test_bad_inputs_raise_and_hold_safe_holds_the_bias():
     assert ctl.estimator.value == 0.0
 
 
+def test_latency_compensation_prediction_by_hand():
+    ctl = GapController.from_config({'sensor_mode': 'realistic', 'sensor_latency': 0.002, 'latency_compensation': True})
+    assert ctl.prediction_steps == 2
+    assert GapController.from_config({'sensor_mode': 'ideal', 'latency_compensation': True}).prediction_steps == 0
+    ctl.command({'gap': 0.0101, 'gap_acceleration': 0.2}, 0.0, T)
+    volt, bias = ctl.command({'gap': 0.0102, 'gap_acceleration': 0.3}, 0.0, T)
+    alpha = math.exp(-2 * math.pi * 200.0 * T)
+    dz = alpha * (0.0 + T * (0.3 + 0.2) / 2) + (1 - alpha) * ((0.0102 - 0.0101) / T + T * (0.3 / 3 + 0.2 / 6))
+    tau, a_pred = 2 * T, 0.3 + 2 * (0.3 - 0.2)
+    z_pred, dz_pred = 0.0002 + tau * dz + 0.5 * tau ** 2 * 0.3, dz + 0.5 * tau * (0.3 + a_pred)
+    assert ctl.estimator.value == pytest.approx(dz, rel=1e-12)
+    assert volt - bias == pytest.approx(2e4 * z_pred + 500 * dz_pred + 50 * a_pred, rel=1e-12)
+
+
 # --- the estimator --------------------------------------------------------------------------
 
 def _fit_sinusoid(y, w, t):
@@ -184,6 +198,8 @@ def test_loop_matrix_reduces_to_sampled_closed_loop_matrix(speed_kmh, delay):
     (LoopModel(velocity='difference'), 658.16, 0.05),                              # naive: -1.6 %
     (LoopModel(velocity='lowpass', cutoff_hz=50.0), 596.93, 0.05),                 # naive filtered: -11 %
     (LoopModel(integral_gain=200.0), 643.83, 0.05),
+    (LoopModel(velocity='complementary', latency_steps=1, prediction_steps=1), 668.75, 0.02),   # compensated
+    (LoopModel(velocity='complementary', latency_steps=2, prediction_steps=2), 668.93, 0.02),
     (LoopModel(integral_gain=2000.0), 299.67, 0.05),
 ])
 def test_loop_critical_speed_A(loop, v_a_kmh, tol):
@@ -204,6 +220,7 @@ def test_realistic_critical_speeds_from_config():
     loop = LoopModel.from_config({'sensor_mode': 'realistic', 'sensor_latency': 0.002, 'control_delay_steps': 1,
                                   'bias_mode': 'integral'})
     assert (loop.latency_steps, loop.delay_steps, loop.velocity, loop.integral_gain) == (2, 1, 'complementary', 2000.0)
+    assert loop.prediction_steps == 0
 
 
 # --- closed loop in plain Python: the logic reproduces the analysis ---------------------------
@@ -249,14 +266,18 @@ def test_ideal_loop_reproduces_the_sampled_bracket_around_v_A(factor):
 
 
 @pytest.mark.parametrize('factor', [0.97, 1.03])
-def test_realistic_loop_with_latency_matches_the_loop_model(factor):
+@pytest.mark.parametrize('compensation, v_a_kmh', [(False, 548.14), (True, 668.75)])
+def test_realistic_loop_with_latency_matches_the_loop_model(factor, compensation, v_a_kmh):
     """Realistic sensor without noise (latency 1 ms = 1 step, estimated gap rate): the loop's
-    critical speed is the LoopModel's 548.14 km/h, and the fitted growth rate equals its pair's
-    real part within 0.001 1/s on both sides."""
-    loop = LoopModel.from_config(CLEAN_REALISTIC)
+    critical speed is the LoopModel's (548.14 km/h; 668.75 with latency compensation), and the
+    fitted growth rate equals its pair's real part within 0.001 1/s on both sides."""
+    cfg = dict(CLEAN_REALISTIC, latency_compensation=compensation)
+    loop = LoopModel.from_config(cfg)
+    assert loop.prediction_steps == (1 if compensation else 0)
     v_a = loop.critical_speeds(P, points=201).A.speed_kmh
+    assert v_a == pytest.approx(v_a_kmh, abs=0.02)
     speed = factor * v_a
-    z, _, _ = closed_loop(CLEAN_REALISTIC, speed, 20.0)
+    z, _, _ = closed_loop(cfg, speed, 20.0)
     fitted = growth_rate(z)
     pair = loop.suspension_pair(P, speed / 3.6)
     assert fitted == pytest.approx(pair.real, abs=1e-3)
