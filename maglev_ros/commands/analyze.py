@@ -302,9 +302,16 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog='maglev analyze', description=__doc__.split('\n\n')[0],
+    parser = _Parser(prog='maglev analyze',
+                     description="Critical speeds, the study's tables, figures and (delegated) log analysis.",
                      formatter_class=argparse.RawDescriptionHelpFormatter,
-                     epilog='Speeds are reported in km/h; every parameter is SI (see msg_config/params.yaml).')
+                     epilog='examples:\n'
+                            '  maglev analyze tables\n'
+                            '  maglev analyze critical --set lift_coefficient=-0.05 --set control_delay_steps=1 --json\n'
+                            '  maglev analyze figures --out out/figures\n'
+                            '  maglev analyze log runs/run.mcap\n\n'
+                            'Speeds are reported in km/h; every parameter is SI (see msg_config/params.yaml).\n'
+                            "Run 'maglev analyze WHAT --help' for the options of one sub-command.")
     sub = parser.add_subparsers(dest='what', metavar='WHAT', required=True)
     sub.add_parser('tables', help="the study's Tables 2 and 3 reproduced, and the sampled-loop table (SPEC 7)",
                    description="Print the study's Tables 2 and 3 (closed form, eigenvalue scan, study, "
@@ -315,7 +322,10 @@ def _build_parser() -> argparse.ArgumentParser:
                           epilog='--set accepts any parameter of maglev_ros/params.py, e.g. kp kd ka '
                                  'lift_coefficient mass turns pole_area resistance nominal_gap gravity '
                                  'air_density reference_area wind_speed control_rate control_delay_steps '
-                                 '(SI units; lift_coefficient < 0 is upward lift).')
+                                 '(SI units; lift_coefficient < 0 is upward lift). A speed that is never '
+                                 'reached is null in --json. First-instability kinds: A (Hopf, oscillatory), '
+                                 'B (static), hold (the lift exceeds the weight first: the magnet cannot be '
+                                 'held beyond that speed), null (stable up to --max-speed).')
     crit.add_argument('--config', metavar='FILE', help='ROS parameter file (default: msg_config/params.yaml)')
     crit.add_argument('--scenario', metavar='FILE', help='scenario parameter file (layered over --config)')
     crit.add_argument('--set', dest='overrides', metavar='NAME=VALUE', action='append', default=[],
