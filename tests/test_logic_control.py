@@ -25,15 +25,15 @@ CLEAN_REALISTIC = {'sensor_mode': 'realistic', 'gap_noise_std': 0.0, 'accel_nois
 
 # --- helpers: the closed loop in plain Python and a growth-rate fit ----------------------------
 
-def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, plant_lift=None, substeps=1):
-    """Simulate the nonlinear plant with the sensor and controller classes; returns z(t_k) (m) and V0."""
+def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, substeps=1):
+    """Simulate the nonlinear plant (RK4, starting in the lift's equilibrium + offset) with the sensor
+    and controller classes at 1 kHz; returns z(t_k) (m), the last V0 and the controller."""
     p = MaglevParams.from_mapping(cfg)
     ctl = GapController.from_config(cfg)
     sensor = SensorModel.from_config(cfg, RATE)
     limits = PlantLimits()
     lift = float(lift_force(p, speed_kmh / 3.6))
-    start_lift = lift if plant_lift is None else plant_lift
-    state = (p.nominal_gap + offset, 0.0, float(equilibrium(p, lift=start_lift).current))
+    state = (p.nominal_gap + offset, 0.0, float(equilibrium(p, lift=lift).current))
     n = int(round(seconds * RATE))
     z = np.empty(n)
     bias = 0.0
@@ -225,9 +225,9 @@ def test_realistic_critical_speeds_from_config():
 
 # --- closed loop in plain Python: the logic reproduces the analysis ---------------------------
 
-@pytest.mark.parametrize('speed_kmh, plant_lift_speed', [(0.0, None), (300.0, None), (600.0, None)])
+@pytest.mark.parametrize('speed_kmh', [0.0, 300.0, 600.0])
 @pytest.mark.parametrize('lift_coefficient', [-0.03, 0.03])
-def test_feedforward_holds_the_nominal_gap(speed_kmh, plant_lift_speed, lift_coefficient):
+def test_feedforward_holds_the_nominal_gap(speed_kmh, lift_coefficient):
     cfg = {'lift_coefficient': lift_coefficient}
     z, bias, _ = closed_loop(cfg, speed_kmh, 2.0, offset=0.0)
     assert np.abs(z).max() < 1e-7
