@@ -198,6 +198,8 @@ def test_loop_matrix_reduces_to_sampled_closed_loop_matrix(speed_kmh, delay):
     (LoopModel(velocity='difference'), 658.16, 0.05),                              # naive: -1.6 %
     (LoopModel(velocity='lowpass', cutoff_hz=50.0), 596.93, 0.05),                 # naive filtered: -11 %
     (LoopModel(integral_gain=200.0), 643.83, 0.05),
+    (LoopModel(control_rate=200.0, velocity='complementary'), 397.56, 0.05),       # other rates: estimator
+    (LoopModel(control_rate=2000.0, velocity='complementary'), 695.63, 0.02),      # stays lag-free
     (LoopModel(velocity='complementary', latency_steps=1, prediction_steps=1), 668.75, 0.02),   # compensated
     (LoopModel(velocity='complementary', latency_steps=2, prediction_steps=2), 668.93, 0.02),
     (LoopModel(integral_gain=2000.0), 299.67, 0.05),
