@@ -4,7 +4,8 @@ Three estimators and one flag logic, fed sample by sample (or in arrays) and que
 monitor rate; the monitor node, ``maglev analyze log`` and the tests all use this module.
 
 1. **Model-based** (:class:`ModelBasedEstimator`): operating current from the *measured* current
-   through a first-order filter (``current_filter_tau``), the known parameters, and the loop that
+   (with the measured gap and acceleration: the equilibrium current at the nominal gap for the
+   load carried now) through a first-order filter (``current_filter_tau``), the known parameters, and the loop that
    actually runs -- sampled at ``control_rate`` with ``control_delay_steps`` (SPEC.md section 7,
    :mod:`maglev_ros.sampled`) -- give the closed-loop eigenvalues (s-plane equivalents), the
    continuous ones for reference, Routh-Hurwitz margins, the sampled and the continuous critical
@@ -247,8 +248,26 @@ class ModelBasedEstimator:
         """First-order filtered measured current (A), NaN before the first sample."""
         return self._current
 
+    def operating_current(self, gap, current, gap_acceleration=0.0) -> np.ndarray:
+        """Equilibrium current at the nominal gap for the load the magnet carries now (A).
+
+        From the measured current, gap and gap acceleration: the load is
+        ``m*g + F_lift = F(I, Z) + m*Z''`` (SPEC.md section 1), so
+        ``I0 = delta0*sqrt(load/(mu0*A*N^2/4))``. Along a ramp the feed-forward bias lacks the
+        ``L*dI/dt`` term, so the loop runs a little off the nominal gap (about -25 um and
+        -0.045 A at 10 km/h/s near v_A); the raw current would then put the operating point
+        about 0.05 1/s off in real part, this does not. NaN where the inputs are not usable.
+        """
+        c = float(self.p.force_constant)
+        z = np.asarray(gap, dtype=float)
+        i = np.asarray(current, dtype=float)
+        a = np.asarray(gap_acceleration, dtype=float)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            load = c * np.square(i / z) + float(self.p.mass) * a
+            return np.where((z > 0) & (load > 0), float(self.p.nominal_gap) * np.sqrt(load / c), np.nan)
+
     def add_current(self, current, dt: float | None = None) -> None:
-        """Filter measured current samples (scalar or array, spaced ``dt``, default 1/control_rate).
+        """Filter operating-current samples (see :meth:`operating_current`; or raw measured current) (scalar or array, spaced ``dt``, default 1/control_rate).
 
         ``y += (1 - exp(-dt/tau))*(x - y)``; non-finite samples are skipped; ``tau = 0`` passes
         the last sample.
@@ -398,9 +417,10 @@ def identify_armax(y: np.ndarray, u: np.ndarray, fs: float, na: int = 3, nb: int
         jac = -np.stack([z ** (na - j) for j in range(1, na + 1)], axis=1) / dp[:, None] / z[:, None] * fs
     ca = cov[:na, :na]
     cov_s = np.empty((na, 2, 2))
-    for i in range(na):
-        g = np.stack([jac[i].real, jac[i].imag])
-        cov_s[i] = g @ ca @ g.T
+    with np.errstate(invalid='ignore', over='ignore'):
+        for i in range(na):
+            g = np.stack([jac[i].real, jac[i].imag])
+            cov_s[i] = g @ ca @ g.T
     fit = 1.0 - float(np.var(resid)) / float(np.var(target))
     return s, cov_s, a, fit
 
@@ -847,7 +867,7 @@ class Monitor:
         self.flags = FlagLogic(config.warn_margin, config.warn_real_part, config.persistence)
         self.health = InputHealth((SENSOR, COMMAND, AERO), config.stale_timeout)
         self._aero = (math.nan, math.nan, math.nan)   # speed, wind, lift (latest valid)
-        self._currents: list[float] = []
+        self._currents: list[tuple[float, float, float]] = []
         self._lifts: list[tuple[float, float]] = []
         self.voltage = math.nan
         self.updates = 0
@@ -866,7 +886,7 @@ class Monitor:
         self.health.seen(SENSOR, now, ok)
         if not ok:
             return
-        self._currents.append(current)
+        self._currents.append((gap, current, gap_acceleration))
         speed, wind, lift = self._aero
         if math.isfinite(speed):
             self.data.add(gap, lift, speed, speed + wind)
@@ -878,7 +898,8 @@ class Monitor:
         if ok:
             self.voltage = voltage
 
-    def feed_arrays(self, now: float, gap, current, speed, wind_speed, lift, voltage=None) -> None:
+    def feed_arrays(self, now: float, gap, current, speed, wind_speed, lift, voltage=None,
+                    gap_acceleration=None) -> None:
         """Feed a chunk of aligned per-step samples at once (offline analysis; vectorised).
 
         Equivalent to calling :meth:`on_aero` then :meth:`on_measurement` (and :meth:`on_command`)
@@ -890,6 +911,8 @@ class Monitor:
             return
         ok_a = np.isfinite(speed) & np.isfinite(wind_speed) & np.isfinite(lift)
         ok_s = np.isfinite(gap) & np.isfinite(current)
+        if gap_acceleration is not None:
+            ok_s &= np.isfinite(np.atleast_1d(np.asarray(gap_acceleration, dtype=float)))
         for name, ok in ((AERO, ok_a), (SENSOR, ok_s)):
             n_bad = int(np.count_nonzero(~ok))
             self.health.received[name] += ok.size
@@ -910,7 +933,9 @@ class Monitor:
             j = np.flatnonzero(ok_a)[-1]
             self._aero = (float(speed[j]), float(wind_speed[j]), float(lift[j]))
             self.model.add_lift(lift[ok_a], speed[ok_a] + wind_speed[ok_a])
-        self.model.add_current(current[ok_s])
+        acc = np.zeros_like(gap) if gap_acceleration is None else np.atleast_1d(np.asarray(gap_acceleration, float))
+        ok_s &= np.isfinite(acc)
+        self.model.add_current(self.model.operating_current(gap[ok_s], current[ok_s], acc[ok_s]))
         both = ok_a & ok_s
         self.data.add_arrays(gap[both], lift[both], speed[both], speed[both] + wind_speed[both])
 
@@ -918,7 +943,8 @@ class Monitor:
         """Run the estimators and the flag logic at node time ``now`` (s)."""
         self.updates += 1
         if self._currents:
-            self.model.add_current(np.asarray(self._currents))
+            arr = np.asarray(self._currents)
+            self.model.add_current(self.model.operating_current(arr[:, 0], arr[:, 1], arr[:, 2]))
             self._currents = []
         if self._lifts:
             arr = np.asarray(self._lifts)
@@ -993,11 +1019,11 @@ class Monitor:
 
 
 def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift, voltage=None,
-                stride: int = 1) -> list[MonitorReport]:
+                gap_acceleration=None, stride: int = 1) -> list[MonitorReport]:
     """Re-run the monitor on aligned per-step arrays (a log or synthetic data).
 
     Updates at ``config.monitor_rate`` of the stamps ``t`` (s); ``stride`` > 1 keeps only every
-    stride-th report's data (the estimators still update at the monitor rate).
+    stride-th report (the estimators still update at the monitor rate).
 
     Returns
     -------
@@ -1006,15 +1032,16 @@ def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift,
     t = np.asarray(t, dtype=float)
     mon = Monitor(config)
     period = 1.0 / config.monitor_rate
-    edges = np.arange(t[0] + period, t[-1] + 1e-12, period)
-    cut = np.searchsorted(t, edges, side='right')
+    edges = np.arange(t[0] + period, t[-1] + 1e-9, period)
+    cut = np.searchsorted(t, edges + 1e-9, side='right')
+    opt = {'voltage': voltage, 'gap_acceleration': gap_acceleration}
+    arrays = [np.asarray(a, dtype=float) for a in (gap, current, speed, wind_speed, lift)]
+    opt = {k: (None if v is None else np.asarray(v, dtype=float)) for k, v in opt.items()}
     reports = []
     start = 0
-    arrays = [gap, current, speed, wind_speed, lift] + ([voltage] if voltage is not None else [])
-    arrays = [np.asarray(a, dtype=float) for a in arrays]
     for i, (edge, stop) in enumerate(zip(edges, cut)):
-        chunk = [a[start:stop] for a in arrays]
-        mon.feed_arrays(edge, *chunk[:5], chunk[5] if voltage is not None else None)
+        mon.feed_arrays(edge, *(a[start:stop] for a in arrays),
+                        **{k: (None if v is None else v[start:stop]) for k, v in opt.items()})
         start = stop
         rep = mon.update(edge)
         if i % stride == 0:
