@@ -208,6 +208,12 @@ _PARAMS: tuple[Param, ...] = (
        group='monitor'),
     _p('current_filter_tau', 0.05, 's', 'time constant of the measured-current filter of the model-based '
        'estimate', 0.0, 60.0, group='monitor'),
+    _p('monitor_estimate_lift', False, '', 'monitor: estimate the lift coefficient from measured lift vs '
+       '(U+v)^2 instead of using lift_coefficient', group='monitor'),
+    _p('monitor_stale_timeout', 0.5, 's', 'monitor: input age (wall clock) after which the inputs status is ERROR',
+       0.0, 600.0, low_open=True, group='monitor'),
+    _p('monitor_persistence', 3, '', 'monitor: consecutive updates a flag condition must hold to raise or '
+       'clear a level', 1, 1000, group='monitor'),
 )
 
 SCHEMA: dict[str, Param] = {p.name: p for p in _PARAMS}
