@@ -5,6 +5,8 @@ BIN := $(VENV)/bin
 # Every ROS process started from here talks over shared memory only: no UDP, no multicast.
 # Opt into the network by running with FASTDDS_BUILTIN_TRANSPORTS=DEFAULT (or UDPv4).
 export FASTDDS_BUILTIN_TRANSPORTS ?= SHM
+# One BLAS thread: batched 3x3 matrix exponentials are 30x slower with thread oversubscription.
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup demo test bench clean
 

@@ -12,6 +12,10 @@ from pathlib import Path
 
 import pytest
 
+# before numpy is imported by any test module: thread oversubscription of OpenBLAS makes the
+# batched matrix exponentials of the sampled analysis ~30x slower on a loaded 2-core machine
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 
