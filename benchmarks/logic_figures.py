@@ -74,3 +74,6 @@ for L in (1, 2, 3):
 for comp in (False, True):
     x = run({'sensor_mode': 'realistic', 'latency_compensation': comp})
     print(f'noise, compensation {comp}: gap std {x[:, 0].std():.3g} m, feedback voltage std {x[:, 3].std():.3g} V')
+print('## fractional command delay (ideal sensing, 1 kHz)')
+for dl in (0.0, 0.0001, 0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002):
+    print(f'delay {dl * 1e3:.2f} ms: v_A,eff {LoopModel.with_delay(dl, 1000.0).critical_speeds(p).A.speed_kmh:.2f} km/h')

@@ -381,7 +381,7 @@ class GapController:
 def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, delay_steps: int = 0,
                                  latency_steps: int = 0, velocity: str = 'complementary',
                                  cutoff_hz: float = 200.0, integral_gain: float = 0.0,
-                                 prediction_steps: int = 0) -> np.ndarray:
+                                 prediction_steps: int = 0, delay_fraction: float = 0.0) -> np.ndarray:
     """One-step transition matrix of the loop as it runs, at operating current ``I0``.
 
     The plant is SPEC.md section 7's exact ZOH discretisation (:func:`sampled.discretize` of
@@ -409,6 +409,11 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     integral_gain : float, V/(m s)
     prediction_steps : int
         Latency compensation of :meth:`GapController.feedback` (0: off).
+    delay_fraction : float in [0, 1)
+        Extra fractional delay ``f``: the command computed from sample ``k`` acts from
+        ``t_k + (d + f)*T`` (a realtime loop's measured delay). Over each step the plant sees
+        ``u_{k-d-1}`` for ``f*T`` and then ``u_{k-d}`` (modified z-transform:
+        ``Gamma_1 = expm(A*(1-f)*T)*Gamma(f*T)``, ``Gamma_2 = Gamma((1-f)*T)``).
 
     Returns
     -------
@@ -422,10 +427,20 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
             raise ValueError(f'{name} must be an integer >= 0, got {val!r}')
     if velocity not in VELOCITY_SOURCES:
         raise ValueError(f'velocity must be one of {VELOCITY_SOURCES}, got {velocity!r}')
+    if not 0.0 <= delay_fraction < 1.0:
+        raise ValueError(f'delay_fraction must be in [0, 1), got {delay_fraction!r}')
     d, lat = int(delay_steps), int(latency_steps)
     t = 1.0 / control_rate
     a_mat, b_vec, _ = state_space(p, current)
     phi, gamma = discretize(a_mat, b_vec, t)
+    frac = float(delay_fraction)
+    if frac > 0.0:
+        phi_late, gamma_late = discretize(a_mat, b_vec, (1.0 - frac) * t)
+        gamma_early = np.einsum('...ij,...j->...i', phi_late, discretize(a_mat, b_vec, frac * t)[1])
+        slots = d + 1           # u_{k-1} .. u_{k-d-1}
+    else:
+        gamma_late, gamma_early = gamma, None
+        slots = d
     shape = phi.shape[:-2]
     lin = linearize(p, current)
     m = np.broadcast_to(p.mass, shape)
@@ -445,7 +460,7 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     if integral_gain > 0:
         ii, idx = idx, idx + 1
     iu = idx
-    n = iu + d
+    n = iu + slots
 
     def row() -> np.ndarray:
         return np.zeros(shape + (n,))
@@ -498,12 +513,16 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
 
     mat = np.zeros(shape + (n, n))
     mat[..., 0:3, 0:3] = phi
+    # u_{k-j} is the current command for j = 0, else delay-line slot iu + j - 1
     if d == 0:
-        mat[..., 0:3, :] += gamma[..., :, None] * gain[..., None, :]
+        mat[..., 0:3, :] += gamma_late[..., :, None] * gain[..., None, :]
     else:
-        mat[..., 0:3, iu + d - 1] += gamma
+        mat[..., 0:3, iu + d - 1] += gamma_late
+    if gamma_early is not None:
+        mat[..., 0:3, iu + d] += gamma_early
+    if slots:
         mat[..., iu, :] = gain
-        for j in range(1, d):
+        for j in range(1, slots):
             mat[..., iu + j, iu + j - 1] = 1.0
     for j in range(1, hist + 1):
         for c in range(3):
@@ -535,6 +554,8 @@ class LoopModel:
         0 for the feed-forward bias.
     prediction_steps : int
         Latency compensation (``latency_compensation``), 0: off.
+    delay_fraction : float
+        Fractional extra command delay in [0, 1) steps (see :meth:`with_delay`).
     """
 
     control_rate: float = 1000.0
@@ -544,6 +565,15 @@ class LoopModel:
     cutoff_hz: float = 200.0
     integral_gain: float = 0.0
     prediction_steps: int = 0
+    delay_fraction: float = 0.0
+
+    @classmethod
+    def with_delay(cls, delay: float, control_rate: float = 1000.0, **kwargs: Any) -> 'LoopModel':
+        """Loop whose command acts ``delay`` seconds after its sample (whole plus fractional steps),
+        e.g. a realtime loop's measured sample-to-command delay."""
+        steps = delay * control_rate
+        whole = int(math.floor(steps + 1e-9))
+        return cls(control_rate=control_rate, delay_steps=whole, delay_fraction=max(0.0, steps - whole), **kwargs)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'LoopModel':
@@ -564,7 +594,8 @@ class LoopModel:
     def matrix(self, p: MaglevParams, current) -> np.ndarray:
         """Transition matrix at operating current(s) ``current`` (A)."""
         return estimator_closed_loop_matrix(p, current, self.control_rate, self.delay_steps, self.latency_steps,
-                                            self.velocity, self.cutoff_hz, self.integral_gain, self.prediction_steps)
+                                            self.velocity, self.cutoff_hz, self.integral_gain, self.prediction_steps,
+                                            self.delay_fraction)
 
     def multipliers(self, p: MaglevParams, speed=0.0, *, current=None) -> np.ndarray:
         """Eigenvalues ``mu`` of the loop, by descending modulus (NaN where no equilibrium)."""

@@ -292,3 +292,43 @@ def test_integral_loop_matches_the_loop_model():
     loop = LoopModel.from_config(cfg)
     z, _, _ = closed_loop(cfg, 250.0, 25.0, offset=2e-5)
     assert growth_rate(z, skip=5.0) == pytest.approx(loop.suspension_pair(P, 250 / 3.6).real, abs=2e-3)
+
+
+# --- fractional delay (a realtime loop's measured sample-to-command delay) ---------------------
+
+@pytest.mark.parametrize('delay, steps, fraction, v_a_kmh', [(0.0, 0, 0.0, 668.66), (0.0005, 0, 0.5, 611.16),
+                                                            (0.001, 1, 0.0, 548.14), (0.0015, 1, 0.5, 477.24),
+                                                            (0.002, 2, 0.0, 395.00)])
+def test_fractional_delay_critical_speed(delay, steps, fraction, v_a_kmh):
+    loop = LoopModel.with_delay(delay, RATE)
+    assert (loop.delay_steps, loop.delay_fraction) == (steps, pytest.approx(fraction, abs=1e-9))
+    assert loop.critical_speeds(P, points=201).A.speed_kmh == pytest.approx(v_a_kmh, abs=0.02)
+
+
+def test_fractional_delay_is_continuous_and_monotonic():
+    speeds = [LoopModel(delay_fraction=f).critical_speeds(P, points=201).A.speed_kmh for f in (0.0, 0.25, 0.5, 0.75, 0.999)]
+    assert all(a > b for a, b in zip(speeds, speeds[1:]))
+    assert speeds[-1] == pytest.approx(548.14, abs=0.3)          # f -> 1 is one whole step
+
+
+@pytest.mark.parametrize('factor', [0.97, 1.03])
+def test_fractional_delay_matches_a_plant_switching_mid_step(factor):
+    """Half a step of delay: over [t_k, t_k + T/2) the plant gets the previous command, then the new
+    one (two RK4 pieces). The fitted growth rate equals the LoopModel's within 0.001 1/s."""
+    loop = LoopModel(delay_fraction=0.5)
+    speed = factor * loop.critical_speeds(P, points=201).A.speed_kmh
+    ctl = GapController.from_config({})
+    limits = PlantLimits()
+    lift = float(lift_force(P, speed / 3.6))
+    state = (P.nominal_gap + 1e-5, 0.0, float(equilibrium(P, lift=lift).current))
+    previous = ctl.weight_bias
+    z = np.empty(20000)
+    for k in range(len(z)):
+        acc = gap_acceleration(P, state[0], state[2], lift)
+        volt, _ = ctl.command({'gap': state[0], 'gap_rate': state[1], 'gap_acceleration': acc}, lift, T)
+        z[k] = state[0] - P.nominal_gap
+        state, _ = rk4_step(P, limits, state, previous if k else volt, lift, T / 2, 1)
+        state, _ = rk4_step(P, limits, state, volt, lift, T / 2, 1)
+        previous = volt
+    assert growth_rate(z) == pytest.approx(loop.suspension_pair(P, speed / 3.6).real, abs=1e-3)
+    assert (growth_rate(z) < 0) == (factor < 1)
