@@ -22,10 +22,16 @@ TYPES = {STATE: 'sensor_msgs/msg/JointState', CLOCK: 'rosgraph_msgs/msg/Clock',
          DIAG: 'diagnostic_msgs/msg/DiagnosticArray'}
 RATE = 1000.0
 LOG0 = 1_700_000_000_000_000_000  # receive times: an epoch-like offset, 1 ms apart
-# CDR bytes are made with rosbags' serializer: tight and deterministic like a DDS payload
-# (rclpy's serialize_message leaves padding bytes uninitialised and adds slack at the end).
+# CDR bytes are made with rosbags' serializer and zero-padded to a multiple of 4 bytes: exactly
+# what a Fast DDS subscriber receives (rclpy's serialize_message leaves padding bytes
+# uninitialised and adds slack at the end, so it is not used for expected bytes).
 TS = get_typestore(Stores.ROS2_JAZZY)
 _T = TS.types
+
+
+def cdr(obj, type_name: str) -> bytes:
+    data = bytes(TS.serialize_cdr(obj, type_name))
+    return data + b'\x00' * (-len(data) % 4)
 
 
 def make_messages(n: int) -> list[tuple[str, tuple, int, int, bytes]]:
@@ -47,11 +53,11 @@ def make_messages(n: int) -> list[tuple[str, tuple, int, int, bytes]]:
         diag = _T['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=[status])
         clock = _T['rosgraph_msgs/msg/Clock'](clock=time_)
         log = LOG0 + k * 1_000_000
-        out += [(CLOCK, ('clock', sec, nsec), log, stamp, bytes(TS.serialize_cdr(clock, TYPES[CLOCK]))),
+        out += [(CLOCK, ('clock', sec, nsec), log, stamp, cdr(clock, TYPES[CLOCK])),
                 (STATE, ('js', sec, nsec, names, pos), log + 10_000, stamp,
-                 bytes(TS.serialize_cdr(js, TYPES[STATE]))),
+                 cdr(js, TYPES[STATE])),
                 (DIAG, ('diag', sec, nsec, level, 'maglev: critical_speed', f'step {k}', [('k', str(k))]),
-                 log + 20_000, stamp, bytes(TS.serialize_cdr(diag, TYPES[DIAG])))]
+                 log + 20_000, stamp, cdr(diag, TYPES[DIAG]))]
     return out
 
 
