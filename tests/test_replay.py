@@ -94,7 +94,7 @@ def test_truncated_log_plays_readable_part_with_clear_error(ros_env, tmp_path, l
     cut.write_bytes(data[:len(data) // 2])
     readable, report = mcap_io.read_messages(cut)
     assert 0 < len(readable) < len(msgs)
-    got, replay = collect(ros_env, tmp_path, TYPES, [str(cut), '--rate', '0'], maglev_cmd, idle=1.5)
+    got, replay = collect(ros_env, tmp_path, TYPES, [str(cut), '--rate', '2'], maglev_cmd, idle=1.5)
     assert replay.returncode == 1
     err = replay.stderr.strip().splitlines()
     assert len(err) == 1 and 'Traceback' not in replay.stderr

@@ -45,10 +45,17 @@ def _message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-def _publisher_qos(meta: dict[str, str]):
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
+def _publisher_qos(topic: str, meta: dict[str, str]):
+    """The testbed's named profile for a testbed topic; else adapted to the recorded offers."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from .. import qos as named
+    if topic in named.TOPIC_QOS:
+        base = named.qos_for_topic(topic)
+        # a deep publisher history: playing faster than recorded must not overwrite unacknowledged
+        # samples of a reliable reader (the live graph's /diagnostics depth is only 100)
+        return QoSProfile(history=base.history, reliability=base.reliability, durability=base.durability,
+                          depth=max(base.depth, named.LOCKSTEP_DEPTH))
+    qos = QoSProfile(**{k: getattr(named.LOCKSTEP, k) for k in ('history', 'depth', 'reliability', 'durability')})
     text = meta.get('offered_qos_profiles')
     if text:
         try:
@@ -107,7 +114,6 @@ def play(messages: list[mcap_io.RecordedMessage], channels: dict, *, rate: float
          clock: bool = False, wait_subscribers: float = 0.0, start_delay: float = 0.0) -> int:
     """Publish ``messages`` (serialized) with their recorded spacing; returns how many were sent."""
     import rclpy
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     meta_by_topic = {topic: meta for topic, _sid, _enc, meta in channels.values()}
     rclpy.init()
     node = rclpy.create_node('maglev_replay')
@@ -117,14 +123,13 @@ def play(messages: list[mcap_io.RecordedMessage], channels: dict, *, rate: float
         for m in messages:
             if m.topic not in pubs:
                 pubs[m.topic] = node.create_publisher(_message_class(m.type), m.topic,
-                                                      _publisher_qos(meta_by_topic.get(m.topic, {})))
+                                                      _publisher_qos(m.topic, meta_by_topic.get(m.topic, {})))
         clock_pub = None
         stamped = {m.topic for m in messages if mcap_io.stamp_reader(m.type) is not None} if clock else set()
         if clock:
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                durability=DurabilityPolicy.VOLATILE))
+            from .. import qos as named
+            clock_pub = node.create_publisher(Clock, '/clock', named.CLOCK)
         if wait_subscribers > 0:
             end = time.monotonic() + wait_subscribers
             everyone = list(pubs.values()) + ([clock_pub] if clock_pub else [])

@@ -29,10 +29,11 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 from .. import __version__
 from .. import mcap_io
+from .. import qos as named_qos
 from .. import topics as T
 
 DISCOVER_PREFIX = '/maglev/'
@@ -66,21 +67,8 @@ def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
 
 
 def subscription_qos(topic: str) -> QoSProfile:
-    """QoS the recorder subscribes with: the named profile of :mod:`maglev_ros.qos` if there is one."""
-    try:
-        from .. import qos as named
-    except ImportError:
-        named = None
-    if named is not None:
-        for attr in ('recorder_qos', 'qos_for_topic', 'for_topic', 'profile_for'):
-            fn = getattr(named, attr, None)
-            if callable(fn):
-                try:
-                    return fn(topic)
-                except (KeyError, ValueError, TypeError):
-                    break
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    """QoS the recorder subscribes with: :func:`maglev_ros.qos.recorder_qos` (the publisher's profile)."""
+    return named_qos.recorder_qos(topic)
 
 
 class RecorderNode(Node):

@@ -16,9 +16,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from .. import qos as named_qos
 from .. import rerun_view
 from .. import topics as T
 
@@ -26,12 +27,7 @@ JOINT_STATE_TOPICS = [t for t, ty in T.TOPIC_TYPES.items() if ty == 'sensor_msgs
 
 
 def _qos(topic: str) -> QoSProfile:
-    try:
-        from .recorder_node import subscription_qos
-        return subscription_qos(topic)
-    except ImportError:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+    return named_qos.recorder_qos(topic)
 
 
 class RerunBridgeNode(Node):
