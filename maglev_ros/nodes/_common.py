@@ -1,0 +1,151 @@
+"""Helpers shared by the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Callable, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from sensor_msgs.msg import JointState
+
+from ..params import ConfigError
+
+__all__ = ['LeanLoop', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+
+OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                          DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+
+
+def joint_state(names: Sequence[str], frame_id: str = '') -> JointState:
+    """A preallocated JointState with ``name`` set (publishers only change stamp and position)."""
+    msg = JointState()
+    msg.name = list(names)
+    msg.position = [0.0] * len(names)
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def set_stamp(msg, ns: int) -> None:
+    """Set ``msg.header.stamp`` from integer nanoseconds."""
+    st = msg.header.stamp
+    st.sec, st.nanosec = divmod(ns, 1_000_000_000)
+
+
+def stamp_ns(stamp) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def diagnostic(stamp_ns_: int, name: str, level: bytes, message: str, values: dict, hardware_id: str = 'maglev'
+               ) -> DiagnosticArray:
+    """One-status ``DiagnosticArray``."""
+    arr = DiagnosticArray()
+    set_stamp(arr, stamp_ns_)
+    st = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id)
+    st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+    arr.status = [st]
+    return arr
+
+
+class LeanLoop:
+    """A lean single-threaded dispatch loop for one node's subscriptions and timers.
+
+    ``SingleThreadedExecutor.spin_once`` rebuilds its wait set and walks every entity in Python on
+    each call: ~150 us of CPU per dispatched message on this machine, which at 1 kHz and ~10
+    messages per step across the graph is the whole CPU budget. This loop keeps one
+    ``rcl`` wait set, takes every ready message of a subscription in one go, and calls the
+    callbacks directly (~15 us per message). Services (parameter get/set) and anything else are
+    served by the node's regular executor, which :meth:`spin_once` runs without blocking every
+    ``service_period`` seconds, so ``ros2 param`` keeps working.
+
+    Limitations: subscriptions with ``MessageOnly`` callbacks and timers only (what the testbed
+    nodes use); entities created later are picked up (the wait set is rebuilt when the counts change).
+    """
+
+    def __init__(self, node, executor, service_period: float = 0.25):
+        self.node = node
+        self.executor = executor
+        self.service_period = service_period
+        self._next_service = 0.0
+        self._ws = None
+        self._counts = None
+
+    def _rebuild(self) -> None:
+        subs = list(self.node.subscriptions)
+        timers = list(self.node.timers)
+        self._subs = [(s.handle, s.handle.pointer, s.msg_type, s.raw, s.callback) for s in subs]
+        self._timers = [(t.handle, t.handle.pointer, t.callback) for t in timers]
+        self._counts = (len(subs), len(timers))
+        self._ws = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, self.node.context.handle)
+
+    def spin_once(self, timeout_sec: float = 0.1) -> None:
+        """Wait up to ``timeout_sec`` and dispatch everything that is ready."""
+        now = time.monotonic()
+        if now >= self._next_service:
+            self._next_service = now + self.service_period
+            self.executor.spin_once(timeout_sec=0)
+        if self._counts != (len(self.node._subscriptions), len(self.node._timers)):
+            self._rebuild()
+        ws = self._ws
+        ws.clear_entities()
+        for h, *_ in self._subs:
+            ws.add_subscription(h)
+        for h, *_ in self._timers:
+            ws.add_timer(h)
+        ws.wait(int(timeout_sec * 1e9))
+        if not self.node.context.ok():
+            raise ExternalShutdownException()
+        ready = ws.get_ready_entities('subscription')
+        if ready:
+            for h, ptr, msg_type, raw, cb in self._subs:
+                if ptr in ready:
+                    while True:
+                        info = h.take_message(msg_type, raw)
+                        if info is None:
+                            break
+                        cb(info[0])
+        if self._timers:
+            ready = ws.get_ready_entities('timer')
+            for h, ptr, cb in self._timers:
+                if ptr in ready and h.is_timer_ready():
+                    h.call_timer()
+                    cb()
+
+
+def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object, object], int | None] | None = None
+             ) -> int:
+    """Jazzy main(): init, build the node, spin a SingleThreadedExecutor, shut down.
+
+    ``spin(node, executor)`` replaces ``executor.spin()`` (the plant runs its own loop) and may
+    return an exit status. A :class:`ConfigError` while building the node prints one line and
+    returns 2.
+    """
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        try:
+            node = make_node()
+        except ConfigError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if spin is None:
+            loop = LeanLoop(node, executor)
+            while node.context.ok():
+                loop.spin_once(0.1)
+        else:
+            status = int(spin(node, executor) or 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        closing = getattr(node, 'on_interrupt', None)
+        if closing is not None:
+            status = int(closing() or 0)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

@@ -1,0 +1,66 @@
+"""aero: vehicle speed profile, head wind (+ Dryden gusts) and the resulting lift, as an rclpy node.
+
+Thin wrapper over :class:`maglev_ros.aero.AeroModel`. Answers every ``/clock`` tick ``t_k`` with
+``/maglev/aero/state`` (JointState ``speed`` m/s, ``wind_speed`` m/s, ``lift`` N positive down)
+for ``t_{k+1}`` -- and at the first tick for ``t_k`` as well -- so the lift is one step ahead and
+never on the loop's critical path (see :mod:`maglev_ros.topics`). Ticks that were skipped (a
+realtime plant catching up) are answered too, in order, so the model advances deterministically.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .. import params, qos, ros_params
+from .. import topics as T
+from ..aero import AeroModel
+from ._common import joint_state, run_main, set_stamp
+
+KEYS = ('control_rate', 'lift_coefficient', 'air_density', 'reference_area', 'wind_speed', 'speed_profile',
+        'speed_kmh', 'ramp_start_kmh', 'ramp_end_kmh', 'ramp_rate_kmh_s', 'ramp_start_time', 'step_kmh', 'step_hold',
+        'speed_csv', 'gusts', 'gust_intensity', 'gust_length_scale', 'seed')
+
+
+class AeroNode(Node):
+    """Publishes the aero state one step ahead of the plant's clock."""
+
+    def __init__(self):
+        super().__init__('aero')
+        cfg = ros_params.declare(self, KEYS)
+        try:
+            self.model = AeroModel.from_config(cfg)
+        except (ValueError, OSError) as exc:
+            raise params.ConfigError(str(exc)) from None
+        self.rate = float(cfg['control_rate'])
+        self.next = 0  # next step to publish
+        self.msg = joint_state(T.AERO_STATE_FIELDS)
+        self.pub = self.create_publisher(JointState, T.AERO_STATE, qos.LOCKSTEP)
+        self.sub = self.create_subscription(Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE)
+
+    def on_clock(self, msg: Clock) -> None:
+        c = msg.clock
+        k = int(round((c.sec * 1_000_000_000 + c.nanosec) * self.rate * 1e-9))
+        if k + 1 < self.next:
+            return  # a repeated tick: already answered
+        if k > self.next:
+            self.next = k if self.next == 0 else self.next  # first tick after a late start: begin at k
+        m = self.msg
+        while self.next <= k + 1:
+            step = self.next
+            speed, wind, lift = self.model.state_at_step(step)
+            set_stamp(m, T.stamp_of_step(step, self.rate))
+            m.position = [speed, wind, lift]
+            self.pub.publish(m)
+            self.next += 1
+
+
+def main(args=None) -> int:
+    """Entry point: ``aero --ros-args --params-file F -p use_sim_time:=true``."""
+    return run_main(AeroNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

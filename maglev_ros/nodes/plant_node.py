@@ -1,0 +1,452 @@
+"""plant: the nonlinear EMS magnet (SPEC.md section 1) as an rclpy node; owner of the loop's clock.
+
+Integrates :func:`maglev_ros.physics.rk4_step` (``plant_substeps`` RK4 sub-steps per control
+step, limits of :class:`~maglev_ros.physics.PlantLimits`) from the commanded voltage and the
+aerodynamic lift, starting at the equilibrium for the lift of ``t_0`` plus
+``initial_gap_offset``.
+
+Publishes ``/clock`` (lockstep: simulated time ``t_k``), ``/maglev/plant/state`` (JointState
+``gap, gap_rate, current, gap_acceleration, voltage, lift``), ``/diagnostics`` (limits hit, stale
+peers, loop statistics). Subscribes ``/maglev/aero/state`` and ``/maglev/controller/command``.
+
+Clock modes (parameter ``clock_mode``):
+
+* ``lockstep`` -- the handshake of :mod:`maglev_ros.topics`: step ``k`` is integrated only when
+  the command stamped ``t_k`` has arrived; it applies ``u_{k-d}`` (``d = control_delay_steps``;
+  before ``k = d`` the bias ``V0``). No wall-clock timer is involved, so the results do not
+  depend on transport timing.
+* ``realtime`` -- a wall-clock timer at ``control_rate``; each tick integrates the elapsed
+  step(s) with the latest command received (a late tick catches up and is counted as a
+  deadline miss), publishes the state, and measures the end-to-end delay from publishing
+  sample ``k`` to applying the command that carries stamp ``t_k``.
+
+If a peer goes silent for ``handshake_timeout`` s (wall) the plant reports which one on
+``/diagnostics`` and stderr, writes its summary and exits with status 3. At the end it writes
+the run summary (``summary_path``, JSON; also one ``MAGLEV_SUMMARY {...}`` line on stdout),
+optionally every step to ``state_log_path`` (.npz), and prints ``MAGLEV_PROGRESS {...}`` lines
+on stdout about twice a second (the runner shows them).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from rclpy.clock import Clock as RclClock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .. import params, physics, qos, ros_params, run_summary, sampled
+from .. import topics as T
+from ._common import ERROR, OK, WARN, LeanLoop, diagnostic, joint_state, run_main, set_stamp
+
+KEYS = tuple(params.PHYSICS_KEYS) + (
+    'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
+    'stop_gap', 'voltage_limit', 'unipolar_current', 'summary_path', 'state_log_path', 'wait_for_nodes')
+
+EXIT_STALE = 3
+CHAIN = (T.CLOCK, T.AERO_STATE, T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND)
+PROGRESS_PERIOD = 0.5  # s wall
+DIAG_PERIOD = 1.0      # s wall
+LIMIT_NAMES = ('rail_contact', 'gap_stop', 'voltage_saturated', 'current_clamped', 'lift_exceeds_weight')
+
+
+class PlantNode(Node):
+    """Thin rclpy wrapper around ``physics.rk4_step``; see the module docstring."""
+
+    def __init__(self):
+        super().__init__('plant')
+        cfg = ros_params.declare(self, KEYS)
+        self.cfg = cfg
+        self.p = physics.MaglevParams.from_mapping(cfg)
+        self.limits = physics.PlantLimits.from_mapping(cfg)
+        self.rate = float(cfg['control_rate'])
+        self.dt = 1.0 / self.rate
+        self.delay = int(cfg['control_delay_steps'])
+        self.substeps = int(cfg['plant_substeps'])
+        self.mode = cfg['clock_mode']
+        self.timeout = float(cfg['handshake_timeout'])
+        self.n_steps = max(1, int(round(float(cfg['duration']) * self.rate)))
+        self.nominal = float(cfg['nominal_gap'])
+        self.c = physics._PlantConstants.of(self.p)  # plain floats for the per-step gap acceleration
+
+        n = self.n_steps + 1
+        self.log = np.full((n, 7), np.nan)  # t, gap, gap_rate, current, voltage, lift, speed
+        self.cmd = np.full(n, np.nan)       # command voltage by step
+        self.stamps = [T.stamp_of_step(k, self.rate) for k in range(n)]
+        self.lift = {}                       # step -> (speed, wind, lift), pruned as the run goes
+        self.k = 0
+        self.state = None                    # (gap, rate, current) at t_k
+        self.v_applied = float('nan')        # voltage applied over the step that ended at t_k
+        self.v0 = float('nan')
+        self.published = -1                  # last step whose state was published
+        self.counts = dict.fromkeys(LIMIT_NAMES, 0)
+        self.first_hit = {}
+        self.done = False
+        self.aborted = ''
+        self.interrupted = False
+        self.started_wall = None
+        self.last_progress = time.monotonic()
+        self.last_print = 0.0
+        self.last_diag = 0.0
+
+        self.pub_clock = self.create_publisher(Clock, T.CLOCK, qos.CLOCK)
+        self.pub_state = self.create_publisher(JointState, T.PLANT_STATE, qos.LOCKSTEP)
+        self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP)
+        self.sub_cmd = self.create_subscription(
+            JointState, T.CONTROLLER_COMMAND, self.on_command_rt if self.mode == 'realtime' else self.on_command,
+            qos.LOCKSTEP)
+        self.clock_msg = Clock()
+        self.state_msg = joint_state(T.PLANT_STATE_FIELDS)
+        self.aero_index = None
+        self.cmd_index = None
+        # realtime statistics
+        self.rt_latest_cmd_step = -1
+        self.rt_latest_cmd_v = float('nan')
+        self.rt_pub_wall = np.full(n, np.nan)
+        self.rt_arrival = np.full(n, np.nan)    # wall s from publishing sample k to its command arriving
+        self.rt_applied = np.full(n, np.nan)    # wall s from publishing sample k to the command being applied
+        self.rt_applied_steps = np.full(n, -1, dtype=np.int64)  # j - k: step it was applied in minus k
+        self.rt_tick_wall = []
+        self.rt_misses = 0
+        self.rt_last_applied_step = -1
+        self.timer = None
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def on_aero(self, msg: JointState) -> None:
+        st = msg.header.stamp
+        k = int(round((st.sec * 1_000_000_000 + st.nanosec) * self.rate * 1e-9))
+        if self.aero_index is None:
+            names = list(msg.name)
+            self.aero_index = tuple(names.index(f) for f in T.AERO_STATE_FIELDS)
+        pos = msg.position
+        i, j, m = self.aero_index
+        self.lift[k] = (pos[i], pos[j], pos[m])
+        self.last_progress = time.monotonic()
+        if self.mode == 'lockstep' and k == self.k and self.published < k and not self.done:
+            self.publish_state()
+
+    def on_command(self, msg: JointState) -> None:
+        st = msg.header.stamp
+        ns = st.sec * 1_000_000_000 + st.nanosec
+        k = self.k
+        if self.done or ns != self.stamps[k] or self.published != k:
+            return  # not the command this step waits for (duplicate or stray)
+        if self.cmd_index is None:
+            self.cmd_index = list(msg.name).index('voltage')
+        self.cmd[k] = msg.position[self.cmd_index]
+        self.last_progress = time.monotonic()
+        self.advance(self.cmd[k - self.delay] if k >= self.delay else self.v0)
+        if self.k >= self.n_steps:
+            self.finish()
+            return
+        self.publish_clock()
+        if self.k in self.lift:
+            self.publish_state()
+
+    def on_command_rt(self, msg: JointState) -> None:
+        st = msg.header.stamp
+        k = int(round((st.sec * 1_000_000_000 + st.nanosec) * self.rate * 1e-9))
+        if self.cmd_index is None:
+            self.cmd_index = list(msg.name).index('voltage')
+        now = time.perf_counter()
+        if 0 <= k <= self.n_steps:
+            if math.isnan(self.rt_arrival[k]):
+                self.rt_arrival[k] = now - self.rt_pub_wall[k]
+            self.cmd[k] = msg.position[self.cmd_index]
+        if k >= self.rt_latest_cmd_step:
+            self.rt_latest_cmd_step = k
+            self.rt_latest_cmd_v = msg.position[self.cmd_index]
+        self.last_progress = time.monotonic()
+
+    # -- the step ------------------------------------------------------------------------------
+    def start_state(self, lift: float) -> None:
+        eq = physics.equilibrium(self.p, lift=lift)
+        if bool(eq.exists):
+            i0, self.v0 = float(eq.current), float(eq.voltage)
+        else:
+            i0, self.v0 = 0.0, 0.0
+            self.hit('lift_exceeds_weight')
+        # the magnet displaced statically: at rest at delta0 + offset, with the current that carries the
+        # load there (F ~ (I/Z)^2, so I = I0 (delta0 + offset)/delta0) -- a clean excitation of the
+        # suspension pair whose peak deviation is the offset itself (starting with I0 instead would let
+        # the magnet fall ~40x the offset before the loop catches it, into the stop at 0.5 mm)
+        gap0 = self.nominal + float(self.cfg['initial_gap_offset'])
+        self.state = (gap0, 0.0, i0 * gap0 / self.nominal)
+
+    def publish_clock(self) -> None:
+        c = self.clock_msg.clock
+        c.sec, c.nanosec = divmod(self.stamps[self.k], 1_000_000_000)
+        self.pub_clock.publish(self.clock_msg)
+
+    def publish_state(self) -> None:
+        k = self.k
+        speed, _, lift = self.lift[k]
+        if self.state is None:
+            self.start_state(lift)
+        gap, rate, current = self.state
+        c = self.c
+        acc = c.gravity - c.force_constant * current * current / (gap * gap * c.mass) + lift / c.mass
+        if c.mass * c.gravity + lift <= 0.0:
+            self.hit('lift_exceeds_weight')
+        msg = self.state_msg
+        set_stamp(msg, self.stamps[k])
+        v = self.v_applied if k > 0 else self.v0
+        msg.position = [gap, rate, current, acc, v, lift]
+        self.pub_state.publish(msg)
+        if self.mode == 'realtime':
+            self.rt_pub_wall[k] = time.perf_counter()
+        self.published = k
+        row = self.log[k]
+        row[0] = k * self.dt
+        row[1] = gap
+        row[2] = rate
+        row[3] = current
+        row[4] = v
+        row[5] = lift
+        row[6] = speed
+        self.lift.pop(k - 2, None)
+
+    def advance(self, voltage: float) -> None:
+        """Integrate ``[t_k, t_{k+1})`` with ``voltage`` and the lift of ``t_k`` held; ``k += 1``."""
+        lift = self.lift[self.k][2]
+        self.state, flags = physics.rk4_step(self.p, self.limits, self.state, voltage, lift, self.dt, self.substeps)
+        lim = self.limits.voltage_limit
+        self.v_applied = max(-lim, min(lim, voltage))
+        if flags.rail_contact or flags.gap_stop or flags.voltage_saturated or flags.current_clamped:
+            for name, hit in zip(LIMIT_NAMES, flags):
+                if hit:
+                    self.hit(name)
+        self.k += 1
+
+    def hit(self, name: str) -> None:
+        self.counts[name] += 1
+        if name not in self.first_hit:
+            self.first_hit[name] = self.k
+            level = WARN if name in ('voltage_saturated', 'current_clamped') else ERROR
+            self.pub_diag.publish(diagnostic(self.stamps[min(self.k, self.n_steps)], 'maglev/plant/limits', level,
+                                             f'limit hit: {name} at step {self.k} (t = {self.k * self.dt:.3f} s)',
+                                             {'limit': name, 'step': self.k}))
+
+    # -- realtime -------------------------------------------------------------------------------
+    def start_realtime(self) -> None:
+        self.rt_t0 = time.perf_counter()
+        self.publish_clock()
+        self.timer = self.create_timer(self.dt, self.on_tick, clock=RclClock(clock_type=ClockType.STEADY_TIME))
+
+    def on_tick(self) -> None:
+        now = time.perf_counter()
+        self.rt_tick_wall.append(now)
+        if self.done:
+            return
+        target = min(self.n_steps, int((now - self.rt_t0) * self.rate))
+        if self.published < self.k:  # waiting for the first lift
+            if self.k in self.lift:
+                self.publish_state()
+            return
+        while self.k < target:
+            if self.k + 1 < target:
+                self.rt_misses += 1
+            k_cmd = min(self.rt_latest_cmd_step, self.k - self.delay)
+            if k_cmd < 0:
+                v = self.v0
+            else:
+                v = self.cmd[k_cmd] if k_cmd != self.rt_latest_cmd_step else self.rt_latest_cmd_v
+                if math.isnan(v):
+                    v = self.rt_latest_cmd_v
+                if k_cmd > self.rt_last_applied_step:
+                    self.rt_applied[k_cmd] = now - self.rt_pub_wall[k_cmd]
+                    self.rt_applied_steps[k_cmd] = self.k - k_cmd
+                    self.rt_last_applied_step = k_cmd
+            # lift: latest known at or before k
+            if self.k not in self.lift:
+                known = [s for s in self.lift if s <= self.k]
+                self.lift[self.k] = self.lift[max(known)] if known else (0.0, 0.0, 0.0)
+            self.advance(v)
+            for s in [s for s in self.lift if s < self.k - 2]:
+                del self.lift[s]
+            if self.k >= self.n_steps:
+                self.finish()
+                return
+            if self.k not in self.lift:
+                known = [s for s in self.lift if s <= self.k]
+                self.lift[self.k] = self.lift[max(known)] if known else (0.0, 0.0, 0.0)
+            self.publish_clock()
+        if self.published < self.k:
+            self.publish_state()
+
+    # -- supervision ----------------------------------------------------------------------------
+    def missing_peer(self) -> str:
+        """Which peer the loop is waiting for, and whether its node is still in the graph."""
+        if self.published < self.k or self.state is None:
+            peer, what = 'aero', f'no aero state for step {self.k}'
+        else:
+            peer, what = 'controller', f'no controller command for step {self.k}'
+        present = set(self.get_node_names())
+        gone = [n for n in ('aero', 'sensor', 'controller') if n not in present]
+        if gone:
+            return f"{what}; node(s) {', '.join(gone)} gone from the graph (stale for > {self.timeout:g} s)"
+        return f'{what} within {self.timeout:g} s ({peer} or an upstream node is stale)'
+
+    def wait_for_peers(self, executor) -> bool:
+        """Wait until the nodes of ``wait_for_nodes`` are up and every topic is matched."""
+        wanted = [n.strip() for n in str(self.cfg['wait_for_nodes']).split(',') if n.strip()]
+        deadline = time.monotonic() + max(30.0, 10 * self.timeout)
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            names = set(self.get_node_names())
+            if all(w in names for w in wanted) and self.pub_state.get_subscription_count() > 0 \
+                    and self.pub_clock.get_subscription_count() > 0 \
+                    and self.sub_aero.get_publisher_count() > 0 and self.sub_cmd.get_publisher_count() > 0 \
+                    and all(self.count_publishers(t) > 0 and self.count_subscribers(t) > 0 for t in CHAIN):
+                # let the remaining endpoints (recorder, monitor, TimeSources) finish matching
+                t_grace = time.monotonic() + 0.5
+                while time.monotonic() < t_grace:
+                    executor.spin_once(timeout_sec=0.05)
+                return True
+        missing = [w for w in wanted if w not in set(self.get_node_names())]
+        self.aborted = f"peers not up within {max(30.0, 10 * self.timeout):g} s: {', '.join(missing) or 'topics unmatched'}"
+        return False
+
+    def spin(self, executor) -> int:
+        executor = LeanLoop(self, executor)
+        if not self.wait_for_peers(executor):
+            return self.abort(executor)
+        self.started_wall = time.perf_counter()
+        self.last_progress = time.monotonic()
+        if self.mode == 'lockstep':
+            self.publish_clock()
+        else:
+            self.start_realtime()
+        while not self.done:
+            executor.spin_once(timeout_sec=0.1)
+            now = time.monotonic()
+            if now - self.last_print > PROGRESS_PERIOD:
+                self.last_print = now
+                self.progress()
+            if now - self.last_diag > DIAG_PERIOD:
+                self.last_diag = now
+                self.publish_diagnostics()
+            if not self.done and now - self.last_progress > self.timeout:
+                self.aborted = self.missing_peer()
+                return self.abort(executor)
+        for _ in range(5):  # flush the last diagnostics
+            executor.spin_once(timeout_sec=0.01)
+        return 0
+
+    def abort(self, executor) -> int:
+        msg = f'plant: stopping the run: {self.aborted}'
+        print(msg, file=sys.stderr, flush=True)
+        self.get_logger().error(self.aborted)
+        self.pub_diag.publish(diagnostic(self.stamps[min(self.k, self.n_steps)], 'maglev/plant/peers', ERROR,
+                                         self.aborted, {'step': self.k}))
+        executor.spin_once(timeout_sec=0.05)
+        self.finish()
+        return EXIT_STALE
+
+    def on_interrupt(self) -> int:
+        if not self.done:
+            self.interrupted = True
+            self.finish()
+        return 0
+
+    # -- reporting ------------------------------------------------------------------------------
+    def progress(self) -> None:
+        k = self.published
+        if k < 0:
+            return
+        row = self.log[k]
+        print('MAGLEV_PROGRESS ' + json.dumps({'t': row[0], 'step': k, 'steps': self.n_steps, 'gap': row[1],
+                                               'speed': row[6]}), flush=True)
+
+    def publish_diagnostics(self) -> None:
+        k = max(self.published, 0)
+        bad = [n for n in ('rail_contact', 'gap_stop', 'lift_exceeds_weight') if self.counts[n]]
+        level = ERROR if bad else (WARN if self.counts['voltage_saturated'] or self.counts['current_clamped'] else OK)
+        values = {'step': k, 'sim_time_s': f'{k * self.dt:.3f}', 'clock_mode': self.mode}
+        values.update({f'{n}_steps': c for n, c in self.counts.items()})
+        if self.mode == 'realtime':
+            values['deadline_misses'] = self.rt_misses
+        self.pub_diag.publish(diagnostic(self.stamps[k], 'maglev/plant', level,
+                                         'limits hit: ' + ', '.join(bad) if bad else 'running', values))
+
+    def summary(self) -> dict:
+        wall = time.perf_counter() - self.started_wall if self.started_wall is not None else 0.0
+        n = self.published + 1
+        log = self.log[:max(n, 0)]
+        s = {'clock_mode': self.mode, 'control_rate': self.rate, 'control_delay_steps': self.delay,
+             'steps': int(self.k), 'planned_steps': self.n_steps, 'sim_time': self.k * self.dt, 'wall_time': wall,
+             'real_time_factor': (self.k * self.dt / wall) if wall > 0 else None,
+             'steps_per_second': (self.k / wall) if wall > 0 else None,
+             'completed': self.k >= self.n_steps and not self.aborted,
+             'aborted': self.aborted or None, 'interrupted': self.interrupted,
+             'limits': dict(self.counts), 'limits_first_step': dict(self.first_hit),
+             'nominal_gap': self.nominal}
+        if n >= 2:
+            s.update(run_summary.verdict(log[:, 0], log[:, 1], self.nominal, self.counts))
+            s['final_speed_kmh'] = float(log[-1, 6]) * 3.6
+        if self.mode == 'realtime':
+            s['realtime'] = self.realtime_stats()
+        return s
+
+    def realtime_stats(self) -> dict:
+        ticks = np.diff(np.asarray(self.rt_tick_wall)) if len(self.rt_tick_wall) > 2 else np.zeros(0)
+        jit = np.abs(ticks - self.dt)
+        applied = self.rt_applied[np.isfinite(self.rt_applied)]
+        arrival = self.rt_arrival[np.isfinite(self.rt_arrival)]
+        d_steps = self.rt_applied_steps[self.rt_applied_steps >= 0]
+
+        def pct(a, q):
+            return float(np.percentile(a, q)) if a.size else None
+        out = {'ticks': int(len(self.rt_tick_wall)), 'deadline_misses': int(self.rt_misses),
+               'jitter_p50_s': pct(jit, 50), 'jitter_p99_s': pct(jit, 99), 'jitter_max_s': float(jit.max()) if jit.size else None,
+               'command_arrival_p50_s': pct(arrival, 50), 'command_arrival_p99_s': pct(arrival, 99),
+               'end_to_end_delay_p50_s': pct(applied, 50), 'end_to_end_delay_p99_s': pct(applied, 99),
+               'end_to_end_delay_mean_s': float(applied.mean()) if applied.size else None,
+               'commands_applied': int(applied.size)}
+        if d_steps.size:
+            d_med = int(np.median(d_steps))
+            out['delay_steps_median'] = d_med
+            out['delay_steps_histogram'] = {str(int(v)): int(c) for v, c in zip(*np.unique(d_steps, return_counts=True))}
+            # the sampled-data convention: the command from sample k acts during step k + d
+            crit = sampled.sampled_critical_speeds(self.p, self.rate, d_med)
+            out['predicted_critical_speed_A_kmh'] = crit.A.speed_kmh
+            out['predicted_critical_speed_B_kmh'] = crit.B.speed_kmh
+        return out
+
+    def finish(self) -> None:
+        if self.done:
+            return
+        self.done = True
+        if self.timer is not None:
+            self.timer.cancel()
+        s = self.summary()
+        text = json.dumps(s, default=float)
+        print('MAGLEV_SUMMARY ' + text, flush=True)
+        path = self.cfg['summary_path']
+        if path:
+            Path(path).write_text(json.dumps(s, indent=2, default=float) + '\n')
+        path = self.cfg['state_log_path']
+        if path:
+            n = self.published + 1
+            log = self.log[:n]
+            np.savez(path, t=log[:, 0], gap=log[:, 1], gap_rate=log[:, 2], current=log[:, 3], voltage=log[:, 4],
+                     lift=log[:, 5], speed=log[:, 6], command=self.cmd[:n], control_rate=self.rate)
+        try:
+            self.publish_diagnostics()
+        except Exception:  # context already shut down (interrupt)
+            pass
+
+
+def main(args=None) -> int:
+    """Entry point: ``plant --ros-args --params-file F -p use_sim_time:=true``."""
+    return run_main(PlantNode, args, spin=lambda node, ex: node.spin(ex))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

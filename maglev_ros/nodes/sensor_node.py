@@ -1,0 +1,63 @@
+"""sensor: samples the plant state and publishes what a gap / accelerometer / current sensor reads.
+
+Thin wrapper over :class:`maglev_ros.sensor_model.SensorModel`: answers each
+``/maglev/plant/state`` (stamped ``t_k``) with exactly one ``/maglev/sensor/measurement`` with the
+same stamp. ``ideal`` mode: ``gap, gap_acceleration, current, gap_rate``, exact, no latency (the
+loop is then SPEC.md section 7's sampled-data model); ``realistic`` mode: ``gap,
+gap_acceleration, current`` with noise, bias, quantisation and ``sensor_latency`` (whole steps).
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from .. import params, qos, ros_params
+from .. import topics as T
+from ..sensor_model import SensorModel
+from ._common import joint_state, run_main
+
+KEYS = ('control_rate', 'seed', 'sensor_mode', 'sensor_latency', 'gap_noise_std', 'gap_bias', 'gap_resolution',
+        'accel_noise_std', 'accel_resolution', 'current_noise_std', 'current_resolution')
+
+
+class SensorNode(Node):
+    """One measurement per plant state, same stamp."""
+
+    def __init__(self):
+        super().__init__('sensor')
+        cfg = ros_params.declare(self, KEYS)
+        try:
+            self.model = SensorModel.from_config(cfg)
+        except ValueError as exc:
+            raise params.ConfigError(str(exc)) from None
+        self.rate = float(cfg['control_rate'])
+        self.fields = self.model.fields
+        self.msg = joint_state(self.fields)
+        self.index = None
+        self.pub = self.create_publisher(JointState, T.SENSOR_MEASUREMENT, qos.LOCKSTEP)
+        self.sub = self.create_subscription(JointState, T.PLANT_STATE, self.on_state, qos.LOCKSTEP)
+
+    def on_state(self, msg: JointState) -> None:
+        st = msg.header.stamp
+        if self.index is None:
+            names = list(msg.name)
+            self.index = tuple(names.index(f) for f in ('gap', 'gap_rate', 'current', 'gap_acceleration'))
+        pos = msg.position
+        ig, ir, ic, ia = self.index
+        k = int(round((st.sec * 1_000_000_000 + st.nanosec) * self.rate * 1e-9))
+        out = self.model.measure(k, pos[ig], pos[ir], pos[ic], pos[ia])
+        m = self.msg
+        m.header.stamp = st
+        m.position = [out[f] for f in self.fields]
+        self.pub.publish(m)
+
+
+def main(args=None) -> int:
+    """Entry point: ``sensor --ros-args --params-file F -p use_sim_time:=true``."""
+    return run_main(SensorNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
