@@ -27,8 +27,10 @@ TOPICS = {fp.STATE: 'sensor_msgs/msg/JointState', fp.CLOCK: 'rosgraph_msgs/msg/C
 RATE = 1000.0
 
 
-def start_recorder(env, out: Path, params_file: Path | None = None, chunk_duration: float = 0.5):
+def start_recorder(env, out: Path, params_file: Path | None = None, chunk_duration: float = 0.5,
+                   executor: str = 'events'):
     cmd = [sys.executable, '-m', 'maglev_ros.nodes.recorder_node', '--ros-args', '-p', f'output_path:={out}',
+           '-p', f'executor:={executor}',
            '-p', 'seed:=7', '-p', 'scenario:=unit_test', '-p', f'chunk_duration:={chunk_duration}',
            '-p', 'run_info:=\'{"mode": "test"}\'']
     if params_file is not None:
@@ -88,13 +90,14 @@ def check_recording(path: Path, count: int) -> None:
             assert c.ext.offered_qos_profiles[0].reliability == QosReliability.RELIABLE
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig):
+@pytest.mark.parametrize('sig, executor', [(signal.SIGINT, 'events'), (signal.SIGTERM, 'single')],
+                         ids=['SIGINT-events', 'SIGTERM-single'])
+def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig, executor):
     out = tmp_path / 'run.mcap'
     params = tmp_path / 'params.yaml'
     params.write_text('/**:\n  ros__parameters:\n    kp: 20000.0\n    seed: 7\n')
     count = 2000
-    rec = start_recorder(ros_env, out, params)
+    rec = start_recorder(ros_env, out, params, executor=executor)
     try:
         pub = publish(ros_env, count)
         pub_out, pub_err = pub.communicate(timeout=90)
@@ -106,7 +109,9 @@ def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig):
         if rec.poll() is None:
             rec.kill()
     assert rec.returncode == 0, log
-    assert f'recorder: {4 * count} messages' in log and 'no sequence gaps' in log, log
+    assert f'recorder: {4 * count} messages' in log, log
+    if executor == 'single':  # message info (publication sequence numbers) only with this executor
+        assert 'no sequence gaps' in log, log
     got, report = mcap_io.read_messages(out)
     assert report.complete, report.summary()
     check_recording(out, count)
@@ -122,11 +127,12 @@ def test_sigkill_loses_at_most_the_open_chunk(ros_env, tmp_path):
     rec = start_recorder(ros_env, out)
     pub = publish(ros_env, 4000, extra=False)
     try:
-        # kill 2.5 s into publishing: wait until the recorder has closed a few chunks
+        # wait until the recorder has closed a few chunks (file grows at each chunk), then kill
+        # 1.25 s = 2.5 chunk durations later: mid-chunk, so the open chunk holds about 0.25 s
         end = time.monotonic() + 60
         while time.monotonic() < end and (not out.exists() or out.stat().st_size < 60_000):
-            time.sleep(0.05)
-        time.sleep(1.0)
+            time.sleep(0.02)
+        time.sleep(1.25)
         kill_ns = time.time_ns()
         rec.send_signal(signal.SIGKILL)
         rec.wait(timeout=10)

@@ -91,6 +91,8 @@ class RecorderNode(Node):
         self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
             description='s between looks for new /maglev/* topics',
             floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)]))
+        self.declare_parameter('executor', 'events', ParameterDescriptor(
+            description='events (rclpy EventsExecutor, faster) | single (SingleThreadedExecutor)'))
         self.declare_parameter('report_period', 0.0, ParameterDescriptor(
             description='s between progress lines (0: only the final one)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
@@ -117,6 +119,8 @@ class RecorderNode(Node):
             self.get_logger().warning('run_info is not a JSON object; ignored')
         self.writer = mcap_io.McapRecordingWriter(self.output_path, compression=gp('compression').value,
                                                   chunk_duration=gp('chunk_duration').value, run_metadata=meta)
+        self.executor_kind = gp('executor').value
+        self._with_info = self.executor_kind != 'events' or not _has_events_executor()
         self._subs: dict[str, object] = {}
         self._types: dict[str, str] = {}
         self._stamp: dict[str, object] = {}
@@ -145,8 +149,12 @@ class RecorderNode(Node):
         self._types[topic] = type_name
         self._stamp[topic] = mcap_io.stamp_reader(type_name)
 
-        def callback(data: bytes, info: dict, topic=topic) -> None:
-            self._on_message(topic, data, info)
+        if self._with_info:
+            def callback(data: bytes, info: dict, topic=topic) -> None:
+                self._on_message(topic, data, info)
+        else:  # the EventsExecutor cannot call message-info callbacks
+            def callback(data: bytes, topic=topic) -> None:
+                self._on_message(topic, data, None)
         self._subs[topic] = self.create_subscription(cls, topic, callback, subscription_qos(topic), raw=True)
 
     def _discover(self) -> None:
@@ -162,7 +170,7 @@ class RecorderNode(Node):
             infos = []
         return [qos_spec(i.qos_profile) for i in infos] or [qos_spec(subscription_qos(topic))]
 
-    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
+    def _on_message(self, topic: str, data: bytes, info: dict | None) -> None:
         log_time = time.time_ns()
         w = self.writer
         if w.finished:
@@ -173,11 +181,13 @@ class RecorderNode(Node):
         stamp = reader(data) if reader is not None else None
         if stamp is None:
             stamp = int(info.get('source_timestamp', log_time)) if isinstance(info, dict) else log_time
-        seq = int(info.get('publication_sequence_number', 0)) if isinstance(info, dict) else 0
-        last = self._last_seq.get(topic)
-        if last is not None and seq > last + 1:
-            self.gaps[topic] = self.gaps.get(topic, 0) + (seq - last - 1)
-        self._last_seq[topic] = seq
+        seq = 0
+        if info is not None:
+            seq = int(info.get('publication_sequence_number', 0))
+            last = self._last_seq.get(topic)
+            if last is not None and seq > last + 1:
+                self.gaps[topic] = self.gaps.get(topic, 0) + (seq - last - 1)
+            self._last_seq[topic] = seq
         w.write(topic, data, log_time, stamp, seq & 0xFFFFFFFF)
 
     def _flush_stale(self) -> None:
@@ -187,7 +197,10 @@ class RecorderNode(Node):
         counts = self.writer.counts
         total = sum(counts.values())
         parts = ', '.join(f'{t}: {n}' for t, n in sorted(counts.items()))
-        gaps = f'; sequence gaps: {self.gaps}' if self.gaps else '; no sequence gaps'
+        if not self._with_info:
+            gaps = ''
+        else:
+            gaps = f'; sequence gaps: {self.gaps}' if self.gaps else '; no sequence gaps'
         return f'recorder: {total} messages to {self.output_path} ({parts}){gaps}'
 
     def _report(self) -> None:
@@ -203,12 +216,36 @@ class RecorderNode(Node):
         self.writer.finish()
 
 
+def _has_events_executor() -> bool:
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def make_executor(kind: str):
+    """``events``: rclpy's EventsExecutor (C++ event queue, several times cheaper per message);
+    ``single``: the SingleThreadedExecutor. Falls back to ``single`` where events is missing."""
+    if kind == 'events':
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
     try:
         node = RecorderNode()
-        rclpy.spin(node)
+        executor = make_executor(node.get_parameter('executor').value)
+        executor.add_node(node)
+        while rclpy.ok():  # (the EventsExecutor's spin() does not return on shutdown)
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, mcap_io.McapError) as exc:
