@@ -27,6 +27,7 @@ from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -67,8 +68,12 @@ def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
 
 
 def subscription_qos(topic: str) -> QoSProfile:
-    """QoS the recorder subscribes with: :func:`maglev_ros.qos.recorder_qos` (the publisher's profile)."""
-    return named_qos.recorder_qos(topic)
+    """QoS the recorder subscribes with: :func:`maglev_ros.qos.recorder_qos` (the publisher's
+    reliability and durability), with a history at least ``LOCKSTEP_DEPTH`` deep so that a
+    short stall of the recorder (start-up, discovery, a chunk write) drops nothing."""
+    base = named_qos.recorder_qos(topic)
+    return QoSProfile(history=base.history, reliability=base.reliability, durability=base.durability,
+                      depth=max(base.depth, named_qos.LOCKSTEP_DEPTH))
 
 
 class RecorderNode(Node):
@@ -129,11 +134,13 @@ class RecorderNode(Node):
         self._t0 = time.monotonic()
         for topic, type_name in T.TOPIC_TYPES.items():
             self._subscribe(topic, type_name)
-        self.create_timer(gp('discovery_period').value, self._discover)
-        self.create_timer(min(0.1, gp('chunk_duration').value / 2), self._flush_stale)
+        # wall-clock timers: with use_sim_time the node clock stands still until /clock runs
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(gp('discovery_period').value, self._discover, clock=steady)
+        self.create_timer(min(0.1, gp('chunk_duration').value / 2), self._flush_stale, clock=steady)
         rp = gp('report_period').value
         if rp > 0:
-            self.create_timer(rp, self._report)
+            self.create_timer(rp, self._report, clock=steady)
         self.get_logger().info(f'recording {len(self._subs)} topics to {self.output_path}')
 
     # -- subscriptions

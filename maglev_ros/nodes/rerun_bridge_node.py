@@ -14,6 +14,7 @@ import sys
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -48,7 +49,7 @@ class RerunBridgeNode(Node):
             self.create_subscription(JointState, topic, lambda m, topic=topic: self._joint_state(topic, m),
                                      _qos(topic))
         self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, _qos(T.DIAGNOSTICS))
-        self.create_timer(gp('flush_period').value, self.view.flush)
+        self.create_timer(gp('flush_period').value, self.view.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'streaming {len(JOINT_STATE_TOPICS) + 1} topics to rerun ({gp("sink").value})')
 
     @staticmethod
