@@ -1,0 +1,65 @@
+"""ros2 launch maglev_ros testbed.launch.py -- the testbed graph, equivalent to ``maglev run``.
+
+Same nodes (NODES below; a test checks they match maglev_ros.runner.CORE_NODES), same parameter
+file, every node its own process, ``use_sim_time`` in lockstep. When the plant finishes the run
+(or stops it because a peer went stale) the whole launch shuts down.
+
+Arguments:
+  params_file:=FILE   ROS parameter file (default: the package's msg_config/params.yaml)
+  scenario:=FILE      a second parameter file applied after params_file (e.g. the shipped
+                      msg_config/scenario_ramp_A.yaml); optional
+  use_sim_time:=BOOL  true for clock_mode lockstep (default), false for realtime
+  record:=PATH.mcap   also start the recorder writing to PATH (optional)
+
+Examples (after colcon build and sourcing install/setup.bash):
+  ros2 launch maglev_ros testbed.launch.py scenario:=$(ros2 pkg prefix maglev_ros)/share/maglev_ros/msg_config/scenario_ramp_A.yaml
+  ros2 launch maglev_ros testbed.launch.py params_file:=my_params.yaml record:=runs/a.mcap
+Note: ``maglev run`` validates every parameter before starting nodes and merges the files into
+one; here each node validates its own parameters at start-up and exits with status 2 on bad input.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+PACKAGE = 'maglev_ros'
+NODES = ('controller', 'sensor', 'aero', 'plant')  # start order: the plant (the clock) last
+
+
+def generate_launch_description():
+    share = get_package_share_directory(PACKAGE)
+    default_params = os.path.join(share, 'msg_config', 'params.yaml')
+    params_file = LaunchConfiguration('params_file')
+    scenario = LaunchConfiguration('scenario')
+    use_sim_time = LaunchConfiguration('use_sim_time')
+    record = LaunchConfiguration('record')
+    files = [params_file, scenario]
+    actions = [
+        DeclareLaunchArgument('params_file', default_value=default_params, description='ROS parameter file'),
+        DeclareLaunchArgument('scenario', default_value=default_params,
+                              description='scenario parameter file applied after params_file'),
+        DeclareLaunchArgument('use_sim_time', default_value='true', description='true in lockstep mode'),
+        DeclareLaunchArgument('record', default_value='', description='MCAP output path (empty: no recorder)'),
+        Node(package=PACKAGE, executable='recorder', name='recorder', output='screen',
+             parameters=[*files, {'use_sim_time': use_sim_time, 'output_path': record, 'params_file': params_file}],
+             condition=IfCondition(PythonExpression(["'", record, "' != ''"]))),
+    ]
+    nodes = {}
+    for name in NODES:
+        extra = {}
+        if name == 'plant':
+            # the plant waits for these before step 0 (and for the recorder if it is started)
+            extra['wait_for_nodes'] = PythonExpression(
+                ["'controller,sensor,aero' + (',recorder' if '", record, "' else '')"])
+        nodes[name] = Node(package=PACKAGE, executable=name, name=name, output='screen',
+                           parameters=[*files, {'use_sim_time': use_sim_time, **extra}])
+        actions.append(nodes[name])
+    actions.append(RegisterEventHandler(OnProcessExit(target_action=nodes['plant'],
+                                                      on_exit=[EmitEvent(event=Shutdown(reason='run finished'))])))
+    return LaunchDescription(actions)

@@ -1,0 +1,412 @@
+"""Process orchestration of a testbed run (no rclpy import): ``maglev run`` is a thin CLI over this.
+
+Every node is its own OS process (``python -m maglev_ros.nodes.<name>_node --ros-args
+--params-file F -p use_sim_time:=...``), in its own process group, on real DDS. The transport is
+shared memory only (``FASTDDS_BUILTIN_TRANSPORTS=SHM``) unless the user has set
+``FASTDDS_BUILTIN_TRANSPORTS`` (e.g. ``DEFAULT`` or ``UDPv4`` to let other machines see the graph).
+
+Life of a run:
+
+1. :func:`plan` validates the config, the scenario and every ``--set`` *before* any process starts
+   (:class:`~maglev_ros.params.ConfigError`, exit status 2) and writes the merged parameters to one
+   ROS parameter file (the same file ``launch/testbed.launch.py`` takes).
+2. :class:`Runner` starts the recorder and monitor (if asked for), the controller, sensor and aero,
+   and the plant last; the plant waits until the others are in the graph, then steps.
+3. The plant's ``MAGLEV_PROGRESS`` lines are shown on stderr (simulated time, speed, gap); its
+   ``MAGLEV_SUMMARY`` line is the run's result.
+4. When the plant exits, the others get SIGINT (then SIGTERM, then SIGKILL, each after a grace
+   period); on Ctrl-C / SIGTERM the runner does the same to all. A node that dies during the run
+   is reported at once; the plant notices the silence within ``handshake_timeout`` and reports it
+   too; then everything is stopped and the exit status is 3. Nothing is left running.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from . import params
+from .params import ConfigError
+
+__all__ = ['CORE_NODES', 'OPTIONAL_NODES', 'RunPlan', 'plan', 'node_command', 'node_names', 'ros_env', 'Runner',
+           'format_summary', 'EXIT_OK', 'EXIT_NODE_FAILED', 'EXIT_INTERRUPTED']
+
+CORE_NODES = ('controller', 'sensor', 'aero', 'plant')
+"""The loop's nodes in start order (the plant last: it owns the clock and waits for the rest)."""
+
+OPTIONAL_NODES = ('recorder', 'monitor')
+
+EXIT_OK, EXIT_NODE_FAILED, EXIT_INTERRUPTED = 0, 3, 130
+STOP_GRACE = (5.0, 3.0)  # s after SIGINT, then after SIGTERM, before SIGKILL
+NODES_DIR = Path(__file__).resolve().parent / 'nodes'
+
+
+def node_available(name: str) -> bool:
+    """Whether ``maglev_ros/nodes/<name>_node.py`` exists (optional nodes land from other work)."""
+    return (NODES_DIR / f'{name}_node.py').is_file()
+
+
+@dataclass
+class RunPlan:
+    """Everything a run needs, validated.
+
+    Attributes
+    ----------
+    config : dict
+        Merged, validated parameters (schema names).
+    nodes : list of str
+        Node names in start order.
+    params_file : Path
+        The ROS parameter file every node gets.
+    record : Path or None
+        MCAP output of the recorder.
+    use_sim_time : bool
+        True in lockstep.
+    """
+    config: dict[str, Any]
+    nodes: list[str]
+    params_file: Path
+    workdir: Path
+    record: Path | None = None
+    summary_json: Path | None = None
+    domain_id: int | None = None
+    scenario: str = ''
+    extra_args: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def use_sim_time(self) -> bool:
+        return self.config['clock_mode'] == 'lockstep'
+
+
+def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[str] = (),
+         duration: float | None = None, mode: str | None = None, record: str | None = None,
+         summary_json: str | None = None, domain_id: int | None = None, monitor: bool | None = None,
+         workdir: str | os.PathLike | None = None) -> RunPlan:
+    """Validate the inputs and write the run's parameter file; no process is started.
+
+    Raises
+    ------
+    ConfigError
+        Any bad file, key or value (one line naming key, value and the allowed range).
+    """
+    overrides = list(sets)
+    if duration is not None:
+        overrides.append(f'duration={duration}')
+    if mode is not None:
+        overrides.append(f'clock_mode={mode}')
+    cfg = params.load_config(config, scenario, overrides)
+    if domain_id is not None and not (0 <= int(domain_id) <= 232):
+        raise ConfigError(f"invalid value for '--domain-id': {domain_id!r}; allowed: an integer 0..232")
+    if cfg['speed_profile'] == 'csv':
+        path = Path(cfg['speed_csv'])
+        if not cfg['speed_csv'] or not path.is_file():
+            raise ConfigError(f"invalid value for 'speed_csv': {cfg['speed_csv']!r}; allowed: an existing CSV file "
+                              "of time_s,speed_kmh rows (speed_profile=csv)")
+        try:
+            from .aero import load_speed_csv
+            load_speed_csv(path)
+        except ValueError as exc:
+            raise ConfigError(f"invalid value for 'speed_csv': {str(path)!r}; {exc}") from None
+    if record is not None:
+        rec = Path(record)
+        if rec.suffix != '.mcap':
+            raise ConfigError(f"invalid value for '--record': {record!r}; allowed: a path ending in .mcap")
+        if not rec.resolve().parent.is_dir():
+            raise ConfigError(f"invalid value for '--record': {record!r}; allowed: a file in an existing directory")
+    use_monitor = node_available('monitor') if monitor is None else bool(monitor)
+    if use_monitor and not node_available('monitor'):
+        raise ConfigError("invalid option '--monitor': the monitor node is not installed")
+    if record is not None and not node_available('recorder'):
+        raise ConfigError("invalid option '--record': the recorder node is not installed")
+    nodes = (['recorder'] if record is not None else []) + (['monitor'] if use_monitor else []) + list(CORE_NODES)
+    wait_for = [n for n in nodes if n != 'plant']
+    cfg['wait_for_nodes'] = ','.join(wait_for)
+    work = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix='maglev_run_'))
+    work.mkdir(parents=True, exist_ok=True)
+    if not cfg['summary_path']:
+        cfg['summary_path'] = str(work / 'summary.json')
+    params_file = work / 'params.yaml'
+    params_file.write_text('# written by maglev run: merged, validated parameters of this run\n'
+                           + params.dump_ros_yaml(cfg))
+    extra: dict[str, list[str]] = {}
+    if record is not None:
+        extra['recorder'] = ['-p', f'output_path:={Path(record).resolve()}', '-p', f'params_file:={params_file}',
+                             '-p', f"scenario:={scenario or ''}", '-p', f"seed:={cfg['seed']}"]
+    return RunPlan(cfg, nodes, params_file, work, Path(record) if record else None,
+                   Path(summary_json) if summary_json else None, domain_id, scenario or '', extra)
+
+
+def node_command(name: str, params_file: str | os.PathLike, use_sim_time: bool, extra: Iterable[str] = (),
+                 python: str = sys.executable) -> list[str]:
+    """Command line that starts one node as its own process."""
+    return [python, '-m', f'maglev_ros.nodes.{name}_node', '--ros-args', '--params-file', str(params_file),
+            '-p', f"use_sim_time:={'true' if use_sim_time else 'false'}", *extra]
+
+
+def node_names(with_recorder: bool = False, with_monitor: bool = False) -> list[str]:
+    """Node names of a run, in start order (the launch file uses the same list)."""
+    return (['recorder'] if with_recorder else []) + (['monitor'] if with_monitor else []) + list(CORE_NODES)
+
+
+def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment of the node processes: SHM transport unless the user chose one; the domain id."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(int(domain_id))
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    return env
+
+
+class Runner:
+    """Start the plan's nodes, follow the plant, stop everything, return the summary.
+
+    Parameters
+    ----------
+    plan : RunPlan
+    progress : bool
+        Show progress on stderr.
+    stream : text stream
+        Where progress and reports go (stderr).
+    """
+
+    def __init__(self, plan_: RunPlan, progress: bool = True, stream=None):
+        self.plan = plan_
+        self.progress_enabled = progress
+        self.stream = stream if stream is not None else sys.stderr
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.summary: dict[str, Any] | None = None
+        self.last_progress: dict[str, Any] | None = None
+        self.last_progress_wall = time.monotonic()
+        self.failures: list[str] = []
+        self.stop_requested = ''
+        self._lock = threading.Lock()
+        self._tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
+        self._last_shown = 0.0
+
+    # -- output -----------------------------------------------------------------------------------
+    def say(self, text: str) -> None:
+        with self._lock:
+            if self._tty and self.last_progress is not None:
+                self.stream.write('\r\033[K')
+            self.stream.write(f'maglev run: {text}\n')
+            self.stream.flush()
+
+    def show_progress(self, p: dict[str, Any]) -> None:
+        now = time.monotonic()
+        if not self.progress_enabled or (not self._tty and now - self._last_shown < 2.0):
+            return
+        self._last_shown = now
+        total = self.plan.config['duration']
+        line = (f"t = {p['t']:7.2f} / {total:.2f} s   speed = {p['speed'] * 3.6:7.1f} km/h   "
+                f"gap = {p['gap'] * 1e3:7.3f} mm")
+        with self._lock:
+            self.stream.write(('\r\033[K' + line) if self._tty else (line + '\n'))
+            self.stream.flush()
+
+    def _read_plant(self, pipe) -> None:
+        for raw in pipe:
+            line = raw.rstrip('\n')
+            if line.startswith('MAGLEV_PROGRESS '):
+                try:
+                    p = json.loads(line[16:])
+                except ValueError:
+                    continue
+                self.last_progress = p
+                self.last_progress_wall = time.monotonic()
+                self.show_progress(p)
+            elif line.startswith('MAGLEV_SUMMARY '):
+                try:
+                    self.summary = json.loads(line[15:])
+                except ValueError:
+                    pass
+            else:
+                with self._lock:
+                    self.stream.write(line + '\n')
+
+    # -- processes --------------------------------------------------------------------------------
+    def start(self) -> None:
+        env = ros_env(self.plan.domain_id)
+        for name in self.plan.nodes:
+            cmd = node_command(name, self.plan.params_file, self.plan.use_sim_time, self.plan.extra_args.get(name, ()))
+            is_plant = name == 'plant'
+            proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.PIPE if is_plant else self.stream.fileno()
+                                    if hasattr(self.stream, 'fileno') else None,
+                                    text=True if is_plant else None, bufsize=1 if is_plant else -1)
+            self.procs[name] = proc
+            if is_plant:
+                threading.Thread(target=self._read_plant, args=(proc.stdout,), daemon=True).start()
+        pids = ', '.join(f'{n} {p.pid}' for n, p in self.procs.items())
+        self.say(f"started {len(self.procs)} node processes ({pids}); domain "
+                 f"{env.get('ROS_DOMAIN_ID', '0')}, transport {env['FASTDDS_BUILTIN_TRANSPORTS']}, "
+                 f"{self.plan.config['clock_mode']} at {self.plan.config['control_rate']:g} Hz")
+
+    def stop_all(self, names: Iterable[str] | None = None) -> None:
+        """SIGINT to each process group, then SIGTERM, then SIGKILL after the grace periods."""
+        names = [n for n in (names if names is not None else list(self.procs)[::-1])]
+        alive = {n: self.procs[n] for n in names if self.procs[n].poll() is None}
+        for sig, grace in ((signal.SIGINT, STOP_GRACE[0]), (signal.SIGTERM, STOP_GRACE[1]), (signal.SIGKILL, 2.0)):
+            if not alive:
+                break
+            for name, proc in alive.items():
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+            end = time.monotonic() + grace
+            while alive and time.monotonic() < end:
+                alive = {n: p for n, p in alive.items() if p.poll() is None}
+                time.sleep(0.05)
+            if alive and sig != signal.SIGKILL:
+                self.say(f"{', '.join(alive)} did not stop on {signal.Signals(sig).name}; escalating")
+        # reap process groups' leftovers (a node's own children)
+        for proc in self.procs.values():
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+    def _on_signal(self, signum, frame) -> None:
+        self.stop_requested = signal.Signals(signum).name
+
+    def run(self) -> int:
+        """Run to completion; returns the exit status (0, 3 node failure, 130 interrupted)."""
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        t0 = time.monotonic()
+        status = EXIT_OK
+        try:
+            self.start()
+            plant = self.procs['plant']
+            timeout = float(self.plan.config['handshake_timeout'])
+            startup = max(60.0, 10 * timeout)
+            failed_at = None
+            while True:
+                if self.stop_requested:
+                    self.say(f'{self.stop_requested}: stopping all nodes')
+                    status = EXIT_INTERRUPTED
+                    break
+                rc = plant.poll()
+                if rc is not None:
+                    if rc != 0:
+                        self.failures.append(f'plant exited with status {describe_status(rc)}')
+                        status = EXIT_NODE_FAILED
+                    break
+                for name, proc in self.procs.items():
+                    if name != 'plant' and proc.poll() is not None and not any(name in f for f in self.failures):
+                        self.failures.append(f"node '{name}' (pid {proc.pid}) died during the run: "
+                                             f"{describe_status(proc.returncode)}")
+                        self.say(self.failures[-1] + '; waiting for the plant to notice')
+                        failed_at = time.monotonic() if failed_at is None else failed_at
+                        status = EXIT_NODE_FAILED
+                if failed_at is not None and time.monotonic() - failed_at > timeout + 3.0:
+                    self.say('the plant did not stop by itself; stopping all nodes')
+                    break
+                silent = time.monotonic() - self.last_progress_wall
+                if silent > (startup if self.last_progress is None else max(30.0, 5 * timeout) + 5.0):
+                    self.failures.append(f'no progress from the plant for {silent:.0f} s')
+                    self.say(self.failures[-1] + '; stopping all nodes')
+                    status = EXIT_NODE_FAILED
+                    break
+                time.sleep(0.05)
+        finally:
+            self.stop_all()
+            for s, h in old.items():
+                signal.signal(s, h)
+            if self._tty and self.last_progress is not None:
+                self.stream.write('\n')
+        time.sleep(0.1)  # let the reader thread take the plant's last lines
+        if self.summary is None:
+            path = Path(self.plan.config['summary_path'])
+            if path.is_file():
+                try:
+                    self.summary = json.loads(path.read_text())
+                except ValueError:
+                    pass
+        s = dict(self.summary or {})
+        if s.get('aborted') and status == EXIT_OK:
+            status = EXIT_NODE_FAILED
+        s['runner'] = {'exit_status': status, 'total_wall_time': time.monotonic() - t0,
+                       'failures': self.failures, 'interrupted_by': self.stop_requested or None,
+                       'nodes': {n: {'pid': p.pid, 'returncode': p.returncode} for n, p in self.procs.items()},
+                       'params_file': str(self.plan.params_file),
+                       'record': str(self.plan.record) if self.plan.record else None}
+        self.summary = s
+        if self.plan.summary_json is not None:
+            self.plan.summary_json.write_text(json.dumps(s, indent=2, default=float) + '\n')
+        return status
+
+
+def describe_status(rc: int) -> str:
+    """``'3'`` or ``'killed by SIGKILL'`` from a Popen return code."""
+    if rc is None:
+        return 'running'
+    if rc < 0:
+        try:
+            return f'killed by {signal.Signals(-rc).name}'
+        except ValueError:
+            return f'killed by signal {-rc}'
+    return str(rc)
+
+
+def _mm(x) -> str:
+    return 'n/a' if x is None or (isinstance(x, float) and not math.isfinite(x)) else f'{x * 1e3:.4f} mm'
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """Human-readable summary of a run (the plant's summary plus the runner's)."""
+    r = s.get('runner', {})
+    lines = ['maglev run summary']
+    if 'steps' in s:
+        lines.append(f"  mode               {s.get('clock_mode')} at {s.get('control_rate', 0):g} Hz, "
+                     f"delay {s.get('control_delay_steps', 0)} step(s)")
+        lines.append(f"  steps              {s['steps']} of {s.get('planned_steps')} "
+                     f"({s.get('sim_time', 0):.3f} s simulated)")
+        rtf = s.get('real_time_factor')
+        lines.append(f"  wall time          {s.get('wall_time', 0):.2f} s stepping, {r.get('total_wall_time', 0):.2f} s "
+                     f"in all; real-time factor {rtf:.2f}" if rtf else f"  wall time          {s.get('wall_time', 0):.2f} s")
+        lines.append(f"  final gap          {_mm(s.get('final_gap'))}   (nominal {_mm(s.get('nominal_gap'))})")
+        lines.append(f"  max gap deviation  {_mm(s.get('max_gap_deviation'))}")
+        g = s.get('envelope_growth')
+        if g is not None and isinstance(g, float) and math.isfinite(g):
+            lines.append(f"  envelope growth    {g:+.4f} 1/s (second half of the run)")
+        if s.get('final_speed_kmh') is not None:
+            lines.append(f"  final speed        {s['final_speed_kmh']:.1f} km/h")
+        hits = {k: v for k, v in s.get('limits', {}).items() if v}
+        first = s.get('limits_first_step', {})
+        lines.append('  limits hit         ' + (', '.join(f'{k} ({v} steps, first at step {first.get(k)})'
+                                                        for k, v in hits.items()) if hits else 'none'))
+        if 'stable' in s:
+            lines.append(f"  stable             {'yes' if s['stable'] else 'NO'} ({s.get('reason')})")
+        rt = s.get('realtime')
+        if rt:
+            def us(x):
+                return 'n/a' if x is None else f'{x * 1e6:.0f} us'
+            lines.append(f"  deadline misses    {rt['deadline_misses']} of {rt['ticks']} ticks; jitter p50 "
+                         f"{us(rt['jitter_p50_s'])}, p99 {us(rt['jitter_p99_s'])}")
+            lines.append(f"  end-to-end delay   sample -> command applied: p50 {us(rt['end_to_end_delay_p50_s'])}, "
+                         f"p99 {us(rt['end_to_end_delay_p99_s'])}; median {rt.get('delay_steps_median')} step(s)")
+            if rt.get('delay_steps_median') is not None:
+                va = rt.get('predicted_critical_speed_A_kmh')
+                lines.append(f"  predicted v_A      {va:.1f} km/h for that delay (sampled-data analysis)"
+                             if va is not None else '  predicted v_A      never reached')
+        if s.get('aborted'):
+            lines.append(f"  ABORTED            {s['aborted']}")
+        if s.get('interrupted'):
+            lines.append('  interrupted        yes')
+    else:
+        lines.append('  no summary from the plant')
+    for f in r.get('failures', []):
+        lines.append(f'  FAILURE            {f}')
+    if r.get('record'):
+        lines.append(f"  recording          {r['record']}")
+    return '\n'.join(lines)
