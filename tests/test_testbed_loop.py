@@ -1,0 +1,79 @@
+"""Integration: the loop that runs is the sampled-data model, and lockstep is deterministic.
+
+* 300 km/h (C_L = -0.03, pair well damped), 10 s lockstep at 1 kHz: the frequency and decay rate
+  fitted to the gap oscillation match the sampled-data pair (-0.180 +- 6.320j) within 2 % and 5 %,
+  while the continuous pair (-0.216 +- 6.355j) is ~20 % off in decay rate -- the loop adds no
+  unexplained delay.
+* Determinism: two runs with the same config and seed (gusts and realistic sensors on, so every
+  random stream is exercised) give bit-identical plant states at every step; another seed differs.
+
+Four runs, 13 s simulated; about 1 min wall on the shared 2-core machine.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglev_ros import sampled
+from maglev_ros.physics import MaglevParams, closed_loop_eigenvalues
+from maglev_ros.run_summary import fit_oscillation
+
+from _testbed import private_env, run_graph
+
+RATE = 1000.0
+
+
+@pytest.fixture(scope='module')
+def env():
+    return private_env()
+
+
+@pytest.fixture(scope='module')
+def run300(env, tmp_path_factory):
+    return run_graph(env, tmp_path_factory.mktemp('r300'), 'v300', [
+        'lift_coefficient=-0.03', 'ka=50', 'speed_profile=constant', 'speed_kmh=300', 'gusts=false',
+        'sensor_mode=ideal'], 10.0)
+
+
+def pair(s):
+    s = np.asarray(s)
+    osc = s[np.abs(s.imag) > 1e-6]
+    return complex(osc[np.argmax(osc.imag)])
+
+
+def test_300kmh_matches_sampled_pair(run300):
+    assert run300.rc == 0, run300.stderr[-2000:]
+    fit = fit_oscillation(run300.log['t'], run300.z(), t_start=1.5)
+    p = MaglevParams(lift_coefficient=-0.03, ka=50.0)
+    disc = pair(sampled.s_plane(sampled.sampled_eigenvalues(p, 300 / 3.6, RATE, 0), RATE))
+    cont = pair(closed_loop_eigenvalues(p, 300 / 3.6))
+    err_w = fit['omega'] / disc.imag - 1
+    err_s = fit['sigma'] / disc.real - 1
+    print(f'300 km/h: fitted {fit["sigma"]:+.4f} +- {fit["omega"]:.4f}j; sampled {disc.real:+.4f} +- {disc.imag:.4f}j '
+          f'(errors {err_s:+.2%} decay, {err_w:+.2%} frequency); continuous {cont.real:+.4f} +- {cont.imag:.4f}j '
+          f'({fit["sigma"] / cont.real - 1:+.2%}, {fit["omega"] / cont.imag - 1:+.2%})')
+    assert abs(err_w) < 0.02
+    assert abs(err_s) < 0.05
+    # the continuous-time pair is clearly not what runs: its decay rate is ~20 % off
+    assert abs(fit['sigma'] / cont.real - 1) > 0.10
+    assert run300.summary['stable'] is True and run300.summary['completed'] is True
+
+
+@pytest.fixture(scope='module')
+def twins(env, tmp_path_factory):
+    work = tmp_path_factory.mktemp('det')
+    sets = ['speed_profile=ramp', 'ramp_start_kmh=400', 'ramp_end_kmh=450', 'ramp_rate_kmh_s=50', 'gusts=true',
+            'sensor_mode=realistic']
+    return [run_graph(env, work, f'run{i}', sets + [f'seed={seed}'], 1.0) for i, seed in enumerate((7, 7, 8))]
+
+
+def test_lockstep_deterministic(twins):
+    a, b, c = twins
+    for r in twins:
+        assert r.rc == 0, r.stderr[-2000:]
+        assert r.summary['steps'] == 1000
+    for key in ('gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command'):
+        assert np.array_equal(a.log[key], b.log[key], equal_nan=True), f'{key} differs between identical runs'
+    # a different seed gives a different run (the comparison above can fail)
+    assert not np.array_equal(a.log['gap'], c.log['gap'])
+    assert not np.array_equal(a.log['lift'], c.log['lift'])
