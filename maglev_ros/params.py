@@ -190,7 +190,7 @@ _PARAMS: tuple[Param, ...] = (
     # --- controller -----------------------------------------------------------------------------
     _p('bias_mode', 'feedforward', '', 'how V0 is found: lift feed-forward V0 = R*I0(F_lift), or a slow '
        'integral on the gap error', choices=('feedforward', 'integral'), group='controller'),
-    _p('integral_gain', 2000.0, 'V/(m s)', 'gain of the slow gap-error integral (bias_mode=integral)',
+    _p('integral_gain', 100.0, 'V/(m s)', 'gain of the slow gap-error integral (bias_mode=integral)',
        0.0, 1.0e7, group='controller'),
     _p('velocity_filter_cutoff', 200.0, 'Hz', 'bandwidth of the gap-rate estimator used when the sensor '
        'gives no gap rate', 0.1, 1.0e5, group='controller'),

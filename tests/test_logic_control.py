@@ -221,7 +221,7 @@ def test_realistic_critical_speeds_from_config():
     assert realistic_critical_speeds({}, points=201).A.speed_kmh == pytest.approx(668.66, abs=0.02)
     loop = LoopModel.from_config({'sensor_mode': 'realistic', 'sensor_latency': 0.002, 'control_delay_steps': 1,
                                   'bias_mode': 'integral'})
-    assert (loop.latency_steps, loop.delay_steps, loop.velocity, loop.integral_gain) == (2, 1, 'complementary', 2000.0)
+    assert (loop.latency_steps, loop.delay_steps, loop.velocity, loop.integral_gain) == (2, 1, 'complementary', 100.0)
     assert loop.prediction_steps == 0
 
 
