@@ -84,6 +84,7 @@ class PlantNode(Node):
         self.v_applied = float('nan')        # voltage applied over the step that ended at t_k
         self.v0 = float('nan')
         self.published = -1                  # last step whose state was published
+        self.logged = -1                     # last step whose state is in self.log
         self.counts = dict.fromkeys(LIMIT_NAMES, 0)
         self.first_hit = {}
         self.done = False
@@ -115,6 +116,7 @@ class PlantNode(Node):
         self.rt_tick_wall = []
         self.rt_misses = 0
         self.rt_last_applied_step = -1
+        self.rt_v = float('nan')
         self.timer = None
 
     # -- inputs ---------------------------------------------------------------------------------
@@ -202,6 +204,10 @@ class PlantNode(Node):
         if self.mode == 'realtime':
             self.rt_pub_wall[k] = time.perf_counter()
         self.published = k
+        self.log_row(k, gap, rate, current, v, lift, speed)
+        self.lift.pop(k - 2, None)
+
+    def log_row(self, k, gap, rate, current, v, lift, speed) -> None:
         row = self.log[k]
         row[0] = k * self.dt
         row[1] = gap
@@ -210,7 +216,13 @@ class PlantNode(Node):
         row[4] = v
         row[5] = lift
         row[6] = speed
-        self.lift.pop(k - 2, None)
+        self.logged = k
+
+    def log_skipped(self) -> None:
+        """Realtime catch-up: log a step that is integrated without being published."""
+        speed, _, lift = self.lift[self.k]
+        gap, rate, current = self.state
+        self.log_row(self.k, gap, rate, current, self.v_applied, lift, speed)
 
     def advance(self, voltage: float) -> None:
         """Integrate ``[t_k, t_{k+1})`` with ``voltage`` and the lift of ``t_k`` held; ``k += 1``."""
@@ -240,6 +252,8 @@ class PlantNode(Node):
         self.timer = self.create_timer(self.dt, self.on_tick, clock=RclClock(clock_type=ClockType.STEADY_TIME))
 
     def on_tick(self) -> None:
+        """Tick ``j``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``, publish
+        state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now."""
         now = time.perf_counter()
         self.rt_tick_wall.append(now)
         if self.done:
@@ -248,37 +262,40 @@ class PlantNode(Node):
         if self.published < self.k:  # waiting for the first lift
             if self.k in self.lift:
                 self.publish_state()
+                self.rt_v = self.select_command(now)
             return
         while self.k < target:
             if self.k + 1 < target:
                 self.rt_misses += 1
-            k_cmd = min(self.rt_latest_cmd_step, self.k - self.delay)
-            if k_cmd < 0:
-                v = self.v0
-            else:
-                v = self.cmd[k_cmd] if k_cmd != self.rt_latest_cmd_step else self.rt_latest_cmd_v
-                if math.isnan(v):
-                    v = self.rt_latest_cmd_v
-                if k_cmd > self.rt_last_applied_step:
-                    self.rt_applied[k_cmd] = now - self.rt_pub_wall[k_cmd]
-                    self.rt_applied_steps[k_cmd] = self.k - k_cmd
-                    self.rt_last_applied_step = k_cmd
-            # lift: latest known at or before k
-            if self.k not in self.lift:
-                known = [s for s in self.lift if s <= self.k]
-                self.lift[self.k] = self.lift[max(known)] if known else (0.0, 0.0, 0.0)
-            self.advance(v)
+            if self.logged < self.k:
+                self.log_skipped()
+            self.advance(self.rt_v)
             for s in [s for s in self.lift if s < self.k - 2]:
                 del self.lift[s]
             if self.k >= self.n_steps:
                 self.finish()
                 return
-            if self.k not in self.lift:
+            if self.k not in self.lift:  # lift: the latest known at or before k
                 known = [s for s in self.lift if s <= self.k]
                 self.lift[self.k] = self.lift[max(known)] if known else (0.0, 0.0, 0.0)
             self.publish_clock()
-        if self.published < self.k:
-            self.publish_state()
+            if self.k == target:
+                self.publish_state()
+            self.rt_v = self.select_command(now)
+
+    def select_command(self, now: float) -> float:
+        """Voltage for ``[t_k, t_{k+1})``: the newest command from a sample ``<= k - 1 - d``."""
+        k_cmd = min(self.rt_latest_cmd_step, self.k - 1 - self.delay)
+        if k_cmd < 0:
+            return self.v0
+        v = self.rt_latest_cmd_v if k_cmd == self.rt_latest_cmd_step else self.cmd[k_cmd]
+        if math.isnan(v):
+            v = self.rt_latest_cmd_v
+        if k_cmd > self.rt_last_applied_step:
+            self.rt_applied[k_cmd] = now - self.rt_pub_wall[k_cmd]
+            self.rt_applied_steps[k_cmd] = self.k - k_cmd  # the sampled-data convention's d
+            self.rt_last_applied_step = k_cmd
+        return v
 
     # -- supervision ----------------------------------------------------------------------------
     def missing_peer(self) -> str:
@@ -357,7 +374,7 @@ class PlantNode(Node):
 
     # -- reporting ------------------------------------------------------------------------------
     def progress(self) -> None:
-        k = self.published
+        k = self.logged
         if k < 0:
             return
         row = self.log[k]
@@ -377,7 +394,7 @@ class PlantNode(Node):
 
     def summary(self) -> dict:
         wall = time.perf_counter() - self.started_wall if self.started_wall is not None else 0.0
-        n = self.published + 1
+        n = self.logged + 1
         log = self.log[:max(n, 0)]
         s = {'clock_mode': self.mode, 'control_rate': self.rate, 'control_delay_steps': self.delay,
              'steps': int(self.k), 'planned_steps': self.n_steps, 'sim_time': self.k * self.dt, 'wall_time': wall,
@@ -433,7 +450,7 @@ class PlantNode(Node):
             Path(path).write_text(json.dumps(s, indent=2, default=float) + '\n')
         path = self.cfg['state_log_path']
         if path:
-            n = self.published + 1
+            n = self.logged + 1
             log = self.log[:n]
             np.savez(path, t=log[:, 0], gap=log[:, 1], gap_rate=log[:, 2], current=log[:, 3], voltage=log[:, 4],
                      lift=log[:, 5], speed=log[:, 6], command=self.cmd[:n], control_rate=self.rate)
