@@ -140,7 +140,7 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
     extra: dict[str, list[str]] = {}
     if record is not None:
         extra['recorder'] = ['-p', f'output_path:={Path(record).resolve()}', '-p', f'params_file:={params_file}',
-                             '-p', f"scenario:={scenario or ''}", '-p', f"seed:={cfg['seed']}"]
+                             '-p', f"seed:={cfg['seed']}"] + (['-p', f'scenario:={scenario}'] if scenario else [])
     return RunPlan(cfg, nodes, params_file, work, Path(record) if record else None,
                    Path(summary_json) if summary_json else None, domain_id, scenario or '', extra)
 
