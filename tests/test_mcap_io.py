@@ -335,3 +335,16 @@ def test_unreadable_file_is_a_clear_error(tmp_path, content):
         mcap_io.read_messages(p)
     with pytest.raises(mcap_io.McapError, match='cannot read'):
         mcap_io.read_messages(tmp_path / 'missing.mcap')
+
+
+@pytest.mark.parametrize('name, steps', [('ramp_A', 19000), ('ramp_B', 12000)])
+def test_sample_bags_are_complete(name, steps):
+    path = Path(__file__).resolve().parent.parent / 'bags' / f'{name}.mcap'
+    assert path.stat().st_size < 5e6
+    reader = mcap_io.McapRecordingReader(path)
+    counts: dict[str, int] = {}
+    for m in reader.messages():
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    assert reader.report.complete, reader.report.summary()
+    assert counts['/maglev/plant/state'] == steps and counts['/clock'] == steps
+    assert reader.header_profile == 'ros2' and 'maglev_run' in reader.metadata
