@@ -880,14 +880,22 @@ class Monitor:
             self._aero = (speed, wind_speed, lift)
             self._lifts.append((lift, speed + wind_speed))
 
-    def on_measurement(self, now: float, gap: float, current: float, gap_acceleration: float = 0.0) -> None:
-        """Sensor measurement (m, A, m/s^2) at node time ``now``; paired with the latest aero state."""
+    def on_measurement(self, now: float, gap: float, current: float, gap_acceleration: float = 0.0,
+                       aero: tuple[float, float, float] | None = None) -> None:
+        """Sensor measurement (m, A, m/s^2) at node time ``now``.
+
+        Paired with ``aero`` = (speed, wind speed, lift) of the same step when given (the node
+        matches stamps), else with the latest aero state.
+        """
         ok = all(math.isfinite(x) for x in (gap, current, gap_acceleration))
         self.health.seen(SENSOR, now, ok)
         if not ok:
             return
         self._currents.append((gap, current, gap_acceleration))
-        speed, wind, lift = self._aero
+        if aero is not None and all(math.isfinite(x) for x in aero):
+            speed, wind, lift = aero
+        else:
+            speed, wind, lift = self._aero
         if math.isfinite(speed):
             self.data.add(gap, lift, speed, speed + wind)
 
@@ -939,8 +947,13 @@ class Monitor:
         both = ok_a & ok_s
         self.data.add_arrays(gap[both], lift[both], speed[both], speed[both] + wind_speed[both])
 
-    def update(self, now: float) -> MonitorReport:
-        """Run the estimators and the flag logic at node time ``now`` (s)."""
+    def update(self, now: float, stamp: float | None = None) -> MonitorReport:
+        """Run the estimators and the flag logic.
+
+        ``now`` (s) is the time the input ages are measured in (the node uses the wall clock);
+        ``stamp`` (s, default ``now``) is the report's time (simulated time in the node).
+        """
+        stamp = now if stamp is None else stamp
         self.updates += 1
         if self._currents:
             arr = np.asarray(self._currents)
@@ -956,7 +969,7 @@ class Monitor:
         if data.valid:
             self.predictor.add(data)
         pred = self.predictor.predict(speed if math.isfinite(speed) else None)
-        level = self.flags.update(model, data, now, speed, pred)
+        level = self.flags.update(model, data, stamp, speed, pred)
         msg = critical_message(level, speed, model, pred, self.flags.reasons)
         eig = self._eigen_fields(model, data)
         mar = self._margin_fields(speed, model, pred, level)
@@ -970,7 +983,7 @@ class Monitor:
         values['nearest_kind'] = str(model.nearest_kind) if model is not None else 'None'
         values['data_kind'] = str(pred.kind)
         crit = Status(CRITICAL_SPEED_STATUS, level, msg, values)
-        return MonitorReport(now, crit, self.health.status(now), eig, mar, model, data, pred)
+        return MonitorReport(stamp, crit, self.health.status(now), eig, mar, model, data, pred)
 
     @staticmethod
     def _eigen_fields(model: ModelEstimate | None, data: DataEstimate) -> dict:
