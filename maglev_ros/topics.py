@@ -16,7 +16,15 @@ Lockstep protocol (``clock_mode = lockstep``), one control step ``k`` at ``t_k =
 4. the controller answers each measurement with exactly one ``CONTROLLER_COMMAND`` carrying
    the measurement's stamp;
 5. the plant takes step k only when the command stamped ``t_k`` has arrived, applies
-   ``u_{k-d}`` (``d = control_delay_steps``) over ``[t_k, t_{k+1})`` and goes to step k+1.
+   ``u_{k-d}`` (``d = control_delay_steps``; before ``k = d`` the bias ``V0``) over
+   ``[t_k, t_{k+1})`` and goes to step k+1.
+
+The controller's lift feed-forward uses the ``AERO_STATE`` of the measurement's stamp; a
+measurement whose aero state has not arrived yet waits for it, so no result depends on the order
+in which messages arrive. Realtime mode (``clock_mode = realtime``) uses the same topics and stamps
+(``stamp_of_step``): the plant ticks on a wall timer, publishes ``/clock`` and its state every
+tick and applies the newest command it has (from a sample at least one step old). QoS profiles
+are named in :mod:`maglev_ros.qos`.
 """
 from __future__ import annotations
 
