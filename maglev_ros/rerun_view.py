@@ -26,7 +26,7 @@ from typing import Iterable, Mapping, Sequence
 
 from . import topics as T
 
-__all__ = ['RerunMissing', 'RerunView', 'entity_prefix', 'convert_mcap', 'require_rerun', 'INSTALL_HINT']
+__all__ = ['RerunMissing', 'RerunSinkError', 'RerunView', 'entity_prefix', 'convert_mcap', 'require_rerun', 'INSTALL_HINT']
 
 INSTALL_HINT = 'rerun-sdk is not installed; install it with: pip install rerun-sdk==0.41.0'
 TIMELINE = 'sim_time'
@@ -44,6 +44,10 @@ _EIG_SETS = {'model': 'model', 'data': 'data', 'continuous': 'model_continuous'}
 
 class RerunMissing(RuntimeError):
     """rerun-sdk cannot be imported."""
+
+
+class RerunSinkError(RuntimeError):
+    """The viewer cannot be spawned or reached, or the .rrd file cannot be written."""
 
 
 def require_rerun():
@@ -93,22 +97,32 @@ class RerunView:
         self._rr = rr
         self._np = np
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        if sink == 'rrd':
-            if path is None:
-                raise ValueError("sink 'rrd' needs a path")
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(str(path))
-        elif sink == 'spawn':
-            self.rec.spawn()
-        elif sink == 'connect':
-            if url:
-                self.rec.connect_grpc(url)
+        self.sink = sink
+        try:
+            if sink == 'rrd':
+                if path is None:
+                    raise ValueError("sink 'rrd' needs a path")
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+                self.rec.save(str(path))
+            elif sink == 'spawn':
+                import os
+                import sys
+                venv_bin = str(Path(sys.executable).parent)  # the viewer of the pinned rerun-sdk
+                if venv_bin not in os.environ.get('PATH', '').split(os.pathsep):
+                    os.environ['PATH'] = venv_bin + os.pathsep + os.environ.get('PATH', '')
+                self.rec.spawn()
+            elif sink == 'connect':
+                if url:
+                    self.rec.connect_grpc(url)
+                else:
+                    self.rec.connect_grpc()
+            elif sink == 'memory':
+                self.memory = self.rec.memory_recording()
             else:
-                self.rec.connect_grpc()
-        elif sink == 'memory':
-            self.memory = self.rec.memory_recording()
-        else:
-            raise ValueError(f"sink '{sink}' not one of rrd, spawn, connect, memory")
+                raise ValueError(f"sink '{sink}' not one of rrd, spawn, connect, memory")
+        except (RuntimeError, OSError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RerunSinkError(f'rerun {sink}: {first}') from None
         self._flush_samples = int(flush_samples)
         self._buf: dict[str, tuple[list[int], list[float]]] = {}
         self._flags: dict[str, tuple[int, str]] = {}
@@ -221,13 +235,18 @@ class RerunView:
         """Send what is buffered and flush the sink (idempotent)."""
         if self._closed:
             return
-        self.flush()
-        self.rec.flush()
-        try:
-            self.rec.disconnect()
-        except Exception:  # noqa: BLE001 - some sinks have nothing to disconnect
-            pass
         self._closed = True
+        try:
+            self.flush()
+            self.rec.flush(timeout_sec=10.0)
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RerunSinkError(f'rerun {self.sink}: {first}') from None
+        finally:
+            try:
+                self.rec.disconnect()
+            except Exception:  # noqa: BLE001 - some sinks have nothing to disconnect
+                pass
 
     def __enter__(self) -> 'RerunView':
         return self

@@ -50,7 +50,7 @@ def main(argv: list[str]) -> int:
             counts, report = rerun_view.convert_mcap(path, args.rrd, topics=args.topics)
         else:
             counts, report = _show(path, sink, args.connect, args.topics)
-    except mcap_io.McapError as exc:
+    except (mcap_io.McapError, rerun_view.RerunSinkError) as exc:
         print(f'maglev view: error: {exc}', file=sys.stderr)
         return 2
     if not report.complete:

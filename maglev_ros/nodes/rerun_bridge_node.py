@@ -79,14 +79,17 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
             rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except rerun_view.RerunMissing as exc:
+    except (rerun_view.RerunMissing, rerun_view.RerunSinkError) as exc:
         print(f'rerun_bridge: error: {exc}', file=sys.stderr)
         return 2
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
         if node is not None:
-            node.view.close()
+            try:
+                node.view.close()
+            except rerun_view.RerunSinkError as exc:
+                print(f'rerun_bridge: error: {exc}', file=sys.stderr)
             print(f'rerun_bridge: {sum(node.view.counts.values())} samples sent', flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
