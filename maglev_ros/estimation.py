@@ -622,13 +622,16 @@ class CriticalSpeedPredictor:
         xnow = np.array([1.0, float(to_x(v_now)) / xs - 1.0])
         real_now = float(xnow @ c)
         real_now_std = float(math.sqrt(max(xnow @ cov @ xnow, 0.0)))
-        if not c[1] > 0:
+        if not c[1] > 2.0 * math.sqrt(max(cov[1, 1], 0.0)):   # no significantly rising trend
             return _NO_PREDICTION._replace(real_now=real_now, real_now_std=real_now_std)
 
         def speed_of(c0, c1):
             with np.errstate(invalid='ignore', divide='ignore'):
                 return to_speed(xs * (1.0 - c0 / c1))
         vc = float(speed_of(c[0], c[1]))
+        if vc < max(v[-1], v_now) and re[-1] + 2.0 * sd[-1] < 0.0:
+            # a crossing "behind" while the latest window is confidently stable: not a prediction
+            return _NO_PREDICTION._replace(real_now=real_now, real_now_std=real_now_std)
         draws = self._rng.multivariate_normal(c, cov, size=400)
         vs = np.where(draws[:, 1] > 0, speed_of(draws[:, 0], draws[:, 1]), np.inf)  # non-rising: never
         vs = np.where(np.isnan(vs), np.inf, vs)
