@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 
 from ..params import ConfigError
 
-__all__ = ['LeanLoop', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
@@ -113,6 +113,23 @@ class LeanLoop:
                 if ptr in ready and h.is_timer_ready():
                     h.call_timer()
                     cb()
+
+
+def wait_matched(node, publisher, topic: str, minimum: int = 1, timeout: float = 5.0) -> int:
+    """Block until ``publisher`` is matched with every subscriber of ``topic`` this node knows of.
+
+    Called once, before a node's first message on a lockstep topic: the topics are VOLATILE, so a
+    message published before a subscriber has matched is lost to it, and in lockstep a lost message
+    stalls the loop. Waits until the matched count reaches ``max(minimum, count_subscribers(topic))``
+    or ``timeout`` s pass (matching happens in the middleware's threads, so blocking here is fine).
+    Returns the matched count.
+    """
+    end = time.monotonic() + timeout
+    while True:
+        matched = publisher.get_subscription_count()
+        if matched >= max(minimum, node.count_subscribers(topic)) or time.monotonic() > end:
+            return matched
+        time.sleep(0.005)
 
 
 def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object, object], int | None] | None = None

@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from .. import params, qos, ros_params
 from .. import topics as T
 from ..aero import AeroModel
-from ._common import joint_state, run_main, set_stamp
+from ._common import joint_state, run_main, set_stamp, wait_matched
 
 KEYS = ('control_rate', 'lift_coefficient', 'air_density', 'reference_area', 'wind_speed', 'speed_profile',
         'speed_kmh', 'ramp_start_kmh', 'ramp_end_kmh', 'ramp_rate_kmh_s', 'ramp_start_time', 'step_kmh', 'step_hold',
@@ -36,6 +36,7 @@ class AeroNode(Node):
             raise params.ConfigError(str(exc)) from None
         self.rate = float(cfg['control_rate'])
         self.next = 0  # next step to publish
+        self.matched = False
         self.msg = joint_state(T.AERO_STATE_FIELDS)
         self.pub = self.create_publisher(JointState, T.AERO_STATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE)
@@ -47,6 +48,9 @@ class AeroNode(Node):
             return  # a repeated tick: already answered
         if k > self.next:
             self.next = k if self.next == 0 else self.next  # first tick after a late start: begin at k
+        if not self.matched:
+            wait_matched(self, self.pub, T.AERO_STATE, 2)  # plant and controller at least
+            self.matched = True
         m = self.msg
         while self.next <= k + 1:
             step = self.next

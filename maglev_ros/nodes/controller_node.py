@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from .. import params, qos, ros_params
 from .. import topics as T
 from ..control import GapController
-from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns
+from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'handshake_timeout', 'voltage_limit', 'bias_mode', 'integral_gain', 'velocity_filter_cutoff',
@@ -103,6 +103,8 @@ class ControllerNode(Node):
         self.respond(msg.header.stamp, meas, lift)
 
     def respond(self, stamp, meas, lift) -> None:
+        if not self.commands:
+            wait_matched(self, self.pub, T.CONTROLLER_COMMAND, 1)  # the plant at least
         try:
             v, v0 = self.ctrl.command(meas, lift, self.dt)
         except ValueError as exc:
