@@ -769,11 +769,16 @@ class FlagLogic:
 def critical_message(level: int, speed: float, model: ModelEstimate | None, pred: Prediction,
                      reasons: list[str]) -> str:
     """Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go``."""
+    data_driven = bool(reasons) and all('identified' in r for r in reasons)
     if model is not None and model.nearest_kind is not None:
         k = model.nearest_kind
         vc = model.critical_speeds[k]
         if model.speed_margin <= 0:
             head = f'past critical speed {k} ({vc * KMH:.1f} km/h) by {-model.speed_margin * KMH:.1f} km/h'
+        elif level >= WARN and data_driven:
+            # the data see the loop closer to instability than the model does (unmodelled lag?)
+            head = (f'approaching instability (data-driven); model: critical speed {k} '
+                    f'{model.speed_margin * KMH:.0f} km/h ({100 * model.speed_margin_fraction:.1f} %) to go')
         else:
             verb = 'approaching' if level >= WARN else 'OK,'
             head = (f'{verb} critical speed {k}: {model.speed_margin * KMH:.0f} km/h '
