@@ -50,15 +50,13 @@ def generate_launch_description():
              parameters=[*files, {'use_sim_time': use_sim_time, 'output_path': record, 'params_file': params_file}],
              condition=IfCondition(PythonExpression(["'", record, "' != ''"]))),
     ]
+    # the plant waits for these nodes before step 0; with a recorder every publisher also waits
+    # for the recorder's subscription before its first message (as maglev run does)
+    wait_for = PythonExpression(["'controller,sensor,aero' + (',recorder' if '", record, "' else '')"])
     nodes = {}
     for name in NODES:
-        extra = {}
-        if name == 'plant':
-            # the plant waits for these before step 0 (and for the recorder if it is started)
-            extra['wait_for_nodes'] = PythonExpression(
-                ["'controller,sensor,aero' + (',recorder' if '", record, "' else '')"])
         nodes[name] = Node(package=PACKAGE, executable=name, name=name, output='screen',
-                           parameters=[*files, {'use_sim_time': use_sim_time, **extra}])
+                           parameters=[*files, {'use_sim_time': use_sim_time, 'wait_for_nodes': wait_for}])
         actions.append(nodes[name])
     actions.append(RegisterEventHandler(OnProcessExit(target_action=nodes['plant'],
                                                       on_exit=[EmitEvent(event=Shutdown(reason='run finished'))])))

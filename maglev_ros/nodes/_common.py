@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 
 from ..params import ConfigError
 
-__all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = ['LeanLoop', 'wait_matched', 'recorder_expected', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
@@ -115,6 +115,11 @@ class LeanLoop:
                     cb()
 
 
+def recorder_expected(wait_for_nodes: str) -> int:
+    """1 if the run has a recorder (it subscribes to every topic, so every publisher must match it)."""
+    return int('recorder' in [n.strip() for n in str(wait_for_nodes).split(',')])
+
+
 def wait_matched(node, publisher, topic: str, minimum: int = 1, timeout: float = 5.0) -> int:
     """Block until ``publisher`` is matched with every subscriber of ``topic`` this node knows of.
 
@@ -127,7 +132,12 @@ def wait_matched(node, publisher, topic: str, minimum: int = 1, timeout: float =
     end = time.monotonic() + timeout
     while True:
         matched = publisher.get_subscription_count()
-        if matched >= max(minimum, node.count_subscribers(topic)) or time.monotonic() > end:
+        known = node.count_subscribers(topic)
+        if matched >= max(minimum, known):
+            return matched
+        if time.monotonic() > end:
+            node.get_logger().warning(f'{topic}: {matched} subscription(s) matched of {known} known '
+                                      f'(at least {minimum} expected) after {timeout:g} s; publishing anyway')
             return matched
         time.sleep(0.005)
 

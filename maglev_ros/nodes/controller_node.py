@@ -24,11 +24,11 @@ from sensor_msgs.msg import JointState
 from .. import params, qos, ros_params
 from .. import topics as T
 from ..control import GapController
-from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns, wait_matched
+from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns, wait_matched, recorder_expected
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'handshake_timeout', 'voltage_limit', 'bias_mode', 'integral_gain', 'velocity_filter_cutoff',
-    'stale_timeout')
+    'stale_timeout', 'wait_for_nodes')
 CHECK_PERIOD = 0.05  # s wall
 
 
@@ -38,6 +38,7 @@ class ControllerNode(Node):
     def __init__(self):
         super().__init__('controller')
         cfg = ros_params.declare(self, KEYS)
+        self.extra = recorder_expected(cfg['wait_for_nodes'])
         try:
             self.ctrl = GapController.from_config(cfg)
         except ValueError as exc:
@@ -104,7 +105,7 @@ class ControllerNode(Node):
 
     def respond(self, stamp, meas, lift) -> None:
         if not self.commands:
-            wait_matched(self, self.pub, T.CONTROLLER_COMMAND, 1)  # the plant at least
+            wait_matched(self, self.pub, T.CONTROLLER_COMMAND, 1 + self.extra)  # plant (+ recorder)
         try:
             v, v0 = self.ctrl.command(meas, lift, self.dt)
         except ValueError as exc:

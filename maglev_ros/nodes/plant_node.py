@@ -42,7 +42,8 @@ from sensor_msgs.msg import JointState
 
 from .. import params, physics, qos, ros_params, run_summary, sampled
 from .. import topics as T
-from ._common import ERROR, OK, WARN, LeanLoop, wait_matched, diagnostic, joint_state, run_main, set_stamp
+from ._common import (ERROR, OK, WARN, LeanLoop, diagnostic, joint_state, recorder_expected, run_main, set_stamp,
+                      wait_matched)
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
@@ -325,8 +326,9 @@ class PlantNode(Node):
                 t_grace = time.monotonic() + 0.5
                 while time.monotonic() < t_grace:
                     executor.spin_once(timeout_sec=0.05)
-                wait_matched(self, self.pub_clock, T.CLOCK, 1)
-                wait_matched(self, self.pub_state, T.PLANT_STATE, 1)
+                extra = recorder_expected(self.cfg['wait_for_nodes'])
+                wait_matched(self, self.pub_clock, T.CLOCK, 1 + extra)
+                wait_matched(self, self.pub_state, T.PLANT_STATE, 1 + extra)
                 return True
         missing = [w for w in wanted if w not in set(self.get_node_names())]
         self.aborted = f"peers not up within {max(30.0, 10 * self.timeout):g} s: {', '.join(missing) or 'topics unmatched'}"
@@ -351,7 +353,9 @@ class PlantNode(Node):
             if now - self.last_diag > DIAG_PERIOD:
                 self.last_diag = now
                 self.publish_diagnostics()
-            if not self.done and now - self.last_progress > self.timeout:
+            # step 0 gets extra time: each node waits for its first publisher's matches then
+            limit = self.timeout if self.k > 0 else self.timeout + 10.0
+            if not self.done and now - self.last_progress > limit:
                 self.aborted = self.missing_peer()
                 return self.abort(executor)
         for _ in range(5):  # flush the last diagnostics
