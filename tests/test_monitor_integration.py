@@ -1,0 +1,179 @@
+"""Integration tests of the monitor node over real node processes (lockstep, SHM).
+
+``maglev run`` starts the whole graph with the monitor and records it; the monitor's live
+``/diagnostics`` are read back from the MCAP file. Wall time ~3-4 min on 2 shared cores (three
+runs of ~18-20 s simulated at a real-time factor of ~0.5, plus short node tests).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maglev_ros.commands.analyze_log import read_mcap
+
+REPO = Path(__file__).resolve().parent.parent
+V_A_EFF = 668.66   # km/h, 1 kHz sampled loop, d = 0 (SPEC.md section 7)
+V_B = 1868.44      # km/h
+TIMEOUT = 240
+
+
+def _run(maglev_cmd, ros_env, tmp_path, name, sets, duration, scenario):
+    mcap = tmp_path / f'{name}.mcap'
+    cmd = maglev_cmd + ['run', '--scenario', scenario, '--duration', str(duration), '--record', str(mcap),
+                        '--monitor', '--quiet', '--summary-json', str(tmp_path / f'{name}.json')]
+    for s in sets:
+        cmd += ['--set', s]
+    proc = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=TIMEOUT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    arrays, _, live, _ = read_mcap(str(mcap))
+    assert live, 'no critical_speed diagnostics recorded'
+    return arrays, live, json.loads((tmp_path / f'{name}.json').read_text())
+
+
+def _first(live, level):
+    hit = next((x for x in live if x[1] >= level), None)
+    return None if hit is None else float(hit[3])
+
+
+def test_ramp_through_a_warn_then_error(maglev_cmd, ros_env, tmp_path):
+    """C_L = -0.03, ka = 50, lockstep 1 kHz, gusts on, ideal sensors; ramp 0.75 -> 1.05 v_A,eff."""
+    arrays, live, _ = _run(maglev_cmd, ros_env, tmp_path, 'ramp_a',
+                           ['gusts=true', 'ramp_start_kmh=501.5', 'ramp_end_kmh=702', 'ramp_start_time=0'],
+                           20.0, 'scenario_ramp_A.yaml')
+    warn, err = _first(live, 1), _first(live, 2)
+    print(f'\n[integration A] WARN at {warn:.1f} km/h ({warn / V_A_EFF:.3f} v_A,eff), '
+          f'ERROR at {err:.1f} km/h ({err / V_A_EFF:.3f} v_A,eff)')
+    assert 0.80 * V_A_EFF <= warn <= 0.95 * V_A_EFF
+    assert 0.99 * V_A_EFF <= err <= 1.03 * V_A_EFF
+    assert next(x for x in live if x[1] >= 1)[2].startswith('approaching ')
+
+
+def test_ramp_through_b_warn_then_error(maglev_cmd, ros_env, tmp_path):
+    """C_L = +0.03, gusts on, ideal sensors; ramp 0.78 -> 1.04 v_B at 25 km/h/s."""
+    arrays, live, _ = _run(maglev_cmd, ros_env, tmp_path, 'ramp_b',
+                           ['gusts=true', 'ramp_start_kmh=1457', 'ramp_end_kmh=1945', 'ramp_rate_kmh_s=25',
+                            'ramp_start_time=0'], 19.5, 'scenario_ramp_B.yaml')
+    warn, err = _first(live, 1), _first(live, 2)
+    print(f'\n[integration B] WARN at {warn:.1f} km/h ({warn / V_B:.3f} v_B), ERROR at {err:.1f} km/h '
+          f'({err / V_B:.3f} v_B)')
+    assert 0.80 * V_B <= warn <= 0.95 * V_B
+    assert 0.99 * V_B <= err <= 1.03 * V_B
+
+
+def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_env, tmp_path):
+    """Realistic sensors (noise, 1 ms latency, estimated gap rate): the loop's v_A drops to
+    548 km/h (controller loop model), which the monitor's sampled model (668.7 km/h) does not
+    include; the data-driven estimate must raise WARN before the recorded gap shows the
+    instability."""
+    from maglev_ros import control, params
+    cfg = params.load_config(scenario='scenario_ramp_A.yaml', overrides=['sensor_mode=realistic'])
+    v_loop = control.realistic_critical_speeds(cfg).A.speed * 3.6
+    assert 540 < v_loop < 556
+    arrays, live, summary = _run(maglev_cmd, ros_env, tmp_path, 'ramp_real',
+                                 ['gusts=true', 'sensor_mode=realistic', 'ramp_start_kmh=400', 'ramp_end_kmh=600',
+                                  'ramp_start_time=0'], 18.0, 'scenario_ramp_A.yaml')
+    warn = _first(live, 1)
+    # where the recorded gap shows the instability: the oscillation envelope (max |z| per 2 s)
+    # grows from then on
+    t, z, v = arrays['t'], arrays['gap'] - 0.01, arrays['speed'] * 3.6
+    edges = np.arange(t[0], t[-1], 2.0)
+    env = np.array([np.abs(z[(t >= a) & (t < a + 2.0)]).max() for a in edges])
+    # the start of the monotonic growth that lasts to the end of the run
+    k = len(env) - 1
+    while k > 0 and env[k - 1] < env[k]:
+        k -= 1
+    onset = float(np.interp(edges[k], t, v))
+    print(f'\n[integration realistic] WARN at {warn:.1f} km/h; loop v_A {v_loop:.1f} km/h; recorded envelope '
+          f'grows from {onset:.1f} km/h; final envelope growth {summary.get("envelope_growth")}')
+    assert warn is not None
+    assert warn < v_loop
+    assert warn < onset
+    assert env[-1] > 2 * env[k]          # the run did go unstable
+
+
+def _feeder(ros_env, tmp_path, *extra, timeout=120):
+    out = tmp_path / 'feed.json'
+    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+                            'use_sim_time:=true'], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+    try:
+        feed = subprocess.run([sys.executable, str(REPO / 'tests' / 'monitor_feeder.py'), str(out), *extra],
+                              env=ros_env, capture_output=True, text=True, timeout=timeout)
+        assert feed.returncode == 0, feed.stderr[-2000:]
+        assert mon.poll() is None, 'the monitor died'
+    finally:
+        mon.send_signal(2)
+        try:
+            mon.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            mon.kill()
+            mon.wait()
+    assert mon.returncode == 0, mon.stdout.read()[-2000:]
+    return json.loads(out.read_text())
+
+
+def _statuses(got, name_part):
+    return [(d['stamp'], s) for d in got['diagnostics'] for s in d['status'] if name_part in s['name']]
+
+
+def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
+    """NaN on every 100th measurement, then the sensor topic stops: the inputs status goes to
+    ERROR, counts them, and the monitor keeps running (critical_speed still published)."""
+    got = _feeder(ros_env, tmp_path, '--duration', '6', '--bad', 'nan', '--stop-after', '4', '--steps-per-s', '1000',
+                  '--linger', '3')
+    inputs = _statuses(got, 'inputs')
+    assert inputs
+    invalid = max(int(s['values'].get('sensor invalid', 0)) for _, s in inputs)
+    assert 30 <= invalid <= 40          # 40 corrupted in the first 4 s
+    assert any(s['level'] == 2 and 'invalid (NaN/inf)' in s['message'] for _, s in inputs)
+    assert inputs[-1][1]['level'] == 2 and 'stale' in inputs[-1][1]['message']
+    assert _statuses(got, 'critical_speed')
+    assert got['margins'] and 'speed_margin' in got['margins'][-1]
+
+
+def test_monitor_alone_reports_missing_inputs(ros_env, tmp_path):
+    """No graph at all (no /clock, no topics): the wall-clock watchdog still says so."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from maglev_ros import qos, topics as T
+    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+                            'use_sim_time:=true'], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+    seen = []
+    import os
+    old = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'FASTDDS_BUILTIN_TRANSPORTS')}
+    os.environ.update({k: ros_env[k] for k in old})
+    rclpy.init()
+    try:
+        node = rclpy.create_node('probe')
+        node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: seen.extend(m.status), qos.DIAGNOSTICS)
+        end = time.time() + 20
+        while time.time() < end and not seen:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        mon.send_signal(2)
+        mon.wait(timeout=10)
+    assert seen, 'no diagnostics from a monitor without inputs'
+    st = seen[0]
+    assert 'inputs' in st.name and st.level == b'\x02'
+    assert 'no valid data on sensor' in st.message and 'clock stopped' in st.message
+
+
+def test_monitor_rejects_bad_parameters(ros_env):
+    proc = subprocess.run([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+                           'warn_margin:=5.0'], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert 'warn_margin' in proc.stderr and 'Traceback' not in proc.stderr
