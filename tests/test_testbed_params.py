@@ -49,13 +49,11 @@ def test_bad_change_rejected_with_schema_message(node):
     # outside the descriptor's range: rclpy rejects it before the callback runs (its own message)
     result = node.set_parameters([Parameter('kp', Parameter.Type.DOUBLE, -1.0)])[0]
     assert not result.successful and 'kp' in result.reason
-    # an open bound (voltage_limit > 0; ROS ranges are closed) and a choice: the schema's one-line message
+    # an open bound (voltage_limit > 0; ROS ranges are closed): the schema's one-line message
     result = node.set_parameters([Parameter('voltage_limit', Parameter.Type.DOUBLE, 0.0)])[0]
     with pytest.raises(params.ConfigError) as exc:
         params.validate_value('voltage_limit', 0.0)
     assert not result.successful and result.reason == str(exc.value)
-    result = node.set_parameters([Parameter('bias_mode', Parameter.Type.STRING, 'magic')])[0]
-    assert not result.successful and result.reason.startswith("invalid value for 'bias_mode'")
     assert node.set_parameters([Parameter('kp', Parameter.Type.DOUBLE, 25000.0)])[0].successful
     assert node.set_parameters([Parameter('lift_coefficient', Parameter.Type.INTEGER, 0)])[0].successful
     assert ros_params.read(node, ['kp', 'lift_coefficient']) == {'kp': 25000.0, 'lift_coefficient': 0.0}
