@@ -12,7 +12,9 @@ the ``maglev_run`` metadata record), ``scenario``, ``seed``, ``run_info`` (JSON 
 strings for the metadata record), ``compression`` (zstd|lz4|none), ``chunk_duration`` (s),
 ``discovery_period`` (s), ``report_period`` (s).
 
-SIGINT / SIGTERM / normal shutdown finish the file (summary, footer); after SIGKILL everything
+SIGINT / SIGTERM / normal shutdown finish the file (summary, footer), after taking what DDS
+still delivers (until ``drain_idle`` s without a message, at most ``drain_timeout`` s; a second
+signal stops at once); after SIGKILL everything
 up to the last closed chunk (at most ``chunk_duration`` of data) is recoverable with
 ``maglev replay --recover PATH``.
 """
@@ -98,6 +100,12 @@ class RecorderNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)]))
         self.declare_parameter('executor', 'events', ParameterDescriptor(
             description='events (rclpy EventsExecutor, faster) | single (SingleThreadedExecutor)'))
+        self.declare_parameter('drain_idle', 0.3, ParameterDescriptor(
+            description='on SIGINT/SIGTERM, keep recording until no message came for this many s',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)]))
+        self.declare_parameter('drain_timeout', 3.0, ParameterDescriptor(
+            description='on SIGINT/SIGTERM, stop draining after this many s in any case',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
         self.declare_parameter('report_period', 0.0, ParameterDescriptor(
             description='s between progress lines (0: only the final one)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
@@ -131,6 +139,7 @@ class RecorderNode(Node):
         self._stamp: dict[str, object] = {}
         self._last_seq: dict[str, int] = {}
         self.gaps: dict[str, int] = {}
+        self.last_message = time.monotonic()
         self._t0 = time.monotonic()
         for topic, type_name in T.TOPIC_TYPES.items():
             self._subscribe(topic, type_name)
@@ -179,6 +188,7 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, data: bytes, info: dict | None) -> None:
         log_time = time.time_ns()
+        self.last_message = time.monotonic()
         w = self.writer
         if w.finished:
             return
@@ -245,22 +255,36 @@ def make_executor(kind: str):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    # Own signal handling: on SIGINT/SIGTERM keep taking messages until the graph has been quiet
+    # for drain_idle s (at most drain_timeout s), so that what DDS still holds for the recorder
+    # (e.g. reliable repairs of a lagging reader) lands in the file; a second signal stops at once.
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signals: list[int] = []
+
+    def on_signal(signum, _frame) -> None:
+        signals.append(signum)
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
         node = RecorderNode()
         executor = make_executor(node.get_parameter('executor').value)
         executor.add_node(node)
-        while rclpy.ok():  # (the EventsExecutor's spin() does not return on shutdown)
+        while rclpy.ok() and not signals:
             executor.spin_once(timeout_sec=0.1)
+        idle, timeout = node.get_parameter('drain_idle').value, node.get_parameter('drain_timeout').value
+        end = time.monotonic() + timeout
+        while rclpy.ok() and len(signals) < 2 and time.monotonic() < end \
+                and time.monotonic() - node.last_message < idle:
+            executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, mcap_io.McapError) as exc:
         print(f'recorder: error: {exc}', file=sys.stderr)
         return 2
     finally:
-        # a second signal must not interrupt writing the summary and footer
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        # a further signal must not interrupt writing the summary and footer
+        for sig in previous:
             signal.signal(sig, signal.SIG_IGN)
         if node is not None:
             node.finish()
