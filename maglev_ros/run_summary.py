@@ -86,7 +86,7 @@ def envelope_growth(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: f
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
     end = t[-1] if t_end is None else t_end
-    edges = np.arange(t_start, end + 1e-12, window)
+    edges = np.append(np.arange(t_start, end, window), end + 1e-12)  # the last window may be shorter
     centres, peaks = [], []
     for lo, hi in zip(edges[:-1], edges[1:]):
         m = (t >= lo) & (t < hi)
@@ -128,6 +128,8 @@ def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[
             reasons.append(f'{key} hit')
     if out['max_gap_deviation'] > GAP_BAND:
         reasons.append(f"gap left nominal +- {GAP_BAND * 1e3:g} mm")
+    if not math.isfinite(growth):  # too short for an envelope: the Prony rate of the same window
+        growth = fit['sigma']
     if math.isfinite(growth) and growth > GROWTH_TOLERANCE:
         reasons.append(f'oscillation envelope grows at {growth:+.4f} 1/s')
     out['stable'] = not reasons
