@@ -347,4 +347,6 @@ def test_sample_bags_are_complete(name, steps):
         counts[m.topic] = counts.get(m.topic, 0) + 1
     assert reader.report.complete, reader.report.summary()
     assert counts['/maglev/plant/state'] == steps and counts['/clock'] == steps
+    assert counts['/maglev/sensor/measurement'] == steps and counts['/maglev/controller/command'] == steps
+    assert counts['/maglev/monitor/eigenvalues'] > 100 and counts['/diagnostics'] > 100
     assert reader.header_profile == 'ros2' and 'maglev_run' in reader.metadata
