@@ -81,7 +81,7 @@ def bench_node(seconds: float = 10.0) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / 'feed.json'
             subprocess.run([sys.executable, str(REPO / 'tests' / 'monitor_feeder.py'), str(out), '--duration',
-                            str(seconds), '--steps-per-s', '1000', '--linger', '0.5', '--start-kmh', '450',
+                            str(seconds), '--steps-per-s', '1000', '--linger', '3', '--start-kmh', '450',
                             '--rate-kmh-s', '5'], env=env, check=True, capture_output=True, timeout=seconds * 6 + 60)
             got = json.loads(out.read_text())
         cpu1 = _cpu_seconds(mon.pid)

@@ -76,25 +76,27 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
     v_loop = control.realistic_critical_speeds(cfg).A.speed * 3.6
     assert 540 < v_loop < 556
     arrays, live, summary = _run(maglev_cmd, ros_env, tmp_path, 'ramp_real',
-                                 ['gusts=true', 'sensor_mode=realistic', 'ramp_start_kmh=400', 'ramp_end_kmh=600',
-                                  'ramp_start_time=0'], 18.0, 'scenario_ramp_A.yaml')
+                                 ['gusts=true', 'sensor_mode=realistic', 'initial_gap_offset=0', 'ramp_start_kmh=400',
+                                  'ramp_end_kmh=640', 'ramp_start_time=6'], 31.0, 'scenario_ramp_A.yaml')
     warn = _first(live, 1)
-    # where the recorded gap shows the instability: the oscillation envelope (max |z| per 2 s)
-    # grows from then on
-    t, z, v = arrays['t'], arrays['gap'] - 0.01, arrays['speed'] * 3.6
-    edges = np.arange(t[0], t[-1], 2.0)
-    env = np.array([np.abs(z[(t >= a) & (t < a + 2.0)]).max() for a in edges])
-    # the start of the monotonic growth that lasts to the end of the run
-    k = len(env) - 1
-    while k > 0 and env[k - 1] < env[k]:
+    # where the recorded gap shows the instability: the gust-driven oscillation (peak-to-peak/2
+    # per 1 s) rises above 2.5x its level during the hold at 400 km/h (0.73 v_loop) and stays there
+    t, z, v = arrays['t'], arrays['gap'], arrays['speed'] * 3.6
+    starts = np.arange(0.0, t[-1] - 1.0, 1.0)
+    env = np.array([np.ptp(z[(t >= a) & (t < a + 1.0)]) / 2 for a in starts])
+    ref = float(np.median(env[2:6]))
+    above = env > 2.5 * ref
+    k = len(env)
+    while k > 0 and above[k - 1]:
         k -= 1
-    onset = float(np.interp(edges[k], t, v))
-    print(f'\n[integration realistic] WARN at {warn:.1f} km/h; loop v_A {v_loop:.1f} km/h; recorded envelope '
-          f'grows from {onset:.1f} km/h; final envelope growth {summary.get("envelope_growth")}')
+    onset = float(np.interp(starts[k], t, v)) if k < len(env) else None
+    print(f'\n[integration realistic] WARN at {warn:.1f} km/h; loop v_A {v_loop:.1f} km/h (monitor model: 668.7); '
+          f'recorded gap oscillation above 2.5x its 400 km/h level from {onset} km/h (final {env[-1] / ref:.1f}x); '
+          f'run summary: stable {summary.get("stable")}, envelope growth {summary.get("envelope_growth")}')
     assert warn is not None
     assert warn < v_loop
-    assert warn < onset
-    assert env[-1] > 2 * env[k]          # the run did go unstable
+    assert onset is not None and warn < onset
+    assert env[-1] > 2.5 * ref          # the run did go unstable
 
 
 def _feeder(ros_env, tmp_path, *extra, timeout=120):
