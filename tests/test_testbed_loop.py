@@ -7,7 +7,10 @@
 * Determinism: two runs with the same config and seed (gusts and realistic sensors on, so every
   random stream is exercised) give bit-identical plant states at every step; another seed differs.
 
-Four runs, 13 s simulated; about 1 min wall on the shared 2-core machine.
+Five runs, 32 s simulated; about 1.5 min wall on the shared 2-core machine.
+
+* The shipped ramp through A (scenario_ramp_A.yaml, 550 -> 720 km/h): the real part of the pair fitted in
+  sliding 3 s windows crosses zero within 1.5 % of v_A,eff = 668.66 km/h.
 """
 from __future__ import annotations
 
@@ -77,3 +80,30 @@ def test_lockstep_deterministic(twins):
     # a different seed gives a different run (the comparison above can fail)
     assert not np.array_equal(a.log['gap'], c.log['gap'])
     assert not np.array_equal(a.log['lift'], c.log['lift'])
+
+
+@pytest.fixture(scope='module')
+def ramp_A(env, tmp_path_factory):
+    return run_graph(env, tmp_path_factory.mktemp('rampA'), 'rampA', [], 19.0,
+                     extra=['--scenario', 'scenario_ramp_A.yaml'])
+
+
+def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
+    """The shipped ramp through v_A: the real part fitted in sliding 3 s windows crosses zero at v_A,eff."""
+    assert ramp_A.rc == 0, ramp_A.stderr[-2000:]
+    t, z, v = ramp_A.log['t'], ramp_A.z(), ramp_A.log['speed'] * 3.6
+    centres, sigmas = [], []
+    for t0 in np.arange(2.0, 16.01, 0.5):
+        fit = fit_oscillation(t, z, t0, t0 + 3.0)
+        centres.append(v[int((t0 + 1.5) * RATE)])
+        sigmas.append(fit['sigma'])
+    centres, sigmas = np.asarray(centres), np.asarray(sigmas)
+    # sigma(v) is smooth and nearly linear over 565..705 km/h: a quadratic through the windows, its root
+    coef = np.polyfit(centres, sigmas, 2)
+    assert np.polyval(np.polyder(coef), centres).min() > 0, 'the pair moves right as the speed grows'
+    roots = np.roots(coef)
+    roots = roots[np.isreal(roots)].real
+    crossing = float(roots[np.argmin(np.abs(roots - centres.mean()))])
+    print(f'ramp A: windowed real part crosses zero at {crossing:.1f} km/h (sampled-data v_A,eff 668.66, '
+          f'continuous 721.7)')
+    assert crossing == pytest.approx(668.66, rel=0.015)
