@@ -57,7 +57,8 @@ class LeanLoop:
     each call: ~150 us of CPU per dispatched message on this machine, which at 1 kHz and ~10
     messages per step across the graph is the whole CPU budget. This loop keeps one
     ``rcl`` wait set, takes every ready message of a subscription in one go, and calls the
-    callbacks directly (~15 us per message). Services (parameter get/set) and anything else are
+    callbacks directly: a two-process ping-pong runs 2-4x faster with it than with ``rclpy.spin``
+    on the same machine (``benchmarks/bench_lockstep.py``). Services (parameter get/set) and anything else are
     served by the node's regular executor, which :meth:`spin_once` runs without blocking every
     ``service_period`` seconds, so ``ros2 param`` keeps working.
 
