@@ -121,8 +121,10 @@ def section(logic: dict, node: dict | None) -> str:
             f"| ... messages received / published, updates | {node['received']} / {node['published']}, "
             f"{node['updates']} |",
         ]
-    lines += ['', 'The estimate itself is cheap; the node\'s cost is dominated by rclpy\'s per-message callback '
-              'overhead (3 subscriptions at the control rate), as for the recorder.', '']
+    lines += ['', 'The estimate itself is cheap; the node process is dominated by message handling: four topics at '
+              'the control rate (the three inputs and `/clock` for simulated time), ~45 us of rclpy `take_message` '
+              '(deserialisation) each in a profile, plus the middleware\'s receive threads. The node uses '
+              '`_common.run_main`\'s lean dispatch loop (not `SingleThreadedExecutor`).', '']
     return '\n'.join(lines)
 
 

@@ -19,12 +19,8 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 
-import sys
-
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -33,6 +29,7 @@ from .. import topics as T
 from ..estimation import Monitor, MonitorConfig, Status, critical_speeds_cached
 from ..monitor_fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 from ..physics import MaglevParams
+from ._common import run_main
 
 KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor'))))
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
@@ -192,23 +189,10 @@ class MonitorNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MonitorNode()
-        # SingleThreadedExecutor: ~1500 steps/s (4500 messages/s) without loss on this machine.
-        # rclpy.experimental.EventsExecutor is faster but did not stop on SIGINT/SIGTERM here.
-        rclpy.spin(node)
-    except params.ConfigError as exc:
-        print(f'monitor: error: {exc}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # _common.run_main: Jazzy init/shutdown, ConfigError -> one line and exit status 2, and the
+    # lean dispatch loop (~15 us per message instead of ~150 us with SingleThreadedExecutor):
+    # the monitor takes three topics at the control rate.
+    return run_main(MonitorNode, args)
 
 
 if __name__ == '__main__':
