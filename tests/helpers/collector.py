@@ -2,12 +2,13 @@
 
 ``python collector.py OUT.json IDLE_S TIMEOUT_S TOPIC:TYPE ...`` prints ``ready`` once its
 subscriptions exist, then collects until IDLE_S seconds pass without a message (after the
-first one) or TIMEOUT_S in all, and writes ``[[topic, receive_ns, hex_data], ...]``.
+first one), TIMEOUT_S in all, or SIGINT/SIGTERM, and writes ``[[topic, receive_ns, hex_data], ...]``.
 """
 from __future__ import annotations
 
 import importlib
 import json
+import signal
 import sys
 import time
 
@@ -20,7 +21,11 @@ QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=Reliab
 
 def main() -> int:
     out, idle, timeout = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
-    rclpy.init()
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = rclpy.create_node('collector')
     got: list = []
     for spec in sys.argv[4:]:
@@ -32,7 +37,7 @@ def main() -> int:
     print('ready', flush=True)
     start = last = time.monotonic()
     n = 0
-    while time.monotonic() - start < timeout:
+    while time.monotonic() - start < timeout and not stop:
         rclpy.spin_once(node, timeout_sec=0.05)
         if len(got) != n:
             n, last = len(got), time.monotonic()
