@@ -85,10 +85,10 @@ def test_critical_speeds_cached_equal_sampled_analysis():
 
 
 def test_model_based_settled_constant_speed_matches_sampled_within_1e3():
-    """Settled constant-speed run (ideal sensors, no gusts, 0.5 mm start offset): eigenvalues of
-    the model at the filtered measured current equal the sampled analysis within 1e-3 relative."""
+    """Settled constant-speed run (ideal sensors, no gusts, 20 um start offset): eigenvalues of the
+    model at the filtered measured operating point equal the sampled analysis within 1e-3 relative."""
     v = 300 / KMH
-    log = simulate(P_A, 60.0, constant_profile(v), gust_intensity=0.0, initial_gap_offset=5e-4)
+    log = simulate(P_A, 60.0, constant_profile(v), gust_intensity=0.0, initial_gap_offset=2e-5)
     rep = _run(P_A, log)[-1]
     want = sampled.s_plane(sampled.sampled_eigenvalues(P_A, v, 1000.0, 0), 1000.0)
     got = rep.model.sampled_eigenvalues

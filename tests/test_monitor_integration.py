@@ -99,6 +99,38 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
     assert env[-1] > 2.5 * ref          # the run did go unstable
 
 
+def test_model_based_eigenvalues_settled_constant_speed(maglev_cmd, ros_env, tmp_path):
+    """Constant 300 km/h from equilibrium, no gusts, ideal sensors: the monitor's model-based
+    eigenvalues (published on /maglev/monitor/eigenvalues) equal the sampled analysis of the core
+    within 1e-3 relative, and its margin is the sampled one."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from maglev_ros import mcap_io, sampled, topics as T
+    from maglev_ros.physics import MaglevParams
+    mcap = tmp_path / 'const.mcap'
+    cmd = maglev_cmd + ['run', '--scenario', 'scenario_constant.yaml', '--duration', '6', '--record', str(mcap),
+                        '--monitor', '--quiet', '--set', 'speed_kmh=300', '--set', 'initial_gap_offset=0',
+                        '--set', 'gusts=false', '--set', 'lift_coefficient=-0.03', '--set', 'sensor_mode=ideal']
+    proc = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=TIMEOUT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    msgs, _ = mcap_io.read_messages(mcap, [T.MONITOR_EIGENVALUES, T.MONITOR_MARGINS])
+    eig = [deserialize_message(m.data, JointState) for m in msgs if m.topic == T.MONITOR_EIGENVALUES]
+    mar = [deserialize_message(m.data, JointState) for m in msgs if m.topic == T.MONITOR_MARGINS]
+    assert len(eig) >= 40
+    last = dict(zip(eig[-1].name, eig[-1].position))
+    p = MaglevParams(lift_coefficient=-0.03)
+    s = sampled.s_plane(sampled.sampled_eigenvalues(p, 300 / 3.6, 1000.0, 0), 1000.0)
+    pair, root = s[np.argmax(s.imag)], s[np.abs(s.imag) < 1e-9].real.max()
+    got = complex(last['model_pair_real'], last['model_pair_imag'])
+    print(f'\n[integration settled] model pair {got:.5f} vs sampled {pair:.5f}: '
+          f'{abs(got - pair) / abs(pair):.1e} relative')
+    assert abs(got - pair) / abs(pair) < 1e-3
+    assert abs(last['model_real_root'] - root) / abs(root) < 1e-3
+    m = dict(zip(mar[-1].name, mar[-1].position))
+    assert m['critical_speed_A'] * 3.6 == pytest.approx(668.66, abs=0.05)
+    assert m['speed_margin'] * 3.6 == pytest.approx(368.66, abs=0.5)
+
+
 def _feeder(ros_env, tmp_path, *extra, timeout=120):
     out = tmp_path / 'feed.json'
     mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
