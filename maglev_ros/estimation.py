@@ -84,6 +84,9 @@ class MonitorConfig:
         Input age beyond which the inputs status goes to ERROR.
     persistence : int
         Consecutive updates a condition must hold to raise (or clear) a level.
+    loop_model : control.LoopModel, optional
+        ``monitor_model = loop``: the model-based estimate uses this full loop (sensor latency,
+        gap-rate estimator, integral) instead of the sampled loop of rate and delay only.
     """
     params: MaglevParams = field(default_factory=MaglevParams)
     estimate_lift_coefficient: bool = False
@@ -96,6 +99,7 @@ class MonitorConfig:
     current_filter_tau: float = 0.05
     stale_timeout: float = 0.5
     persistence: int = 3
+    loop_model: Any = None
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> 'MonitorConfig':
@@ -112,6 +116,9 @@ class MonitorConfig:
             kw['stale_timeout'] = float(values['monitor_stale_timeout'])
         if 'monitor_persistence' in values:
             kw['persistence'] = int(values['monitor_persistence'])
+        if values.get('monitor_model') == 'loop':
+            from .control import LoopModel
+            kw['loop_model'] = LoopModel.from_config(values)
         return cls(params=p, **kw)
 
 
@@ -128,22 +135,26 @@ _P_FIELDS = ('mass', 'gravity', 'turns', 'pole_area', 'resistance', 'nominal_gap
 
 
 @lru_cache(maxsize=256)
-def _critical_speeds_key(values: tuple, control_rate: float, delay_steps: int) -> tuple:
+def _critical_speeds_key(values: tuple, control_rate: float, delay_steps: int, loop_model=None) -> tuple:
     p = MaglevParams(**dict(zip(_P_FIELDS, values)))
-    s = sampled.sampled_critical_speeds(p, control_rate, delay_steps)
+    if loop_model is None:
+        s = sampled.sampled_critical_speeds(p, control_rate, delay_steps)
+    else:
+        s = loop_model.critical_speeds(p)
     c = physics.critical_speeds(p)
     return (s.A.speed, s.B.speed, c['A'].speed, c['B'].speed)
 
 
-def critical_speeds_cached(p: MaglevParams, control_rate: float, delay_steps: int = 0) -> dict[str, float | None]:
-    """Sampled and continuous critical speeds (m/s, None if never reached), memoised.
+def critical_speeds_cached(p: MaglevParams, control_rate: float, delay_steps: int = 0,
+                           loop_model=None) -> dict[str, float | None]:
+    """Critical speeds of the loop model and the continuous ones (m/s, None if never reached), memoised.
 
     They depend on the parameters only, so :func:`maglev_ros.sampled.sampled_critical_speeds`
-    (about 0.2 s) runs once per parameter set. Keys ``A``, ``B`` (sampled loop) and
-    ``A_continuous``, ``B_continuous`` (the study's closed form).
+    (0.01-1 s) runs once per parameter set. Keys ``A``, ``B`` (sampled loop, or ``loop_model``'s
+    full loop) and ``A_continuous``, ``B_continuous`` (the study's closed form).
     """
     key = tuple(float(getattr(p, f)) for f in _P_FIELDS)
-    a, b, ac, bc = _critical_speeds_key(key, float(control_rate), int(delay_steps))
+    a, b, ac, bc = _critical_speeds_key(key, float(control_rate), int(delay_steps), loop_model)
     return {'A': a, 'B': b, 'A_continuous': ac, 'B_continuous': bc}
 
 
@@ -308,8 +319,12 @@ class ModelBasedEstimator:
             return None
         cfg = self.config
         p = self.p.with_(lift_coefficient=cl)
-        mu = sampled.sampled_eigenvalues(p, current=i0, control_rate=cfg.control_rate,
-                                         delay_steps=cfg.control_delay_steps)
+        if cfg.loop_model is None:
+            mu = sampled.sampled_eigenvalues(p, current=i0, control_rate=cfg.control_rate,
+                                             delay_steps=cfg.control_delay_steps)
+        else:
+            mu = cfg.loop_model.multipliers(p, current=i0)
+            mu = mu[np.abs(mu) > 1e-12]   # pure delays (mu = 0) have no s-plane equivalent
         s = sampled.s_plane(mu, cfg.control_rate)
         s = s[np.isfinite(s)]
         group = np.where(s.imag > 1e-9, 0, np.where(s.imag < -1e-9, 1, 2))
@@ -317,7 +332,7 @@ class ModelBasedEstimator:
         s = s[order]
         cont = physics.closed_loop_eigenvalues(p, current=i0)
         rh = {k: float(v) for k, v in physics.routh_hurwitz_margins(p, current=i0).items()}
-        crit = critical_speeds_cached(p, cfg.control_rate, cfg.control_delay_steps)
+        crit = critical_speeds_cached(p, cfg.control_rate, cfg.control_delay_steps, cfg.loop_model)
         k, m, mf = _nearest(speed, crit, ('A', 'B'))
         kc, mc, mfc = _nearest(speed, crit, ('A_continuous', 'B_continuous'))
         return ModelEstimate(i0, cl, s, float(np.abs(mu).max()), cont, rh, crit, k, m, mf, kc, mc, mfc)

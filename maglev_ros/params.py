@@ -214,6 +214,9 @@ _PARAMS: tuple[Param, ...] = (
        0.0, 600.0, low_open=True, group='monitor'),
     _p('monitor_persistence', 3, '', 'monitor: consecutive updates a flag condition must hold to raise or '
        'clear a level', 1, 1000, group='monitor'),
+    _p('monitor_model', 'sampled', '', "monitor's model of the loop: sampled = control rate and command delay "
+       '(SPEC.md section 7); loop = also the sensor latency, gap-rate estimator and integral (control.LoopModel)',
+       choices=('sampled', 'loop'), group='monitor'),
 )
 
 SCHEMA: dict[str, Param] = {p.name: p for p in _PARAMS}

@@ -307,6 +307,28 @@ def test_monitor_inputs_nan_inf_missing_and_stale():
     assert set(rep.margins) == set(MONITOR_MARGIN_FIELDS)
 
 
+def test_monitor_model_loop_uses_the_full_loop():
+    """monitor_model=loop: the model-based estimate uses control.LoopModel (sensor latency and
+    gap-rate estimator of the realistic loop): v_A 548.1 km/h instead of 668.7."""
+    from maglev_ros import control, params
+    from maglev_ros.estimation import ModelBasedEstimator
+    from maglev_ros.physics import equilibrium
+    values = params.load_config(overrides=['sensor_mode=realistic', 'monitor_model=loop', 'lift_coefficient=-0.03'])
+    cfg = MonitorConfig.from_mapping(values)
+    assert cfg.loop_model == control.LoopModel.from_config(values)
+    est = ModelBasedEstimator(cfg)
+    v = 400 / KMH
+    i0 = float(equilibrium(P_A, v).current)
+    est.add_current(np.full(10, i0))
+    m = est.estimate(v)
+    assert m.critical_speeds['A'] * KMH == pytest.approx(control.realistic_critical_speeds(values).A.speed * KMH,
+                                                          abs=0.01)
+    assert 540 < m.critical_speeds['A'] * KMH < 556
+    want = complex(cfg.loop_model.suspension_pair(P_A, v))
+    assert abs(m.pair() - want) < 1e-9
+    assert MonitorConfig.from_mapping(params.load_config()).loop_model is None
+
+
 def test_config_from_mapping_and_arrays_with_nan():
     from maglev_ros import params
     cfg = MonitorConfig.from_mapping(params.load_config(overrides=['control_delay_steps=1', 'warn_margin=0.2']))

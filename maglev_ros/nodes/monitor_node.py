@@ -31,7 +31,10 @@ from ..monitor_fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 from ..physics import MaglevParams
 from ._common import run_main
 
-KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor'))))
+# physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
+_LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter_cutoff', 'bias_mode', 'integral_gain',
+                               'latency_compensation') if k in params.SCHEMA)
+KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS))
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
 _PAIRING = 4000  # aero states kept for stamp pairing (4 s at 1 kHz)
 
@@ -63,7 +66,7 @@ class MonitorNode(Node):
         if not self.config.estimate_lift_coefficient:
             # the sampled critical speeds depend on the parameters only: compute them before spinning
             critical_speeds_cached(MaglevParams.from_mapping(self.values), self.config.control_rate,
-                                   self.config.control_delay_steps)
+                                   self.config.control_delay_steps, self.config.loop_model)
         self.monitor = Monitor(self.config)
         self._aero_by_stamp: OrderedDict[int, tuple[float, float, float]] = OrderedDict()
         self._idx: dict[str, dict | None] = {}
