@@ -457,10 +457,13 @@ class DataDrivenEstimator:
         inside the band and suppresses sensor noise; 50 Hz doubled the scatter with realistic sensors).
     cutoff : float, Hz
         Low-pass corner (anti-alias; the same filter on input and output leaves their relation intact).
+    warmup : float, s
+        Data dropped at the start (the start-up transient of a run and of the filter: in a live
+        realistic-sensor run the first windows read +0.01..+0.06 1/s against a true -0.07).
     """
 
     def __init__(self, sample_rate: float = 1000.0, window: float = 8.0, ident_rate: float = 25.0,
-                 cutoff: float = 3.0):
+                 cutoff: float = 3.0, warmup: float = 2.0):
         self.sample_rate = float(sample_rate)
         self.decimation = max(1, int(round(sample_rate / ident_rate)))
         self.ident_rate = self.sample_rate / self.decimation
@@ -473,6 +476,7 @@ class DataDrivenEstimator:
         self._buf = {k: deque(maxlen=n) for k in ('y', 'u', 'v', 'q')}
         self._pending: list[tuple[float, float, float, float]] = []
         self.rejected = 0
+        self._skip = int(round(warmup * self.sample_rate))
 
     def add(self, gap: float, lift: float, speed: float, air_speed: float) -> None:
         """Queue one sample (m, N, m/s, m/s); non-finite samples are counted and dropped."""
@@ -491,12 +495,14 @@ class DataDrivenEstimator:
     def _process(self, arr: np.ndarray) -> None:
         if arr.size == 0:
             return
+        if self._skip > 0:      # start-up: run the filters, keep nothing
+            head, arr = arr[:self._skip], arr[self._skip:]
+            self._skip -= len(head)
+            self._filter(head[:, 0], head[:, 1])
+            if arr.size == 0:
+                return
         y, u = arr[:, 0], arr[:, 1]
-        if self._zi_y is None:
-            zi = signal.sosfilt_zi(self._sos)
-            self._zi_y, self._zi_u = zi * y[0], zi * u[0]
-        yf, self._zi_y = signal.sosfilt(self._sos, y, zi=self._zi_y)
-        uf, self._zi_u = signal.sosfilt(self._sos, u, zi=self._zi_u)
+        yf, uf = self._filter(y, u)
         idx = np.arange((-self._phase) % self.decimation, len(y), self.decimation)
         self._phase = (self._phase + len(y)) % self.decimation
         b = self._buf
@@ -504,6 +510,14 @@ class DataDrivenEstimator:
         b['u'].extend(uf[idx])
         b['v'].extend(arr[idx, 2])
         b['q'].extend(np.square(arr[idx, 3]))
+
+    def _filter(self, y: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._zi_y is None:
+            zi = signal.sosfilt_zi(self._sos)
+            self._zi_y, self._zi_u = zi * y[0], zi * u[0]
+        yf, self._zi_y = signal.sosfilt(self._sos, y, zi=self._zi_y)
+        uf, self._zi_u = signal.sosfilt(self._sos, u, zi=self._zi_u)
+        return yf, uf
 
     def flush(self) -> None:
         """Process queued samples."""

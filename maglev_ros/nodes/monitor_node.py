@@ -86,8 +86,10 @@ class MonitorNode(Node):
         self.watchdog = self.create_timer(0.5, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.update_times: list[float] = []
         self.get_logger().info(
-            f'monitor: {self.config.monitor_rate:g} Hz, sampled model {self.config.control_rate:g} Hz '
-            f'd={self.config.control_delay_steps}, window {self.config.identification_window:g} s')
+            f'monitor: {self.config.monitor_rate:g} Hz, model: '
+            + (f'sampled loop {self.config.control_rate:g} Hz d={self.config.control_delay_steps}'
+               if self.config.loop_model is None else f'full loop {self.config.loop_model}')
+            + f', window {self.config.identification_window:g} s')
 
     # --- parameters ------------------------------------------------------------------------------
     def _on_change(self, changed: dict) -> None:
