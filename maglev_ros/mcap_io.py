@@ -261,23 +261,16 @@ def parse_qos_profiles_yaml(text: str) -> list[QosSpec]:
     return out
 
 
-def _qos_dicts(profiles: Iterable[QosSpec]) -> list[dict[str, Any]]:
-    return [{'history': p.history, 'depth': int(p.depth), 'reliability': p.reliability, 'durability': p.durability,
-             'deadline': {'sec': p.deadline[0], 'nsec': p.deadline[1]},
-             'lifespan': {'sec': p.lifespan[0], 'nsec': p.lifespan[1]},
-             'liveliness': p.liveliness,
-             'liveliness_lease_duration': {'sec': p.liveliness_lease_duration[0],
-                                           'nsec': p.liveliness_lease_duration[1]},
-             'avoid_ros_namespace_conventions': bool(p.avoid_ros_namespace_conventions)} for p in profiles]
-
-
-def _rosbag2_serialized_metadata(*, topics: Sequence[tuple[str, str, Sequence[QosSpec], int]], message_count: int,
+def _rosbag2_serialized_metadata(*, message_count: int,
                                  start_ns: int, duration_ns: int, file_name: str,
                                  custom: Mapping[str, str], ros_distro: str) -> str:
     """``serialized_metadata`` of the ``rosbag2`` metadata record (BagMetadata, version 9).
 
-    Same keys as rosbag2's ``YAML::convert<BagMetadata>`` writes for version 9 (QoS as a list of
-    maps with policy names); the reader takes counts and times from the MCAP statistics anyway.
+    Same keys as rosbag2's ``YAML::convert<BagMetadata>`` writes for version 9. The topic list is
+    left empty on purpose: rosbag2's MCAP reader rebuilds it from the channel records (names,
+    types, ``offered_qos_profiles``) and the statistics record, and how a topic's QoS is spelled
+    inside this YAML (a string, or a list of maps) differs between rosbag2 releases, so an empty
+    list decodes with every one of them. Per-topic counts are in the ``maglev_recorder`` record.
     """
     import yaml
     meta = {
@@ -286,10 +279,7 @@ def _rosbag2_serialized_metadata(*, topics: Sequence[tuple[str, str, Sequence[Qo
         'duration': {'nanoseconds': int(duration_ns)},
         'starting_time': {'nanoseconds_since_epoch': int(start_ns)},
         'message_count': int(message_count),
-        'topics_with_message_count': [
-            {'topic_metadata': {'name': name, 'type': type_name, 'serialization_format': 'cdr',
-                                'offered_qos_profiles': _qos_dicts(qos), 'type_description_hash': ''},
-             'message_count': int(count)} for name, type_name, qos, count in topics],
+        'topics_with_message_count': [],
         'compression_format': '',
         'compression_mode': '',
         'relative_file_paths': [file_name],
@@ -525,9 +515,8 @@ class McapRecordingWriter:
     def _rosbag2_metadata(self) -> str:
         start = self._first_log or 0
         dur = (self._last_log - self._first_log) if self._first_log is not None else 0
-        topics = [(t, info[0], info[2], self._counts[t]) for t, info in self._topic_info.items()]
         return _rosbag2_serialized_metadata(
-            topics=topics, message_count=self.message_count, start_ns=start, duration_ns=dur,
+            message_count=self.message_count, start_ns=start, duration_ns=dur,
             file_name=self._path.name if self._path else 'stream.mcap',
             custom={f'maglev.{k}': v for k, v in self._run_metadata.items() if k != 'parameters_yaml'},
             ros_distro=self._ros_distro)

@@ -224,8 +224,10 @@ def test_metadata_records(mcap_file, msgs):
     bag = yaml.safe_load(meta['rosbag2']['serialized_metadata'])
     assert bag['version'] == 9 and bag['storage_identifier'] == 'mcap' and bag['ros_distro'] == 'jazzy'
     assert bag['message_count'] == len(msgs)
-    assert {t['topic_metadata']['name']: t['message_count'] for t in bag['topics_with_message_count']} == \
-        {t: len(msgs) // 3 for t in TYPES}
+    assert bag['topics_with_message_count'] == []  # rosbag2 rebuilds it from the channels
+    assert set(bag) == {'version', 'storage_identifier', 'duration', 'starting_time', 'message_count',
+                        'topics_with_message_count', 'compression_format', 'compression_mode',
+                        'relative_file_paths', 'files', 'custom_data', 'ros_distro'}
     assert bag['custom_data'] == {'maglev.seed': '42', 'maglev.scenario': 'ramp_A'}
     # the same records through the independent reader
     from mcap.reader import make_reader
