@@ -8,8 +8,9 @@ own parameters (the ``maglev_run`` metadata record). The monitor ticks on ``/clo
 and which sample is the latest at a tick depends on transport timing, live and in replay alike,
 so the stamps of its outputs differ between runs: the flags are compared as a sequence of
 levels and by the stamp at which each level is first raised, within 0.5 s of simulated time
-(5 km/h on this 10 km/h/s ramp, 0.75 % of v_A). Measured: WARN 7.62 s live / 7.40-7.41 s
-replayed, ERROR 14.40 s / 14.10-14.20 s. Wall time: about 40 s.
+(5 km/h on this 10 km/h/s ramp, 0.75 % of v_A). Measured with the committed bag: WARN 7.400 s
+live / 7.401 s replayed, ERROR 14.100 s / 14.100 s (with a bag recorded while the machine was
+heavily loaded the live monitor lagged: 7.62 s / 14.40 s live against 7.40 s / 14.10 s replayed). Wall time: about 40 s.
 """
 from __future__ import annotations
 
