@@ -8,8 +8,9 @@ Used by the plant node (summary at the end of a run), the runner and the tests.
   once the faster real root has died out, and independent of the starting phase.
 * :func:`envelope_growth` fits ``log`` of the per-half-period peak ``|z|`` against time (a plain
   envelope fit, a cross-check of the Prony rate that also works for a non-oscillating runaway).
-* :func:`verdict` decides "stable" from the envelope growth over the second half of the run, the
-  limits hit and the excursion from the nominal gap.
+* :func:`verdict` decides "stable" from the growth rate of the gap oscillation at the end of the
+  run (Prony fit over the last 3 s; the envelope fit over the second half when there is no
+  oscillating pair), the limits hit and the excursion from the nominal gap.
 """
 from __future__ import annotations
 
@@ -22,6 +23,9 @@ __all__ = ['fit_oscillation', 'envelope_growth', 'verdict', 'GROWTH_TOLERANCE', 
 
 GROWTH_TOLERANCE = 2e-3
 """1/s: an envelope growth rate above this is called growing (the bracket runs see +-0.009 ... 0.25)."""
+
+FINAL_WINDOW = 3.0
+"""s: the growth rate at the end of a run is fitted over its last 3 s (about three periods)."""
 
 GAP_BAND = 0.004
 """m: a gap deviation larger than this (40 % of the nominal gap) is a runaway, whatever the fit says."""
@@ -105,14 +109,16 @@ def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[
     """Stability verdict of one run.
 
     Unstable when a gap limit (rail contact or the lower stop) was hit, when the gap left
-    ``nominal +- GAP_BAND``, or when the envelope of ``gap - nominal`` grows faster than
-    :data:`GROWTH_TOLERANCE` over the second half of the run (after ``t_settle``).
+    ``nominal +- GAP_BAND``, or when ``gap - nominal`` grows faster than :data:`GROWTH_TOLERANCE`
+    at the end of the run: the Prony rate over the last :data:`FINAL_WINDOW` s, or, without an
+    oscillating pair there, the envelope rate over the second half (after ``t_settle``).
 
     Returns
     -------
     dict
-        ``stable`` (bool), ``reason``, ``envelope_growth`` (1/s, second half), ``max_gap_deviation``
-        (m), ``final_gap`` (m), and the Prony ``sigma``/``omega`` over the same window.
+        ``stable`` (bool), ``reason``, ``envelope_growth`` (1/s, second half), ``final_growth_rate``
+        (1/s, last 3 s), ``max_gap_deviation`` (m), ``final_gap`` (m), and the Prony
+        ``sigma``/``omega`` over the second half.
     """
     t = np.asarray(t, dtype=float)
     z = np.asarray(gap, dtype=float) - nominal_gap
@@ -121,18 +127,23 @@ def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[
     start = max(t_settle, 0.5 * float(t[-1])) if len(t) else 0.0
     growth = envelope_growth(t, z, start) if len(t) else math.nan
     fit = fit_oscillation(t, z, start) if len(t) else {'sigma': math.nan, 'omega': math.nan}
-    out.update(envelope_growth=growth, sigma=fit['sigma'], omega=fit['omega'])
+    # the rate at the end decides (a ramp may cross the critical speed late in the run)
+    end_start = max(start, float(t[-1]) - FINAL_WINDOW) if len(t) else 0.0
+    final = fit_oscillation(t, z, end_start)['sigma'] if len(t) else math.nan
+    out.update(envelope_growth=growth, sigma=fit['sigma'], omega=fit['omega'], final_growth_rate=final)
     reasons = []
     for key in ('rail_contact', 'gap_stop', 'lift_exceeds_weight'):
         if limits.get(key, 0):
             reasons.append(f'{key} hit')
     if out['max_gap_deviation'] > GAP_BAND:
         reasons.append(f"gap left nominal +- {GAP_BAND * 1e3:g} mm")
-    if not math.isfinite(growth):  # too short for an envelope: the Prony rate of the same window
+    if math.isfinite(final):
+        growth = final
+    elif not math.isfinite(growth):  # too short for an envelope: the Prony rate of the second half
         growth = fit['sigma']
     if math.isfinite(growth) and growth > GROWTH_TOLERANCE:
-        reasons.append(f'oscillation envelope grows at {growth:+.4f} 1/s')
+        reasons.append(f'gap deviation grows at {growth:+.4f} 1/s at the end of the run')
     out['stable'] = not reasons
     out['reason'] = '; '.join(reasons) if reasons else (
-        f'envelope growth {growth:+.4f} 1/s <= {GROWTH_TOLERANCE:g}' if math.isfinite(growth) else 'no limit hit')
+        f'growth rate {growth:+.4f} 1/s <= {GROWTH_TOLERANCE:g} at the end' if math.isfinite(growth) else 'no limit hit')
     return out

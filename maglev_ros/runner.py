@@ -376,8 +376,10 @@ def format_summary(s: dict[str, Any]) -> str:
                      f"in all; real-time factor {rtf:.2f}" if rtf else f"  wall time          {s.get('wall_time', 0):.2f} s")
         lines.append(f"  final gap          {_mm(s.get('final_gap'))}   (nominal {_mm(s.get('nominal_gap'))})")
         lines.append(f"  max gap deviation  {_mm(s.get('max_gap_deviation'))}")
-        g = s.get('envelope_growth')
-        if g is not None and isinstance(g, float) and math.isfinite(g):
+        g, f = s.get('envelope_growth'), s.get('final_growth_rate')
+        if isinstance(f, float) and math.isfinite(f):
+            lines.append(f"  growth rate        {f:+.4f} 1/s (gap oscillation, last 3 s)")
+        if isinstance(g, float) and math.isfinite(g):
             lines.append(f"  envelope growth    {g:+.4f} 1/s (second half of the run)")
         if s.get('final_speed_kmh') is not None:
             lines.append(f"  final speed        {s['final_speed_kmh']:.1f} km/h")

@@ -107,3 +107,4 @@ def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
     print(f'ramp A: windowed real part crosses zero at {crossing:.1f} km/h (sampled-data v_A,eff 668.66, '
           f'continuous 721.7)')
     assert crossing == pytest.approx(668.66, rel=0.015)
+    assert ramp_A.summary['stable'] is False and ramp_A.summary['final_growth_rate'] > 0  # past v_A,eff at the end

@@ -38,3 +38,13 @@ def test_verdict():
     assert v['stable'] is False and v['max_gap_deviation'] > GAP_BAND
     short = T[:3000]
     assert verdict(short, decay[:3000], 0.01, {})['envelope_growth'] < 0  # 3 s runs get a rate too
+
+
+def test_verdict_uses_the_rate_at_the_end():
+    # decays for 10 s, then grows slowly (a ramp past the critical speed): the second-half envelope still
+    # shrinks, the last 3 s decide
+    rate = np.where(T < 10.0, -0.08, 0.03)
+    amp = 5e-4 * np.exp(np.cumsum(rate) / 1000.0)
+    v = verdict(T, 0.01 + amp * np.cos(6.4 * T), 0.01, {})
+    assert v['envelope_growth'] < 0 < v['final_growth_rate']
+    assert v['stable'] is False and 'end of the run' in v['reason']
