@@ -28,7 +28,9 @@ from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_n
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'handshake_timeout', 'voltage_limit', 'bias_mode', 'integral_gain', 'velocity_filter_cutoff',
-    'stale_timeout', 'wait_for_nodes')
+    'stale_timeout', 'wait_for_nodes',
+    # latency compensation predicts the L-step-old sample away: it needs the sensor's mode and latency
+    'sensor_mode', 'sensor_latency', 'latency_compensation')
 CHECK_PERIOD = 0.05  # s wall
 
 
