@@ -43,7 +43,7 @@ __all__ = ['CORE_NODES', 'OPTIONAL_NODES', 'RunPlan', 'plan', 'node_command', 'n
 CORE_NODES = ('controller', 'sensor', 'aero', 'plant')
 """The loop's nodes in start order (the plant last: it owns the clock and waits for the rest)."""
 
-OPTIONAL_NODES = ('recorder', 'monitor')
+OPTIONAL_NODES = ('recorder', 'monitor', 'rerun_bridge')
 
 EXIT_OK, EXIT_NODE_FAILED, EXIT_INTERRUPTED = 0, 3, 130
 STOP_GRACE = (5.0, 3.0)  # s after SIGINT, then after SIGTERM, before SIGKILL
@@ -90,8 +90,11 @@ class RunPlan:
 def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[str] = (),
          duration: float | None = None, mode: str | None = None, record: str | None = None,
          summary_json: str | None = None, domain_id: int | None = None, monitor: bool | None = None,
-         workdir: str | os.PathLike | None = None) -> RunPlan:
+         workdir: str | os.PathLike | None = None, view: str | None = None) -> RunPlan:
     """Validate the inputs and write the run's parameter file; no process is started.
+
+    ``view``: None (no rerun view), ``'spawn'`` (spawn a viewer), ``'connect'`` or a
+    ``rerun+http://`` URL (connect to a running viewer), or a path ending in ``.rrd`` (save).
 
     Raises
     ------
@@ -127,7 +130,9 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
         raise ConfigError("invalid option '--monitor': the monitor node is not installed")
     if record is not None and not node_available('recorder'):
         raise ConfigError("invalid option '--record': the recorder node is not installed")
-    nodes = (['recorder'] if record is not None else []) + (['monitor'] if use_monitor else []) + list(CORE_NODES)
+    view_args = _view_args(view)
+    nodes = ((['recorder'] if record is not None else []) + (['monitor'] if use_monitor else [])
+             + (['rerun_bridge'] if view_args else []) + list(CORE_NODES))
     wait_for = [n for n in nodes if n != 'plant']
     cfg['wait_for_nodes'] = ','.join(wait_for)
     work = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix='maglev_run_'))
@@ -141,8 +146,29 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
     if record is not None:
         extra['recorder'] = ['-p', f'output_path:={Path(record).resolve()}', '-p', f'params_file:={params_file}',
                              '-p', f"seed:={cfg['seed']}"] + (['-p', f'scenario:={scenario}'] if scenario else [])
+    if view_args:
+        extra['rerun_bridge'] = view_args
     return RunPlan(cfg, nodes, params_file, work, Path(record) if record else None,
                    Path(summary_json) if summary_json else None, domain_id, scenario or '', extra)
+
+
+def _view_args(view: str | None) -> list[str]:
+    """ROS arguments of the rerun bridge for a ``--view`` target (empty: no view)."""
+    if view is None:
+        return []
+    if view == 'spawn':
+        return ['-p', 'sink:=spawn']
+    if view == 'connect':
+        return ['-p', 'sink:=connect']
+    if view.startswith(('rerun://', 'rerun+http://', 'rerun+https://', 'http://', 'https://')):
+        return ['-p', 'sink:=connect', '-p', f'url:={view}']
+    out = Path(view)
+    if out.suffix == '.rrd':
+        if not out.resolve().parent.is_dir():
+            raise ConfigError(f"invalid value for '--view': {view!r}; allowed: an .rrd file in an existing directory")
+        return ['-p', 'sink:=rrd', '-p', f'rrd_path:={out.resolve()}']
+    raise ConfigError(f"invalid value for '--view': {view!r}; allowed: spawn, connect, a rerun+http:// URL "
+                      "or a path ending in .rrd")
 
 
 def node_command(name: str, params_file: str | os.PathLike, use_sim_time: bool, extra: Iterable[str] = (),

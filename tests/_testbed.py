@@ -40,7 +40,7 @@ def run_graph(env: dict[str, str], workdir: Path, name: str, sets: list[str], du
     workdir.mkdir(parents=True, exist_ok=True)
     log_path = workdir / f'{name}.npz'
     summary_path = workdir / f'{name}.json'
-    cmd = [*MAGLEV, 'run', '--duration', str(duration), '--mode', mode, '--quiet', '--no-monitor',
+    cmd = [*MAGLEV, 'run', '--duration', str(duration), '--mode', mode, '--quiet', '--no-monitor', '--no-record',
            '--summary-json', str(summary_path), '--set', f'state_log_path={log_path}', *extra]
     for s in sets:
         cmd += ['--set', s]

@@ -2,7 +2,9 @@
 
 Examples::
 
-    maglev run --scenario scenario_constant.yaml --duration 10
+    maglev run --scenario scenario_constant.yaml --duration 10        # records to runs/run-<time>.mcap
+    maglev run --scenario scenario_ramp_A.yaml --view runs/ramp_A.rrd  # and a rerun recording
+    maglev run --no-record --view                                     # live view in a spawned viewer
     maglev run --scenario scenario_ramp_A.yaml --record runs/ramp_A.mcap --summary-json runs/ramp_A.json
     maglev run --set speed_kmh=650 --set initial_gap_offset=0.0002 --mode lockstep
     FASTDDS_BUILTIN_TRANSPORTS=UDPv4 maglev run --domain-id 42   # let other machines see the graph
@@ -17,6 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
+from pathlib import Path
 
 from .. import runner
 
@@ -31,7 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help='override one parameter (SI units; repeatable)')
     p.add_argument('--duration', type=float, metavar='S', help='simulated duration (s)')
     p.add_argument('--mode', choices=('lockstep', 'realtime'), help='clock mode (default: lockstep)')
-    p.add_argument('--record', metavar='PATH.mcap', help='record every topic to this MCAP file')
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument('--record', metavar='PATH.mcap',
+                     help='record every topic to this MCAP file (default: runs/run-<UTC time>.mcap)')
+    rec.add_argument('--no-record', action='store_true', help='do not record')
+    p.add_argument('--view', nargs='?', const='spawn', metavar='TARGET',
+                   help='live rerun view: spawn a viewer (no TARGET), "connect" / a rerun+http:// URL '
+                        '(a running viewer), or OUT.rrd (save for later)')
     p.add_argument('--summary-json', metavar='PATH', help='also write the summary as JSON')
     p.add_argument('--domain-id', type=int, metavar='N', help='ROS_DOMAIN_ID of the run (default: the environment)')
     mon = p.add_mutually_exclusive_group()
@@ -45,8 +55,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    plan = runner.plan(args.config, args.scenario, args.sets, args.duration, args.mode, args.record,
-                       args.summary_json, args.domain_id, args.monitor)
+    record = args.record
+    if record is None and not args.no_record:
+        # recorded by default, into a git-ignored folder of the working directory (never bags/)
+        runs = Path('runs')
+        runs.mkdir(exist_ok=True)
+        record = str(runs / time.strftime('run-%Y%m%d-%H%M%S.mcap', time.gmtime()))
+    plan = runner.plan(args.config, args.scenario, args.sets, args.duration, args.mode, record,
+                       args.summary_json, args.domain_id, args.monitor, view=args.view)
     r = runner.Runner(plan, progress=not args.quiet)
     status = r.run()
     if args.json:
