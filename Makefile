@@ -19,9 +19,16 @@ $(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml
 
 setup: $(VENV)/.installed
 
+# The main job: the study reproduced, then the ROS graph driven through the 1 kHz loop's critical
+# speed A (every node its own process), recorded to MCAP, viewed in rerun, and re-analysed offline.
 demo: setup
 	$(BIN)/maglev analyze tables
 	$(BIN)/maglev analyze figures --out out/figures
+	mkdir -p out/demo
+	$(BIN)/maglev run --scenario scenario_ramp_A.yaml --set gusts=true \
+	    --record out/demo/ramp_A.mcap --view out/demo/ramp_A.rrd --summary-json out/demo/ramp_A.json
+	$(BIN)/maglev analyze log out/demo/ramp_A.mcap --out out/demo
+	@echo "demo outputs: out/figures/*.png, out/demo/ (MCAP log, rerun .rrd, summary, eigenvalues-vs-speed PNG)"
 
 test: setup
 	$(BIN)/python -m pytest -q tests
