@@ -214,8 +214,9 @@ _PARAMS: tuple[Param, ...] = (
        0.0, 600.0, low_open=True, group='monitor'),
     _p('monitor_persistence', 3, '', 'monitor: consecutive updates a flag condition must hold to raise or '
        'clear a level', 1, 1000, group='monitor'),
-    _p('monitor_model', 'sampled', '', "monitor's model of the loop: sampled = control rate and command delay "
-       '(SPEC.md section 7); loop = also the sensor latency, gap-rate estimator and integral (control.LoopModel)',
+    _p('monitor_model', 'loop', '', "monitor's model of the loop: loop = the loop that runs (control rate, "
+       'command delay, sensor latency, gap-rate estimator, integral; control.LoopModel); sampled = only rate '
+       'and command delay (SPEC.md section 7), as for hardware whose extra lags are unknown',
        choices=('sampled', 'loop'), group='monitor'),
 )
 

@@ -326,7 +326,7 @@ def test_monitor_model_loop_uses_the_full_loop():
     assert 540 < m.critical_speeds['A'] * KMH < 556
     want = complex(cfg.loop_model.suspension_pair(P_A, v))
     assert abs(m.pair() - want) < 1e-9
-    assert MonitorConfig.from_mapping(params.load_config()).loop_model is None
+    assert MonitorConfig.from_mapping(params.load_config(overrides=['monitor_model=sampled'])).loop_model is None
 
 
 def test_config_from_mapping_and_arrays_with_nan():

@@ -68,15 +68,16 @@ def test_ramp_through_b_warn_then_error(maglev_cmd, ros_env, tmp_path):
 
 def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_env, tmp_path):
     """Realistic sensors (noise, 1 ms latency, estimated gap rate): the loop's v_A drops to
-    548 km/h (controller loop model), which the monitor's sampled model (668.7 km/h) does not
-    include; the data-driven estimate must raise WARN before the recorded gap shows the
-    instability."""
+    548 km/h (controller loop model). The monitor is given only the sampled model
+    (monitor_model=sampled, 668.7 km/h), as for hardware whose extra lags are not known: the
+    data-driven estimate must raise WARN before the recorded gap shows the instability."""
     from maglev_ros import control, params
     cfg = params.load_config(scenario='scenario_ramp_A.yaml', overrides=['sensor_mode=realistic'])
     v_loop = control.realistic_critical_speeds(cfg).A.speed * 3.6
     assert 540 < v_loop < 556
     arrays, live, summary = _run(maglev_cmd, ros_env, tmp_path, 'ramp_real',
-                                 ['gusts=true', 'sensor_mode=realistic', 'initial_gap_offset=0', 'ramp_start_kmh=400',
+                                 ['gusts=true', 'sensor_mode=realistic', 'monitor_model=sampled',
+                                  'initial_gap_offset=0', 'ramp_start_kmh=400',
                                   'ramp_end_kmh=640', 'ramp_start_time=6'], 31.0, 'scenario_ramp_A.yaml')
     warn = _first(live, 1)
     # where the recorded gap shows the instability: the gust-driven oscillation (peak-to-peak/2
