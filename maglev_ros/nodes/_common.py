@@ -174,6 +174,28 @@ def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object,
             status = int(closing() or 0)
     finally:
         if node is not None:
+            flush_publishers(node)
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def flush_publishers(node, timeout: float = 2.0) -> None:
+    """Wait (bounded) until reliable subscribers acknowledged what this node published.
+
+    A node that ends its run by itself (the plant at the end of the duration) would otherwise
+    take its last, not yet acknowledged messages with it, and a slower recorder would miss the
+    tail of the run. Skipped after a shutdown (Ctrl-C): the middleware is gone by then.
+    """
+    if not node.context.ok():
+        return
+    from rclpy.duration import Duration
+    end = time.monotonic() + timeout
+    for pub in list(node.publishers):
+        left = end - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            pub.wait_for_all_acked(Duration(seconds=left))
+        except Exception:  # best effort: a best-effort publisher or a closed entity has nothing to flush
+            pass
