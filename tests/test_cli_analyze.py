@@ -148,14 +148,11 @@ def test_malformed_yaml_one_line(maglev_cmd, tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1 and 'not valid YAML' in proc.stderr
 
 
-def test_log_not_available_or_dispatched(maglev_cmd):
-    try:
-        import maglev_ros.commands.analyze_log  # noqa: F401
-    except ModuleNotFoundError:
-        proc = run(maglev_cmd, 'log', 'x.mcap', check=False)
-        assert proc.returncode == 2 and 'not available yet' in proc.stderr and 'Traceback' not in proc.stderr
-    else:
-        pytest.skip('analyze_log exists: its own tests cover it')
+def test_log_is_dispatched(maglev_cmd, tmp_path):
+    """`maglev analyze log` reaches the offline monitor: a missing log is a one-line user error."""
+    proc = run(maglev_cmd, 'log', str(tmp_path / 'missing.mcap'), check=False)
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and 'missing.mcap' in proc.stderr
 
 
 def test_figures(maglev_cmd, tmp_path):
