@@ -108,11 +108,13 @@ def pingpong(kind: str, n: int, domain: int) -> float:
     return float(json.loads(out.stdout.strip().splitlines()[-1])['round_trips_per_s'])
 
 
-def maglev_run(mode: str, duration: float, domain: int) -> dict:
+def maglev_run(mode: str, duration: float, domain: int, full_graph: bool = False) -> dict:
+    """One `maglev run`: the loop alone, or (``full_graph``) with the monitor and the recorder too."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / 's.json'
+        extra = ['--record', str(Path(tmp) / 'r.mcap')] if full_graph else ['--no-monitor', '--no-record']
         subprocess.run([sys.executable, '-m', 'maglev_ros.cli', 'run', '--mode', mode, '--duration', str(duration),
-                        '--quiet', '--no-monitor', '--summary-json', str(path), '--set', 'speed_kmh=300'],
+                        '--quiet', *extra, '--summary-json', str(path), '--set', 'speed_kmh=300'],
                        env=env_for(domain), capture_output=True, text=True, timeout=600)
         return json.loads(path.read_text())
 
@@ -140,8 +142,10 @@ def main(argv=None) -> int:
     raw = pingpong('executor', args.round_trips, base)
     lean = pingpong('lean', args.round_trips, base)
     lock = maglev_run('lockstep', args.duration, base)
+    full = maglev_run('lockstep', args.duration, base, full_graph=True)
     rt = maglev_run('realtime', args.realtime_duration, base)
     sps = lock['steps_per_second']
+    full_sps = full['steps_per_second']
     ratio = sps / raw
     r = rt['realtime']
     load = os.getloadavg()[0]
@@ -149,6 +153,8 @@ def main(argv=None) -> int:
     print(f'ping-pong with LeanLoop dispatch:     {lean:,.0f} round trips/s')
     print(f'lockstep graph, 1 kHz:                {sps:,.0f} steps/s (real-time factor {lock["real_time_factor"]:.2f}); '
           f'ratio to raw ping-pong {ratio:.2f} (goal >= 0.5), to LeanLoop ping-pong {sps / lean:.2f}')
+    print(f'lockstep, + monitor + recorder:       {full_sps:,.0f} steps/s (real-time factor '
+          f'{full["real_time_factor"]:.2f})')
     print(f'realtime 1 kHz, {args.realtime_duration:g} s: {r["deadline_misses"]} deadline misses of '
           f'{rt["steps"]} steps; jitter p50 {r["jitter_p50_s"] * 1e6:.0f} us, p99 {r["jitter_p99_s"] * 1e6:.0f} us; '
           f'end-to-end delay p50 {r["end_to_end_delay_p50_s"] * 1e6:.0f} us, p99 {r["end_to_end_delay_p99_s"] * 1e6:.0f} us; '
@@ -166,6 +172,7 @@ def main(argv=None) -> int:
 | raw rclpy ping-pong, 2 processes, `rclpy` executor | {raw:,.0f} round trips/s |
 | same ping-pong, testbed `LeanLoop` dispatch | {lean:,.0f} round trips/s |
 | lockstep graph (plant, aero, sensor, controller), 1 kHz, {args.duration:g} s simulated | {sps:,.0f} steps/s (real-time factor {lock['real_time_factor']:.2f}) |
+| the default `maglev run` graph (+ monitor + recorder), lockstep 1 kHz | {full_sps:,.0f} steps/s (real-time factor {full['real_time_factor']:.2f}) |
 | ratio lockstep steps/s : raw ping-pong round trips/s | **{ratio:.2f}** (goal >= 0.5) |
 | ratio lockstep steps/s : LeanLoop ping-pong round trips/s | {sps / lean:.2f} |
 | realtime 1 kHz, {args.realtime_duration:g} s: deadline misses (steps caught up late) | {r['deadline_misses']} of {rt['steps']} |

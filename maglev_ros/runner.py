@@ -152,6 +152,19 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
                    Path(summary_json) if summary_json else None, domain_id, scenario or '', extra)
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the runner dies, even by SIGKILL (Linux prctl).
+
+    The nodes run in their own sessions (so that a terminal's Ctrl-C reaches the runner, which
+    stops them in order); without this a runner killed outright would leave them running.
+    """
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the runner's own shutdown still stops them
+        pass
+
+
 def _view_args(view: str | None) -> list[str]:
     """ROS arguments of the rerun bridge for a ``--view`` target (empty: no view)."""
     if view is None:
@@ -265,7 +278,8 @@ class Runner:
         for name in self.plan.nodes:
             cmd = node_command(name, self.plan.params_file, self.plan.use_sim_time, self.plan.extra_args.get(name, ()))
             is_plant = name == 'plant'
-            proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdin=subprocess.DEVNULL,
+            proc = subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent,
+                                    stdin=subprocess.DEVNULL,
                                     stdout=subprocess.PIPE if is_plant else self.stream.fileno()
                                     if hasattr(self.stream, 'fileno') else None,
                                     text=True if is_plant else None, bufsize=1 if is_plant else -1)
