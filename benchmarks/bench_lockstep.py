@@ -127,7 +127,7 @@ def write_doc(text: str) -> None:
         new = old.rstrip('\n') + '\n\n' + text
     else:
         nxt = old.find('\n## ', start + len(SECTION))
-        new = old[:start] + text + (old[nxt + 1:] if nxt >= 0 else '')
+        new = old[:start] + text.rstrip('\n') + '\n' + ('\n' + old[nxt + 1:] if nxt >= 0 else '')
     doc.write_text(new.rstrip('\n') + '\n')
 
 
@@ -186,6 +186,13 @@ also takes each `/clock` message. `LeanLoop` (one `rcl` wait set, direct callbac
 `SingleThreadedExecutor.spin_once`, which costs ~150 us of Python per dispatched message here. In realtime mode
 the plant's wall timer cannot apply a command before the tick after its sample (d >= 1 by construction), and on
 this shared machine late ticks (other processes holding both cores) show up as catch-up steps and long delays.
+
+Where a lockstep step's time goes (idle machine, 15 s run, CPU time per process / 15,000 steps): plant
+~0.37 ms, controller ~0.3 ms, sensor and aero ~0.17 ms each; the critical path plant -> sensor -> controller
+is ~0.85 ms of Python per step, against ~0.4 ms for three bare hops. Taking `/clock` out of the three
+event-driven nodes (not allowed: every node runs with `use_sim_time`) gives real-time factor 1.04 instead of
+0.88-0.92; 2 RK4 sub-steps instead of 10 gain 4 %. The goal of 0.5 x the ping-pong would need about half the
+per-message Python cost (e.g. raw CDR subscriptions instead of `JointState` objects); not done.
 """
         write_doc(text)
     return 0
