@@ -187,12 +187,20 @@ also takes each `/clock` message. `LeanLoop` (one `rcl` wait set, direct callbac
 the plant's wall timer cannot apply a command before the tick after its sample (d >= 1 by construction), and on
 this shared machine late ticks (other processes holding both cores) show up as catch-up steps and long delays.
 
-Where a lockstep step's time goes (idle machine, 15 s run, CPU time per process / 15,000 steps): plant
-~0.37 ms, controller ~0.3 ms, sensor and aero ~0.17 ms each; the critical path plant -> sensor -> controller
-is ~0.85 ms of Python per step, against ~0.4 ms for three bare hops. Taking `/clock` out of the three
-event-driven nodes (not allowed: every node runs with `use_sim_time`) gives real-time factor 1.04 instead of
-0.88-0.92; 2 RK4 sub-steps instead of 10 gain 4 %. The goal of 0.5 x the ping-pong would need about half the
-per-message Python cost (e.g. raw CDR subscriptions instead of `JointState` objects); not done.
+Where a lockstep step's time goes (idle machine, 15 s run, CPU time per process / 15,000 steps, before the
+two changes below): plant ~0.37 ms, controller ~0.3 ms, sensor and aero ~0.17 ms each; the critical path
+plant -> sensor -> controller is ~0.85 ms of Python per step, against ~0.4 ms for three bare hops. py-spy: a
+quarter of the plant's CPU is publishing `/clock` (one writer, 5 readers: aero + every node's `TimeSource`), a
+sixth of the sensor's is taking `/clock` and building `Clock`/`Time` objects for the `TimeSource`, another sixth
+converting `JointState` to Python. Two changes, measured A/B alternately (4 pairs of 6 s runs, every pair in
+favour): the plant publishes its state *before* `/clock` (the clock publish is then off the critical path), and
+`LeanLoop` polls the `TimeSource`'s `/clock` subscription (newest sample, taken serialized, `sec`/`nanosec`
+decoded from the CDR, ROS time override set directly) before each dispatch instead of waking up for it;
+`use_sim_time` stays on in every node: together 870 -> 977 steps/s mean, -7 % CPU per run; lockstep results
+bit-identical. Polling alone, or the fast decode alone, did not show beyond the run-to-run noise (+-10 %). Not
+done: raw CDR `JointState` subscriptions/publishing (`JointState` -> Python costs ~17 us per message, publishing
+~8 us of serialization); the remaining cost is mostly the middleware's publish/take path. The goal of 0.5 x the
+ping-pong is not met.
 """
         write_doc(text)
     return 0

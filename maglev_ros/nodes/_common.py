@@ -1,12 +1,16 @@
 """Helpers shared by the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
 from __future__ import annotations
 
+import struct
 import sys
 import time
 from typing import Callable, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import ClockType
+from rclpy.serialization import deserialize_message
+from rclpy.time import Time
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from sensor_msgs.msg import JointState
@@ -14,6 +18,8 @@ from sensor_msgs.msg import JointState
 from ..params import ConfigError
 
 __all__ = ['LeanLoop', 'wait_matched', 'recorder_expected', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+
+_CLOCK_CDR = struct.Struct('<iI')
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
@@ -77,10 +83,44 @@ class LeanLoop:
     def _rebuild(self) -> None:
         subs = list(self.node.subscriptions)
         timers = list(self.node.timers)
+        # The TimeSource's /clock subscription (use_sim_time) is polled, not waited on: /clock
+        # arrives once per step at every node, and waking up for it costs a context switch and a
+        # pass through this loop per step, on the critical path of a lockstep graph. It is taken
+        # (the newest message: its QoS keeps one) before every dispatch instead, so the node's ROS
+        # time is as current as before whenever a callback runs; a wait times out after at most
+        # ``timeout_sec``, so an idle node still follows the clock. Not when the node has a timer on
+        # the ROS clock (such a timer needs the clock's update to become ready).
+        ts = getattr(self.node, '_time_source', None)
+        clock_sub = getattr(ts, '_clock_sub', None)
+        ros_timer = any(t.clock.clock_type == ClockType.ROS_TIME for t in timers)
+        polled = [s for s in subs if s is clock_sub and not ros_timer and len(subs) > 1]
+        self._polled = [(s.handle, s.msg_type, s.raw, s.callback, ts) for s in polled]
+        subs = [s for s in subs if s not in polled]
         self._subs = [(s.handle, s.handle.pointer, s.msg_type, s.raw, s.callback) for s in subs]
         self._timers = [(t.handle, t.handle.pointer, t.callback) for t in timers]
-        self._counts = (len(subs), len(timers))
+        self._counts = (len(self.node._subscriptions), len(self.node._timers))
         self._ws = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, self.node.context.handle)
+
+    def _poll(self) -> None:
+        for h, msg_type, raw, cb, ts in self._polled:
+            last = None
+            while True:
+                info = h.take_message(msg_type, True)  # serialized: the newest one only is converted
+                if info is None:
+                    break
+                last = info[0]
+            if last is None:
+                continue
+            if len(last) >= 12 and last[1] == 1:  # CDR little endian: sec (int32), nanosec (uint32)
+                sec, nanosec = _CLOCK_CDR.unpack_from(last, 4)
+                # what TimeSource.clock_callback does, without building a Clock message
+                t = Time(seconds=sec, nanoseconds=nanosec, clock_type=ClockType.ROS_TIME)
+                ts._last_time_set = t
+                for clock in ts._associated_clocks:
+                    with clock.handle:
+                        clock.handle.set_ros_time_override(t._time_handle)
+            else:
+                cb(deserialize_message(last, msg_type))
 
     def spin_once(self, timeout_sec: float = 0.1) -> None:
         """Wait up to ``timeout_sec`` and dispatch everything that is ready."""
@@ -99,6 +139,8 @@ class LeanLoop:
         ws.wait(int(timeout_sec * 1e9))
         if not self.node.context.ok():
             raise ExternalShutdownException()
+        if self._polled:
+            self._poll()
         ready = ws.get_ready_entities('subscription')
         if ready:
             for h, ptr, msg_type, raw, cb in self._subs:

@@ -148,9 +148,9 @@ class PlantNode(Node):
         if self.k >= self.n_steps:
             self.finish()
             return
-        self.publish_clock()
-        if self.k in self.lift:
+        if self.k in self.lift:  # the state first: it is on the critical path, /clock (5+ readers) is not
             self.publish_state()
+        self.publish_clock()
 
     def on_command_rt(self, msg: JointState) -> None:
         st = msg.header.stamp
