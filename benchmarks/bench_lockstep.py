@@ -189,9 +189,9 @@ this shared machine late ticks (other processes holding both cores) show up as c
 
 Where a lockstep step's time goes (idle machine, 15 s run, CPU time per process / 15,000 steps, before the
 two changes below): plant ~0.37 ms, controller ~0.3 ms, sensor and aero ~0.17 ms each; the critical path
-plant -> sensor -> controller is ~0.85 ms of Python per step, against ~0.4 ms for three bare hops. py-spy: a
-quarter of the plant's CPU is publishing `/clock` (one writer, 5 readers: aero + every node's `TimeSource`), a
-sixth of the sensor's is taking `/clock` and building `Clock`/`Time` objects for the `TimeSource`, another sixth
+plant -> sensor -> controller is ~0.85 ms of Python per step, against ~0.4 ms for three bare hops. py-spy (samples,
+not CPU): a quarter of the plant's is in publishing `/clock` (one writer, 5 readers: aero + every node's `TimeSource`), a
+sixth of the sensor's in taking `/clock` and building `Clock`/`Time` objects for the `TimeSource`, another sixth
 converting `JointState` to Python. Two changes, measured A/B alternately (4 pairs of 6 s runs, every pair in
 favour): the plant publishes its state *before* `/clock` (the clock publish is then off the critical path), and
 `LeanLoop` polls the `TimeSource`'s `/clock` subscription (newest sample, taken serialized, `sec`/`nanosec`
@@ -199,8 +199,9 @@ decoded from the CDR, ROS time override set directly) before each dispatch inste
 `use_sim_time` stays on in every node: together 870 -> 977 steps/s mean, -7 % CPU per run; lockstep results
 bit-identical. Polling alone, or the fast decode alone, did not show beyond the run-to-run noise (+-10 %). Not
 done: raw CDR `JointState` subscriptions/publishing (`JointState` -> Python costs ~17 us per message, publishing
-~8 us of serialization); the remaining cost is mostly the middleware's publish/take path. The goal of 0.5 x the
-ping-pong is not met.
+~8 us of serialization); py-spy puts much of the rest in the middleware's publish path (not measured further). The goal of 0.5 x the
+ping-pong is not met; the ping-pong itself varies between runs (2,063-3,150 round trips/s on this machine),
+and so does the ratio (two runs after the change: 865 and 1,133 steps/s, ratio 0.42 and 0.41; before: 0.29).
 """
         write_doc(text)
     return 0
