@@ -7,10 +7,11 @@ standard ROS 2 type, stamped, in SI units. ``JointState`` messages carry named s
 
 Lockstep protocol (``clock_mode = lockstep``), one control step ``k`` at ``t_k = k*T``:
 
-1. the plant publishes ``/clock`` = ``t_k``; the aero node answers every clock tick with its
-   state for ``t_{k+1}`` (and, at the first tick, for ``t_0`` as well), so lift is never on the
-   critical path;
-2. once it has the lift for ``t_k``, the plant publishes ``PLANT_STATE`` stamped ``t_k``;
+1. once it has the lift for ``t_k``, the plant publishes ``PLANT_STATE`` stamped ``t_k``, then
+   ``/clock`` = ``t_k`` (the clock has many readers, so it goes out after the state that the
+   critical path waits for; at the start ``/clock`` = ``t_0`` goes first, to get the first lift);
+2. the aero node answers every clock tick with its state for ``t_{k+1}`` (and, at the first
+   tick, for ``t_0`` as well), so lift is never on the critical path;
 3. the sensor answers each plant state with exactly one ``SENSOR_MEASUREMENT`` stamped ``t_k``
    (with latency L steps its values are those sampled at ``t_{k-L}``);
 4. the controller answers each measurement with exactly one ``CONTROLLER_COMMAND`` carrying
@@ -30,7 +31,8 @@ from __future__ import annotations
 
 __all__ = ['CLOCK', 'PLANT_STATE', 'AERO_STATE', 'SENSOR_MEASUREMENT', 'CONTROLLER_COMMAND', 'DIAGNOSTICS',
            'MONITOR_EIGENVALUES', 'MONITOR_MARGINS', 'TOPIC_TYPES', 'PLANT_STATE_FIELDS', 'AERO_STATE_FIELDS',
-           'SENSOR_FIELDS_IDEAL', 'SENSOR_FIELDS_REALISTIC', 'COMMAND_FIELDS', 'stamp_of_step', 'channels']
+           'SENSOR_FIELDS_IDEAL', 'SENSOR_FIELDS_REALISTIC', 'COMMAND_FIELDS', 'LOCKSTEP_SUBSCRIBERS',
+           'OBSERVER_SUBSCRIPTIONS', 'required_subscribers', 'stamp_of_step', 'channels']
 
 CLOCK = '/clock'
 PLANT_STATE = '/maglev/plant/state'
@@ -64,6 +66,38 @@ SENSOR_FIELDS_IDEAL = ('gap', 'gap_acceleration', 'current', 'gap_rate')
 SENSOR_FIELDS_REALISTIC = ('gap', 'gap_acceleration', 'current')
 # voltage (V, commanded total V0 + u after saturation), bias_voltage (V, V0)
 COMMAND_FIELDS = ('voltage', 'bias_voltage')
+
+
+# Which nodes subscribe to each lockstep topic: a publisher's first message waits until all of
+# them (those present in the run) are matched -- the topics are VOLATILE, and a lost first
+# message stalls the loop. Observers (recorder, monitor, rerun bridge) are waited for only when
+# the run has them; counting subscribers is not enough, because an observer can make up the
+# count while a loop node is still being discovered.
+LOCKSTEP_SUBSCRIBERS: dict[str, tuple[str, ...]] = {
+    CLOCK: ('aero',),
+    PLANT_STATE: ('sensor',),
+    AERO_STATE: ('plant', 'controller'),
+    SENSOR_MEASUREMENT: ('controller',),
+    CONTROLLER_COMMAND: ('plant',),
+}
+OBSERVER_SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
+    'recorder': (CLOCK, PLANT_STATE, AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
+    'monitor': (AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
+    'rerun_bridge': (PLANT_STATE, AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
+}
+
+
+def required_subscribers(topic: str, run_nodes) -> frozenset[str]:
+    """Nodes that must be matched on ``topic`` before its first lockstep message.
+
+    ``run_nodes``: the run's node names (the ``wait_for_nodes`` parameter, comma-separated, or
+    an iterable).
+    """
+    if isinstance(run_nodes, str):
+        run_nodes = [n.strip() for n in run_nodes.split(',')]
+    present = {n for n in run_nodes if n}
+    observers = {n for n, subscribed in OBSERVER_SUBSCRIPTIONS.items() if n in present and topic in subscribed}
+    return frozenset(LOCKSTEP_SUBSCRIBERS.get(topic, ())) | observers
 
 
 def stamp_of_step(step: int, control_rate: float) -> int:

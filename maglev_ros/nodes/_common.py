@@ -15,9 +15,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from sensor_msgs.msg import JointState
 
+from .. import topics as T
 from ..params import ConfigError
 
-__all__ = ['LeanLoop', 'wait_matched', 'recorder_expected', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
 
 _CLOCK_CDR = struct.Struct('<iI')
 
@@ -158,29 +159,28 @@ class LeanLoop:
                     cb()
 
 
-def recorder_expected(wait_for_nodes: str) -> int:
-    """1 if the run has a recorder (it subscribes to every topic, so every publisher must match it)."""
-    return int('recorder' in [n.strip() for n in str(wait_for_nodes).split(',')])
-
-
-def wait_matched(node, publisher, topic: str, minimum: int = 1, timeout: float = 5.0) -> int:
-    """Block until ``publisher`` is matched with every subscriber of ``topic`` this node knows of.
+def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: float = 10.0) -> int:
+    """Block until ``publisher`` is matched with every subscriber its first message must reach.
 
     Called once, before a node's first message on a lockstep topic: the topics are VOLATILE, so a
     message published before a subscriber has matched is lost to it, and in lockstep a lost message
-    stalls the loop. Waits until the matched count reaches ``max(minimum, count_subscribers(topic))``
-    or ``timeout`` s pass (matching happens in the middleware's threads, so blocking here is fine).
-    Returns the matched count.
+    stalls the loop. Waits until every node of :func:`topics.required_subscribers` (``run_nodes``:
+    the run's ``wait_for_nodes``) has a subscription on ``topic`` in this node's graph, and the
+    matched count reaches the number of subscriptions known, or ``timeout`` s pass (matching
+    happens in the middleware's threads, so blocking here is fine). Returns the matched count.
     """
+    required = T.required_subscribers(topic, run_nodes)
     end = time.monotonic() + timeout
     while True:
         matched = publisher.get_subscription_count()
-        known = node.count_subscribers(topic)
-        if matched >= max(minimum, known):
+        infos = node.get_subscriptions_info_by_topic(topic)
+        missing = required - {i.node_name for i in infos}
+        if not missing and matched >= max(len(required), len(infos)):
             return matched
         if time.monotonic() > end:
-            node.get_logger().warning(f'{topic}: {matched} subscription(s) matched of {known} known '
-                                      f'(at least {minimum} expected) after {timeout:g} s; publishing anyway')
+            node.get_logger().warning(f'{topic}: {matched} subscription(s) matched of {len(infos)} known, '
+                                      f"not yet from {', '.join(sorted(missing)) or '-'} after {timeout:g} s; "
+                                      'publishing anyway')
             return matched
         time.sleep(0.005)
 

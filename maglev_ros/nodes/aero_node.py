@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from .. import params, qos, ros_params
 from .. import topics as T
 from ..aero import AeroModel
-from ._common import joint_state, run_main, set_stamp, wait_matched, recorder_expected
+from ._common import joint_state, run_main, set_stamp, wait_matched
 
 KEYS = ('wait_for_nodes', 'control_rate', 'lift_coefficient', 'air_density', 'reference_area', 'wind_speed', 'speed_profile',
         'speed_kmh', 'ramp_start_kmh', 'ramp_end_kmh', 'ramp_rate_kmh_s', 'ramp_start_time', 'step_kmh', 'step_hold',
@@ -30,7 +30,7 @@ class AeroNode(Node):
     def __init__(self):
         super().__init__('aero')
         cfg = ros_params.declare(self, KEYS)
-        self.extra = recorder_expected(cfg['wait_for_nodes'])
+        self.run_nodes = cfg['wait_for_nodes']
         try:
             self.model = AeroModel.from_config(cfg)
         except (ValueError, OSError) as exc:
@@ -50,7 +50,7 @@ class AeroNode(Node):
         if k > self.next:
             self.next = k if self.next == 0 else self.next  # first tick after a late start: begin at k
         if not self.matched:
-            wait_matched(self, self.pub, T.AERO_STATE, 2 + self.extra)  # plant, controller (+ recorder)
+            wait_matched(self, self.pub, T.AERO_STATE, self.run_nodes)
             self.matched = True
         m = self.msg
         while self.next <= k + 1:

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from .. import params, qos, ros_params
 from .. import topics as T
 from ..control import GapController
-from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns, wait_matched, recorder_expected
+from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'handshake_timeout', 'voltage_limit', 'bias_mode', 'integral_gain', 'velocity_filter_cutoff',
@@ -40,7 +40,7 @@ class ControllerNode(Node):
     def __init__(self):
         super().__init__('controller')
         cfg = ros_params.declare(self, KEYS)
-        self.extra = recorder_expected(cfg['wait_for_nodes'])
+        self.run_nodes = cfg['wait_for_nodes']
         try:
             self.ctrl = GapController.from_config(cfg)
         except ValueError as exc:
@@ -107,7 +107,7 @@ class ControllerNode(Node):
 
     def respond(self, stamp, meas, lift) -> None:
         if not self.commands:
-            wait_matched(self, self.pub, T.CONTROLLER_COMMAND, 1 + self.extra)  # plant (+ recorder)
+            wait_matched(self, self.pub, T.CONTROLLER_COMMAND, self.run_nodes)
         try:
             v, v0 = self.ctrl.command(meas, lift, self.dt)
         except ValueError as exc:

@@ -42,7 +42,7 @@ from sensor_msgs.msg import JointState
 
 from .. import params, physics, qos, ros_params, run_summary, sampled
 from .. import topics as T
-from ._common import (ERROR, OK, WARN, LeanLoop, diagnostic, joint_state, recorder_expected, run_main, set_stamp,
+from ._common import (ERROR, OK, WARN, LeanLoop, diagnostic, joint_state, run_main, set_stamp,
                       wait_matched)
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
@@ -326,9 +326,8 @@ class PlantNode(Node):
                 t_grace = time.monotonic() + 0.5
                 while time.monotonic() < t_grace:
                     executor.spin_once(timeout_sec=0.05)
-                extra = recorder_expected(self.cfg['wait_for_nodes'])
-                wait_matched(self, self.pub_clock, T.CLOCK, 1 + extra)
-                wait_matched(self, self.pub_state, T.PLANT_STATE, 1 + extra)
+                wait_matched(self, self.pub_clock, T.CLOCK, self.cfg['wait_for_nodes'])
+                wait_matched(self, self.pub_state, T.PLANT_STATE, self.cfg['wait_for_nodes'])
                 return True
         missing = [w for w in wanted if w not in set(self.get_node_names())]
         self.aborted = f"peers not up within {max(30.0, 10 * self.timeout):g} s: {', '.join(missing) or 'topics unmatched'}"

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 from .. import params, qos, ros_params
 from .. import topics as T
 from ..sensor_model import SensorModel
-from ._common import joint_state, run_main, wait_matched, recorder_expected
+from ._common import joint_state, run_main, wait_matched
 
 KEYS = ('wait_for_nodes', 'control_rate', 'seed', 'sensor_mode', 'sensor_latency', 'gap_noise_std', 'gap_bias', 'gap_resolution',
         'accel_noise_std', 'accel_resolution', 'current_noise_std', 'current_resolution')
@@ -28,7 +28,7 @@ class SensorNode(Node):
     def __init__(self):
         super().__init__('sensor')
         cfg = ros_params.declare(self, KEYS)
-        self.extra = recorder_expected(cfg['wait_for_nodes'])
+        self.run_nodes = cfg['wait_for_nodes']
         try:
             self.model = SensorModel.from_config(cfg)
         except ValueError as exc:
@@ -43,7 +43,7 @@ class SensorNode(Node):
     def on_state(self, msg: JointState) -> None:
         st = msg.header.stamp
         if self.index is None:
-            wait_matched(self, self.pub, T.SENSOR_MEASUREMENT, 1 + self.extra)  # controller (+ recorder)
+            wait_matched(self, self.pub, T.SENSOR_MEASUREMENT, self.run_nodes)
             names = list(msg.name)
             self.index = tuple(names.index(f) for f in ('gap', 'gap_rate', 'current', 'gap_acceleration'))
         pos = msg.position
