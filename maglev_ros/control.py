@@ -32,9 +32,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import params
-from .physics import CriticalSpeed, Instability, MaglevParams, equilibrium, linearize, max_holdable_speed, \
-    scan_first_instability, state_space
-from .sampled import SampledCriticalSpeeds, discretize, s_plane, split_multipliers
+from .physics import Instability, MaglevParams, equilibrium, linearize, scan_first_instability, state_space
+from .sampled import SampledCriticalSpeeds, critical_speeds_from_abscissa, discretize, s_plane, split_multipliers
 from .sensor_model import latency_steps as _latency_steps
 
 __all__ = ['GapController', 'RateEstimator', 'LoopModel', 'estimator_closed_loop_matrix',
@@ -628,7 +627,7 @@ class LoopModel:
 
         Same procedure as :func:`sampled.sampled_critical_speeds` (grid, then Brent to 1e-7 m/s).
         """
-        return _critical_speeds(p, self.abscissa(p), max_speed, points)
+        return critical_speeds_from_abscissa(p, self.abscissa(p), max_speed, points)
 
     def first_instability(self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001) -> Instability:
         """First loss of stability as speed grows (see :func:`physics.scan_first_instability`)."""
@@ -640,30 +639,6 @@ def _prediction_steps(c: Mapping[str, Any]) -> int:
     if c['sensor_mode'] != 'realistic' or not params.validate_value('latency_compensation', c['latency_compensation']):
         return 0
     return _latency_steps(float(c['sensor_latency']), float(c['control_rate']))
-
-
-def _critical_speeds(p: MaglevParams, abscissa, max_speed: float, points: int) -> SampledCriticalSpeeds:
-    from scipy.optimize import brentq
-
-    hold = max_holdable_speed(p)
-    top = min(max_speed, hold * (1.0 - 1e-9)) if math.isfinite(hold) else max_speed
-    grid = np.linspace(0.0, top, points)
-    osc, sta = abscissa(grid)
-    result = {}
-    for kind, measure, index in (('A', osc, 0), ('B', sta, 1)):
-        hits = np.flatnonzero(measure >= 0.0)
-        if hits.size == 0:
-            result[kind] = CriticalSpeed(kind, None)
-            continue
-        j = int(hits[0])
-        if j == 0:
-            result[kind] = CriticalSpeed(kind, 0.0)
-            continue
-
-        def f(v: float, index=index) -> float:
-            return float(abscissa(np.array([v]))[index][0])
-        result[kind] = CriticalSpeed(kind, float(brentq(f, grid[j - 1], grid[j], xtol=1e-7)))
-    return SampledCriticalSpeeds(result['A'], result['B'], bool(osc[0] < 0 and sta[0] < 0))
 
 
 def realistic_critical_speeds(cfg: Mapping[str, Any], max_speed: float = 10000 / 3.6, points: int = 1001

@@ -23,7 +23,7 @@ from .physics import (CriticalSpeed, Instability, MaglevParams, equilibrium,
 
 __all__ = ['discretize', 'closed_loop_matrix', 'sampled_eigenvalues', 's_plane', 'spectral_radius',
            'split_multipliers', 'sampled_abscissa', 'sampled_first_instability', 'sampled_critical_speeds',
-           'SampledCriticalSpeeds']
+           'critical_speeds_from_abscissa', 'SampledCriticalSpeeds']
 
 
 def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -160,9 +160,18 @@ def sampled_critical_speeds(p: MaglevParams, control_rate: float, delay_steps: i
     points : int
         Coarse-grid size.
     """
+    return critical_speeds_from_abscissa(p, sampled_abscissa(p, control_rate, delay_steps), max_speed, points)
+
+
+def critical_speeds_from_abscissa(p: MaglevParams, abscissa, max_speed: float = 10000 / 3.6, points: int = 1001
+                                  ) -> SampledCriticalSpeeds:
+    """Critical speeds A and B of any discrete loop given its ``abscissa(speeds) -> (osc, static)``.
+
+    The scan of :func:`sampled_critical_speeds`, shared with loop models that add an estimator or
+    latency (:class:`maglev_ros.control.LoopModel`).
+    """
     from scipy.optimize import brentq
 
-    abscissa = sampled_abscissa(p, control_rate, delay_steps)
     hold = max_holdable_speed(p)
     top = min(max_speed, hold * (1.0 - 1e-9)) if math.isfinite(hold) else max_speed
     grid = np.linspace(0.0, top, points)
