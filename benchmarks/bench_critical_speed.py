@@ -22,7 +22,6 @@ import argparse
 import math
 import os
 import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -35,6 +34,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from maglev_ros import physics as ph  # noqa: E402
+from _doc_section import update_section  # noqa: E402
 from maglev_ros import sampled as sp  # noqa: E402
 
 HEADING = '## Critical-speed computation'
@@ -138,21 +138,12 @@ def main(argv=None) -> int:
                              'around the study\'s values; the scalar loop is checked to give the same numbers). '
                              f'Last run {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} on {machine}:', '',
                              *lines, '', verdict, ''])
-        update_docs(REPO / 'docs' / 'benchmarks.md', section)
+        update_section(HEADING, section)
         print(f'updated {REPO / "docs" / "benchmarks.md"}')
     return 0
 
 
-def update_docs(path: Path, section: str) -> None:
-    """Replace (or append) the section starting at HEADING up to the next '## ' heading."""
-    text = path.read_text() if path.exists() else '# Benchmarks\n\nFigures printed by the scripts in `benchmarks/`.\n\n'
-    pattern = re.compile(rf'^{re.escape(HEADING)}\n.*?(?=^## |\Z)', re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section + '\n', text, count=1)
-    else:
-        text = text.rstrip('\n') + '\n\n' + section
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text.rstrip('\n') + '\n')
+
 
 
 if __name__ == '__main__':

@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _doc_section import update_section  # benchmarks/ is on sys.path when run as a script
+
 REPO = Path(__file__).resolve().parent.parent
 SECTION = '## Lockstep and realtime loop'
 
@@ -119,16 +121,7 @@ def maglev_run(mode: str, duration: float, domain: int, full_graph: bool = False
         return json.loads(path.read_text())
 
 
-def write_doc(text: str) -> None:
-    doc = REPO / 'docs' / 'benchmarks.md'
-    old = doc.read_text() if doc.exists() else '# Benchmarks\n'
-    start = old.find(SECTION)
-    if start < 0:
-        new = old.rstrip('\n') + '\n\n' + text
-    else:
-        nxt = old.find('\n## ', start + len(SECTION))
-        new = old[:start] + text.rstrip('\n') + '\n' + ('\n' + old[nxt + 1:] if nxt >= 0 else '')
-    doc.write_text(new.rstrip('\n') + '\n')
+
 
 
 def main(argv=None) -> int:
@@ -203,7 +196,7 @@ done: raw CDR `JointState` subscriptions/publishing (`JointState` -> Python cost
 ping-pong is not met; the ping-pong itself varies between runs (2,063-3,150 round trips/s on this machine),
 and so does the ratio (two runs after the change: 865 and 1,133 steps/s, ratio 0.42 and 0.41; before: 0.29).
 """
-        write_doc(text)
+        update_section(SECTION, text)
     return 0
 
 

@@ -20,13 +20,14 @@ import io
 import json
 import os
 import platform
-import re
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _doc_section import update_section  # benchmarks/ is on sys.path when run as a script
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
@@ -103,15 +104,7 @@ def bench_node(count: int, rate: float, env: dict, executor: str = 'events') -> 
                 'cpu': cpu.user + cpu.system, 'file_mb': out.stat().st_size / 1e6 if out.exists() else 0.0}
 
 
-def update_docs(path: Path, section: str) -> None:
-    """Replace (or append) the section starting at HEADING up to the next '## ' heading."""
-    text = path.read_text() if path.exists() else '# Benchmarks\n\nFigures printed by the scripts in `benchmarks/`.\n'
-    pattern = re.compile(rf'^{re.escape(HEADING)}\n.*?(?=^## |\Z)', re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section + '\n', text, count=1)
-    else:
-        text = text.rstrip('\n') + '\n\n' + section + '\n'
-    path.write_text(text)
+
 
 
 def main() -> int:
@@ -157,7 +150,7 @@ def main() -> int:
                   'it: the testbed publishes with depth 5000, see `maglev_ros/qos.py`). '
                   f'Recorder CPU: {1e6 * fast["cpu"] / max(fast["received"], 1):.0f} us per message '
                   '(including process start-up).']
-        update_docs(REPO / 'docs' / 'benchmarks.md', '\n'.join(lines) + '\n')
+        update_section(HEADING, '\n'.join(lines))
         print(f'updated {REPO / "docs" / "benchmarks.md"}')
     return 0
 
