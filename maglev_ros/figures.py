@@ -59,6 +59,11 @@ def _eigen_vs_speed(plt, path: Path, which: str, direction: str, ka: float) -> N
     ax.set_title(f"{kind}, {'upward' if direction == 'up' else 'downward'} lift, ka = {ka:g}")
     ax.set_xlabel('vehicle speed v (km/h)')
     ax.set_ylabel(f"{'Re(lambda) of the pair' if which == 'pair' else 'real eigenvalue lambda'} (1/s)")
+    _finish(plt, fig, ax, path)
+
+
+def _finish(plt, fig, ax, path: Path) -> None:
+    """Grid, legend, layout; write the PNG and free the figure (the same for every figure)."""
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -76,11 +81,7 @@ def _speed_vs_gain(plt, path: Path, kind: str, gain: str, values: np.ndarray, un
     ax.set_title(f"critical speed {kind} vs {gain} ({'upward' if kind == 'A' else 'downward'} lift)")
     ax.set_xlabel(f'{gain} ({unit})')
     ax.set_ylabel(f'critical speed {kind} (km/h)')
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish(plt, fig, ax, path)
 
 
 def _sampled_vs_rate(plt, path: Path) -> None:
