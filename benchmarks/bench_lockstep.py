@@ -16,7 +16,7 @@ and a private ROS_DOMAIN_ID:
    delay sample -> command applied, and the critical speed sampled.py predicts for that delay.
 
 Prints the figures and rewrites the '## Lockstep and realtime loop' section of docs/benchmarks.md.
-Usage: ``python benchmarks/bench_lockstep.py [--duration S] [--no-doc]``
+Usage: ``python benchmarks/bench_lockstep.py [--duration S] [--domain ID] [--no-doc]``
 """
 from __future__ import annotations
 
@@ -130,8 +130,10 @@ def main(argv=None) -> int:
     ap.add_argument('--realtime-duration', type=float, default=5.0)
     ap.add_argument('--round-trips', type=int, default=5000)
     ap.add_argument('--no-doc', action='store_true')
+    ap.add_argument('--domain', type=int, default=None,
+                    help='ROS_DOMAIN_ID of every process (default: 40 + pid %% 8)')
     args = ap.parse_args(argv)
-    base = 40 + os.getpid() % 8
+    base = args.domain if args.domain is not None else 40 + os.getpid() % 8
     raw = pingpong('executor', args.round_trips, base)
     lean = pingpong('lean', args.round_trips, base)
     lock = maglev_run('lockstep', args.duration, base)

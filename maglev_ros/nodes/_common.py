@@ -1,7 +1,6 @@
 """Helpers shared by the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
 from __future__ import annotations
 
-import struct
 import sys
 import time
 from typing import Callable, Sequence
@@ -15,12 +14,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from sensor_msgs.msg import JointState
 
+from .. import cdr
 from .. import topics as T
 from ..params import ConfigError
 
 __all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
-
-_CLOCK_CDR = struct.Struct('<iI')
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
@@ -112,16 +110,17 @@ class LeanLoop:
                 last = info[0]
             if last is None:
                 continue
-            if len(last) >= 12 and last[1] == 1:  # CDR little endian: sec (int32), nanosec (uint32)
-                sec, nanosec = _CLOCK_CDR.unpack_from(last, 4)
-                # what TimeSource.clock_callback does, without building a Clock message
-                t = Time(seconds=sec, nanoseconds=nanosec, clock_type=ClockType.ROS_TIME)
-                ts._last_time_set = t
-                for clock in ts._associated_clocks:
-                    with clock.handle:
-                        clock.handle.set_ros_time_override(t._time_handle)
-            else:
+            try:
+                ns = cdr.decode_clock(last)
+            except cdr.CdrError:
                 cb(deserialize_message(last, msg_type))
+                continue
+            # what TimeSource.clock_callback does, without building a Clock message
+            t = Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)
+            ts._last_time_set = t
+            for clock in ts._associated_clocks:
+                with clock.handle:
+                    clock.handle.set_ros_time_override(t._time_handle)
 
     def spin_once(self, timeout_sec: float = 0.1) -> None:
         """Wait up to ``timeout_sec`` and dispatch everything that is ready."""

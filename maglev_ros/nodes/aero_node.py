@@ -14,10 +14,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .. import params, qos, ros_params
+from .. import cdr, params, qos, ros_params
 from .. import topics as T
 from ..aero import AeroModel
-from ._common import joint_state, run_main, set_stamp, wait_matched
+from ._common import run_main, wait_matched
 
 KEYS = ('wait_for_nodes', 'control_rate', 'lift_coefficient', 'air_density', 'reference_area', 'wind_speed', 'speed_profile',
         'speed_kmh', 'ramp_start_kmh', 'ramp_end_kmh', 'ramp_rate_kmh_s', 'ramp_start_time', 'step_kmh', 'step_hold',
@@ -38,13 +38,13 @@ class AeroNode(Node):
         self.rate = float(cfg['control_rate'])
         self.next = 0  # next step to publish
         self.matched = False
-        self.msg = joint_state(T.AERO_STATE_FIELDS)
+        # JointState and Clock as CDR bytes (maglev_ros.cdr)
+        self.out = cdr.JointStateLayout(T.AERO_STATE_FIELDS)
         self.pub = self.create_publisher(JointState, T.AERO_STATE, qos.LOCKSTEP)
-        self.sub = self.create_subscription(Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE)
+        self.sub = self.create_subscription(Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE, raw=True)
 
-    def on_clock(self, msg: Clock) -> None:
-        c = msg.clock
-        k = int(round((c.sec * 1_000_000_000 + c.nanosec) * self.rate * 1e-9))
+    def on_clock(self, data: bytes) -> None:
+        k = int(round(cdr.decode_clock(data) * self.rate * 1e-9))
         if k + 1 < self.next:
             return  # a repeated tick: already answered
         if k > self.next:
@@ -52,13 +52,9 @@ class AeroNode(Node):
         if not self.matched:
             wait_matched(self, self.pub, T.AERO_STATE, self.run_nodes)
             self.matched = True
-        m = self.msg
         while self.next <= k + 1:
             step = self.next
-            speed, wind, lift = self.model.state_at_step(step)
-            set_stamp(m, T.stamp_of_step(step, self.rate))
-            m.position = [speed, wind, lift]
-            self.pub.publish(m)
+            self.pub.publish(self.out.encode(T.stamp_of_step(step, self.rate), self.model.state_at_step(step)))
             self.next += 1
 
 

@@ -21,10 +21,10 @@ from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .. import params, qos, ros_params
+from .. import cdr, params, qos, ros_params
 from .. import topics as T
 from ..control import GapController
-from ._common import ERROR, OK, WARN, diagnostic, joint_state, run_main, stamp_ns, wait_matched
+from ._common import ERROR, OK, WARN, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'handshake_timeout', 'voltage_limit', 'bias_mode', 'integral_gain', 'velocity_filter_cutoff',
@@ -51,61 +51,62 @@ class ControllerNode(Node):
         self.timeout = float(cfg['stale_timeout'] if self.realtime else cfg['handshake_timeout'])
         self.lifts = {}          # stamp ns -> lift
         self.latest_lift = None
-        self.pending = None      # (stamp, measurement) waiting for its lift (lockstep)
+        self.pending = None      # (stamp ns, measurement) waiting for its lift (lockstep)
         self.pending_since = 0.0
         self.meas = {}
-        self.index = None
         self.last_meas_wall = None
-        self.last_stamp = None
+        self.last_stamp = None   # ns
         self.stale = False
         self.lift_missing = 0
         self.commands = 0
         self.saturated = 0
         self.errors = 0
         self.last_diag = 0.0
-        self.msg = joint_state(T.COMMAND_FIELDS)
+        # JointState as CDR bytes (maglev_ros.cdr): fixed layouts, checked on input
+        self.out = cdr.JointStateLayout(T.COMMAND_FIELDS)
+        self.meas_in = cdr.JointStateReader()  # every channel, by name (ideal or realistic sensor)
+        self.aero_in = cdr.JointStateReader(('lift',))
         self.pub = self.create_publisher(JointState, T.CONTROLLER_COMMAND, qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.sub_meas = self.create_subscription(JointState, T.SENSOR_MEASUREMENT, self.on_measurement, qos.LOCKSTEP)
-        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP)
+        self.sub_meas = self.create_subscription(JointState, T.SENSOR_MEASUREMENT, self.on_measurement, qos.LOCKSTEP,
+                                                 raw=True)
+        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
         # a steady (wall) clock: with use_sim_time the node's clock stops when the graph stops
         self.timer = self.create_timer(CHECK_PERIOD, self.on_check, clock=RclClock(clock_type=ClockType.STEADY_TIME))
 
-    def on_aero(self, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
-        lift = msg.position[list(msg.name).index('lift')] if len(msg.position) != 3 else msg.position[2]
+    def on_aero(self, data: bytes) -> None:
+        ns, _, (lift,) = self.aero_in.read(data)
         self.lifts[ns] = lift
         self.latest_lift = lift
         if len(self.lifts) > 64:
             for s in sorted(self.lifts)[:32]:
                 del self.lifts[s]
-        if self.pending is not None and self.pending[2] == ns:
-            stamp, meas, _ = self.pending
+        if self.pending is not None and self.pending[0] == ns:
+            _, meas = self.pending
             self.pending = None
-            self.respond(stamp, meas, lift)
+            self.respond(ns, meas, lift)
 
-    def on_measurement(self, msg: JointState) -> None:
-        if self.index is None:
-            self.index = tuple(msg.name)
+    def on_measurement(self, data: bytes) -> None:
+        ns, names, values = self.meas_in.read(data)
         meas = self.meas
-        for name, value in zip(self.index, msg.position):
+        for name, value in zip(names, values):
             meas[name] = value
         self.last_meas_wall = time.monotonic()
         if self.stale:
             self.stale = False
             self.report(OK, 'inputs resumed')
-        ns = stamp_ns(msg.header.stamp)
         if self.realtime:
-            self.respond(msg.header.stamp, meas, self.latest_lift)
+            self.respond(ns, meas, self.latest_lift)
             return
         lift = self.lifts.get(ns)
         if lift is None:
-            self.pending = (msg.header.stamp, dict(meas), ns)
+            self.pending = (ns, dict(meas))
             self.pending_since = time.monotonic()
             return
-        self.respond(msg.header.stamp, meas, lift)
+        self.respond(ns, meas, lift)
 
-    def respond(self, stamp, meas, lift) -> None:
+    def respond(self, stamp: int, meas: dict, lift) -> None:
+        """Publish the command for the measurement stamped ``stamp`` (ns)."""
         if not self.commands:
             wait_matched(self, self.pub, T.CONTROLLER_COMMAND, self.run_nodes)
         try:
@@ -114,17 +115,14 @@ class ControllerNode(Node):
             self.errors += 1
             self.report(ERROR, f'invalid measurement, holding the safe output: {exc}')
             v, v0 = self.ctrl.hold_safe()
-        m = self.msg
-        m.header.stamp = stamp
-        m.position = [v, v0]
-        self.pub.publish(m)
+        self.pub.publish(self.out.encode(stamp, (v, v0)))
         self.last_stamp = stamp
         self.commands += 1
         if self.ctrl.saturated:
             self.saturated += 1
 
     def report(self, level: bytes, message: str) -> None:
-        ns = stamp_ns(self.last_stamp) if self.last_stamp is not None else 0
+        ns = self.last_stamp if self.last_stamp is not None else 0
         self.pub_diag.publish(diagnostic(ns, 'maglev/controller', level, message, {
             'commands': self.commands, 'saturated_commands': self.saturated, 'lift_missing': self.lift_missing,
             'invalid_inputs': self.errors, 'bias_source': self.ctrl.bias_source, 'rate_source': self.ctrl.rate_source,
@@ -133,10 +131,10 @@ class ControllerNode(Node):
     def on_check(self) -> None:
         now = time.monotonic()
         if self.pending is not None and now - self.pending_since > self.timeout:
-            stamp, meas, _ = self.pending
+            stamp, meas = self.pending
             self.pending = None
             self.lift_missing += 1
-            self.report(WARN, f'no aero state for the measurement stamped {stamp_ns(stamp) * 1e-9:.3f} s within '
+            self.report(WARN, f'no aero state for the measurement stamped {stamp * 1e-9:.3f} s within '
                               f'{self.timeout:g} s: using the last known lift')
             self.respond(stamp, meas, None)
         if self.last_meas_wall is not None and not self.stale and now - self.last_meas_wall > self.timeout:
@@ -145,9 +143,7 @@ class ControllerNode(Node):
                                f'(> {self.timeout:g} s); holding the safe output (V0)')
             if self.realtime and self.last_stamp is not None:
                 v, v0 = self.ctrl.hold_safe()
-                self.msg.header.stamp = self.last_stamp
-                self.msg.position = [v, v0]
-                self.pub.publish(self.msg)
+                self.pub.publish(self.out.encode(self.last_stamp, (v, v0)))
         if now - self.last_diag > 1.0:
             self.last_diag = now
             if self.last_meas_wall is not None:

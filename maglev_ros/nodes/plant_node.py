@@ -40,10 +40,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .. import params, physics, qos, ros_params, run_summary, sampled
+from .. import cdr, params, physics, qos, ros_params, run_summary, sampled
 from .. import topics as T
-from ._common import (ERROR, OK, WARN, LeanLoop, diagnostic, joint_state, run_main, set_stamp,
-                      wait_matched)
+from ._common import ERROR, OK, WARN, LeanLoop, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
@@ -99,14 +98,14 @@ class PlantNode(Node):
         self.pub_clock = self.create_publisher(Clock, T.CLOCK, qos.CLOCK)
         self.pub_state = self.create_publisher(JointState, T.PLANT_STATE, qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP)
+        # JointState and Clock as CDR bytes (maglev_ros.cdr): fixed layouts, checked on input
+        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
         self.sub_cmd = self.create_subscription(
             JointState, T.CONTROLLER_COMMAND, self.on_command_rt if self.mode == 'realtime' else self.on_command,
-            qos.LOCKSTEP)
-        self.clock_msg = Clock()
-        self.state_msg = joint_state(T.PLANT_STATE_FIELDS)
-        self.aero_index = None
-        self.cmd_index = None
+            qos.LOCKSTEP, raw=True)
+        self.state_out = cdr.JointStateLayout(T.PLANT_STATE_FIELDS)
+        self.aero_in = cdr.JointStateReader(T.AERO_STATE_FIELDS)
+        self.cmd_in = cdr.JointStateReader(('voltage',))
         # realtime statistics
         self.rt_latest_cmd_step = -1
         self.rt_latest_cmd_v = float('nan')
@@ -121,28 +120,20 @@ class PlantNode(Node):
         self.timer = None
 
     # -- inputs ---------------------------------------------------------------------------------
-    def on_aero(self, msg: JointState) -> None:
-        st = msg.header.stamp
-        k = int(round((st.sec * 1_000_000_000 + st.nanosec) * self.rate * 1e-9))
-        if self.aero_index is None:
-            names = list(msg.name)
-            self.aero_index = tuple(names.index(f) for f in T.AERO_STATE_FIELDS)
-        pos = msg.position
-        i, j, m = self.aero_index
-        self.lift[k] = (pos[i], pos[j], pos[m])
+    def on_aero(self, data: bytes) -> None:
+        ns, _, values = self.aero_in.read(data)  # speed, wind_speed, lift
+        k = int(round(ns * self.rate * 1e-9))
+        self.lift[k] = values
         self.last_progress = time.monotonic()
         if self.mode == 'lockstep' and k == self.k and self.published < k and not self.done:
             self.publish_state()
 
-    def on_command(self, msg: JointState) -> None:
-        st = msg.header.stamp
-        ns = st.sec * 1_000_000_000 + st.nanosec
+    def on_command(self, data: bytes) -> None:
+        ns, _, (voltage,) = self.cmd_in.read(data)
         k = self.k
         if self.done or ns != self.stamps[k] or self.published != k:
             return  # not the command this step waits for (duplicate or stray)
-        if self.cmd_index is None:
-            self.cmd_index = list(msg.name).index('voltage')
-        self.cmd[k] = msg.position[self.cmd_index]
+        self.cmd[k] = voltage
         self.last_progress = time.monotonic()
         self.advance(self.cmd[k - self.delay] if k >= self.delay else self.v0)
         if self.k >= self.n_steps:
@@ -152,19 +143,17 @@ class PlantNode(Node):
             self.publish_state()
         self.publish_clock()
 
-    def on_command_rt(self, msg: JointState) -> None:
-        st = msg.header.stamp
-        k = int(round((st.sec * 1_000_000_000 + st.nanosec) * self.rate * 1e-9))
-        if self.cmd_index is None:
-            self.cmd_index = list(msg.name).index('voltage')
+    def on_command_rt(self, data: bytes) -> None:
+        ns, _, (voltage,) = self.cmd_in.read(data)
+        k = int(round(ns * self.rate * 1e-9))
         now = time.perf_counter()
         if 0 <= k <= self.n_steps:
             if math.isnan(self.rt_arrival[k]):
                 self.rt_arrival[k] = now - self.rt_pub_wall[k]
-            self.cmd[k] = msg.position[self.cmd_index]
+            self.cmd[k] = voltage
         if k >= self.rt_latest_cmd_step:
             self.rt_latest_cmd_step = k
-            self.rt_latest_cmd_v = msg.position[self.cmd_index]
+            self.rt_latest_cmd_v = voltage
         self.last_progress = time.monotonic()
 
     # -- the step ------------------------------------------------------------------------------
@@ -183,9 +172,7 @@ class PlantNode(Node):
         self.state = (gap0, 0.0, i0 * gap0 / self.nominal)
 
     def publish_clock(self) -> None:
-        c = self.clock_msg.clock
-        c.sec, c.nanosec = divmod(self.stamps[self.k], 1_000_000_000)
-        self.pub_clock.publish(self.clock_msg)
+        self.pub_clock.publish(cdr.encode_clock(self.stamps[self.k]))
 
     def publish_state(self) -> None:
         k = self.k
@@ -197,11 +184,8 @@ class PlantNode(Node):
         acc = c.gravity - c.force_constant * current * current / (gap * gap * c.mass) + lift / c.mass
         if c.mass * c.gravity + lift <= 0.0:
             self.hit('lift_exceeds_weight')
-        msg = self.state_msg
-        set_stamp(msg, self.stamps[k])
         v = self.v_applied if k > 0 else self.v0
-        msg.position = [gap, rate, current, acc, v, lift]
-        self.pub_state.publish(msg)
+        self.pub_state.publish(self.state_out.encode(self.stamps[k], (gap, rate, current, acc, v, lift)))
         if self.mode == 'realtime':
             self.rt_pub_wall[k] = time.perf_counter()
         self.published = k

@@ -13,10 +13,12 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .. import params, qos, ros_params
+from .. import cdr, params, qos, ros_params
 from .. import topics as T
 from ..sensor_model import SensorModel
-from ._common import joint_state, run_main, wait_matched
+from ._common import run_main, wait_matched
+
+SAMPLED = ('gap', 'gap_rate', 'current', 'gap_acceleration')  # what the model samples of the plant state
 
 KEYS = ('wait_for_nodes', 'control_rate', 'seed', 'sensor_mode', 'sensor_latency', 'gap_noise_std', 'gap_bias', 'gap_resolution',
         'accel_noise_std', 'accel_resolution', 'current_noise_std', 'current_resolution')
@@ -35,25 +37,21 @@ class SensorNode(Node):
             raise params.ConfigError(str(exc)) from None
         self.rate = float(cfg['control_rate'])
         self.fields = self.model.fields
-        self.msg = joint_state(self.fields)
-        self.index = None
+        # JointState as CDR bytes (maglev_ros.cdr): fixed layouts, checked on input
+        self.out = cdr.JointStateLayout(self.fields)
+        self.state_in = cdr.JointStateReader(SAMPLED)
+        self.matched = False
         self.pub = self.create_publisher(JointState, T.SENSOR_MEASUREMENT, qos.LOCKSTEP)
-        self.sub = self.create_subscription(JointState, T.PLANT_STATE, self.on_state, qos.LOCKSTEP)
+        self.sub = self.create_subscription(JointState, T.PLANT_STATE, self.on_state, qos.LOCKSTEP, raw=True)
 
-    def on_state(self, msg: JointState) -> None:
-        st = msg.header.stamp
-        if self.index is None:
+    def on_state(self, data: bytes) -> None:
+        if not self.matched:
             wait_matched(self, self.pub, T.SENSOR_MEASUREMENT, self.run_nodes)
-            names = list(msg.name)
-            self.index = tuple(names.index(f) for f in ('gap', 'gap_rate', 'current', 'gap_acceleration'))
-        pos = msg.position
-        ig, ir, ic, ia = self.index
-        k = int(round((st.sec * 1_000_000_000 + st.nanosec) * self.rate * 1e-9))
-        out = self.model.measure(k, pos[ig], pos[ir], pos[ic], pos[ia])
-        m = self.msg
-        m.header.stamp = st
-        m.position = [out[f] for f in self.fields]
-        self.pub.publish(m)
+            self.matched = True
+        ns, _, (gap, rate, current, acc) = self.state_in.read(data)
+        k = int(round(ns * self.rate * 1e-9))
+        out = self.model.measure(k, gap, rate, current, acc)
+        self.pub.publish(self.out.encode(ns, [out[f] for f in self.fields]))
 
 
 def main(args=None) -> int:
