@@ -47,7 +47,7 @@ from .physics import MaglevParams
 
 __all__ = ['MonitorConfig', 'ModelEstimate', 'ModelBasedEstimator', 'LiftCoefficientEstimator',
            'DataEstimate', 'identify_armax', 'DataDrivenEstimator', 'Prediction', 'CriticalSpeedPredictor',
-           'Status', 'FlagLogic', 'InputHealth', 'MonitorReport', 'Monitor', 'critical_speeds_cached', 'run_offline',
+           'Status', 'FlagLogic', 'InputHealth', 'MonitorReport', 'Monitor', 'StampedMonitor', 'critical_speeds_cached', 'run_offline',
            'critical_message',
            'OK', 'WARN', 'ERROR', 'LEVEL_NAMES']
 
@@ -904,6 +904,7 @@ class Monitor:
         self.flags = FlagLogic(config.warn_margin, config.warn_real_part, config.persistence)
         self.health = InputHealth((SENSOR, COMMAND, AERO), config.stale_timeout)
         self._aero = (math.nan, math.nan, math.nan)   # speed, wind, lift (latest valid)
+        self._sample_speed = math.nan                  # speed paired with the latest measurement
         self._currents: list[tuple[float, float, float]] = []
         self._lifts: list[tuple[float, float]] = []
         self.voltage = math.nan
@@ -915,14 +916,15 @@ class Monitor:
         self.health.seen(AERO, now, ok)
         if ok:
             self._aero = (speed, wind_speed, lift)
-            self._lifts.append((lift, speed + wind_speed))
 
     def on_measurement(self, now: float, gap: float, current: float, gap_acceleration: float = 0.0,
                        aero: tuple[float, float, float] | None = None) -> None:
         """Sensor measurement (m, A, m/s^2) at node time ``now``.
 
         Paired with ``aero`` = (speed, wind speed, lift) of the same step when given (the node
-        matches stamps), else with the latest aero state.
+        matches stamps, :class:`StampedMonitor`), else with the latest aero state. The paired
+        aero state is what the estimates use (speed at the next update, lift for the data-driven
+        estimate and the C_L fit), so that they do not depend on which topic arrived first.
         """
         ok = all(math.isfinite(x) for x in (gap, current, gap_acceleration))
         self.health.seen(SENSOR, now, ok)
@@ -934,6 +936,8 @@ class Monitor:
         else:
             speed, wind, lift = self._aero
         if math.isfinite(speed):
+            self._sample_speed = speed
+            self._lifts.append((lift, speed + wind))
             self.data.add(gap, lift, speed, speed + wind)
 
     def on_command(self, now: float, voltage: float) -> None:
@@ -977,11 +981,13 @@ class Monitor:
         if ok_a.any():
             j = np.flatnonzero(ok_a)[-1]
             self._aero = (float(speed[j]), float(wind_speed[j]), float(lift[j]))
-            self.model.add_lift(lift[ok_a], speed[ok_a] + wind_speed[ok_a])
         acc = np.zeros_like(gap) if gap_acceleration is None else np.atleast_1d(np.asarray(gap_acceleration, float))
         ok_s &= np.isfinite(acc)
         self.model.add_current(self.model.operating_current(gap[ok_s], current[ok_s], acc[ok_s]))
         both = ok_a & ok_s
+        if both.any():
+            self._sample_speed = float(speed[np.flatnonzero(both)[-1]])
+        self.model.add_lift(lift[both], speed[both] + wind_speed[both])
         self.data.add_arrays(gap[both], lift[both], speed[both], speed[both] + wind_speed[both])
 
     def update(self, now: float, stamp: float | None = None) -> MonitorReport:
@@ -1000,7 +1006,7 @@ class Monitor:
             arr = np.asarray(self._lifts)
             self.model.add_lift(arr[:, 0], arr[:, 1])
             self._lifts = []
-        speed = self._aero[0]
+        speed = self._sample_speed if math.isfinite(self._sample_speed) else self._aero[0]
         model = self.model.estimate(speed) if math.isfinite(speed) else None
         data = self.data.estimate()
         if data.valid:
@@ -1068,12 +1074,141 @@ class Monitor:
         return out
 
 
+class StampedMonitor:
+    """A :class:`Monitor` driven by message stamps: what the monitor node runs.
+
+    Each measurement is paired with the aero state *of the same stamp* (held back until that
+    state has arrived), and the monitor updates at the multiples of ``1/monitor_rate`` of the
+    stamps, over the samples stamped up to that instant -- exactly as :func:`run_offline` does
+    on a log. So the reports depend on the data only, not on which topic arrived first or on
+    how far a loaded monitor lags behind: a live run, its replay at any rate and ``maglev
+    analyze log`` give the same flags at the same stamps. (A timer on the node clock instead
+    saw whichever samples had arrived, and skipped ticks when it fell behind.)
+
+    Parameters
+    ----------
+    config : MonitorConfig
+    max_pending : int
+        Measurements held back waiting for their aero state (10 s at 1 kHz: a monitor that has
+        fallen behind may take one topic seconds after the other). Beyond that, or while no
+        aero state has come for ``config.stale_timeout`` (node time; counted from the first
+        measurement if none ever came), measurements are used with the latest aero state; aero stamps that never match (another source on
+        another grid) release them as soon as a later aero stamp arrives.
+    pairing_history : int
+        Aero states kept for pairing by stamp.
+
+    Notes
+    -----
+    A stamp earlier than the last one used (a replay restarted with ``--loop``, a clock reset)
+    starts a fresh :class:`Monitor`: estimates from before the jump do not carry over.
+    """
+
+    def __init__(self, config: MonitorConfig, max_pending: int = 10_000, pairing_history: int = 10_000):
+        self.config = config
+        self.period_ns = int(round(1e9 / config.monitor_rate))
+        self.max_pending = int(max_pending)
+        self.pairing_history = int(pairing_history)
+        self.monitor = Monitor(config)
+        self.resets = 0
+        self._aero_by_stamp: dict[int, tuple[float, float, float]] = {}
+        self._aero_order: deque[int] = deque()
+        self._latest_aero_ns: int | None = None
+        self._pending: deque[tuple[int, float, float, float, float]] = deque()
+        self._last_ns: int | None = None
+        self._next_tick_ns: int | None = None
+        self._first_measurement_time: float | None = None
+
+    def reset(self) -> None:
+        """Forget all estimates and pending data (keeps :attr:`config` and the input counts)."""
+        health = self.monitor.health
+        self.monitor = Monitor(self.config)
+        self.monitor.health = health
+        self.resets += 1
+        self._aero_by_stamp.clear()
+        self._aero_order.clear()
+        self._latest_aero_ns = None
+        self._pending.clear()
+        self._last_ns = None
+        self._next_tick_ns = None
+
+    def on_aero(self, now: float, stamp_ns: int, speed: float, wind_speed: float, lift: float
+                ) -> list[tuple[int, MonitorReport]]:
+        """Aero state stamped ``stamp_ns`` (integer ns) received at node time ``now`` (s).
+
+        Returns the updates that became due (``(stamp_ns, report)``, usually none).
+        """
+        self.monitor.on_aero(now, speed, wind_speed, lift)
+        if not all(math.isfinite(x) for x in (speed, wind_speed, lift)):
+            return []
+        stamp_ns = int(stamp_ns)
+        if stamp_ns not in self._aero_by_stamp:
+            self._aero_order.append(stamp_ns)
+        self._aero_by_stamp[stamp_ns] = (speed, wind_speed, lift)
+        while len(self._aero_order) > self.pairing_history:
+            self._aero_by_stamp.pop(self._aero_order.popleft(), None)
+        if self._latest_aero_ns is None or stamp_ns > self._latest_aero_ns:
+            self._latest_aero_ns = stamp_ns
+        return self._release()
+
+    def on_measurement(self, now: float, stamp_ns: int, gap: float, current: float,
+                       gap_acceleration: float = 0.0) -> list[tuple[int, MonitorReport]]:
+        """Sensor measurement stamped ``stamp_ns`` received at ``now``; returns the updates that became due."""
+        self._pending.append((int(stamp_ns), now, gap, current, gap_acceleration))
+        if self._first_measurement_time is None:
+            self._first_measurement_time = now
+        last_aero = self.monitor.health.last[AERO]
+        heard = self._first_measurement_time if last_aero is None else last_aero
+        return self._release(aero_silent=now - heard > self.config.stale_timeout)
+
+    def on_command(self, now: float, voltage: float) -> None:
+        """Controller command (health only)."""
+        self.monitor.on_command(now, voltage)
+
+    def on_invalid(self, topic: str, now: float) -> None:
+        """A message that could not be read (wrong layout): counted as invalid input of ``topic``."""
+        self.monitor.health.seen(topic, now, valid=False)
+
+    def _release(self, aero_silent: bool = False) -> list[tuple[int, MonitorReport]]:
+        out: list[tuple[int, MonitorReport]] = []
+        latest = self._latest_aero_ns
+        while self._pending and (aero_silent or (latest is not None and self._pending[0][0] <= latest)
+                                 or len(self._pending) > self.max_pending):
+            stamp_ns, now, gap, current, acc = self._pending.popleft()
+            out.extend(self._sample(stamp_ns, now, gap, current, acc, self._aero_by_stamp.get(stamp_ns)))
+        return out
+
+    def _first_edge_after(self, stamp_ns: int) -> int:
+        return (stamp_ns // self.period_ns + 1) * self.period_ns
+
+    def _sample(self, stamp_ns, now, gap, current, acc, aero) -> list[tuple[int, MonitorReport]]:
+        if self._last_ns is not None and stamp_ns < self._last_ns:
+            self.reset()
+        self._last_ns = stamp_ns
+        out = []
+        if self._next_tick_ns is not None and stamp_ns > self._next_tick_ns:
+            # the update due before this sample (after a gap in the data: one, not one per missed period)
+            out.append(self._update(now, self._next_tick_ns))
+            self._next_tick_ns = -(-stamp_ns // self.period_ns) * self.period_ns
+        self.monitor.on_measurement(now, gap, current, acc, aero)
+        if self._next_tick_ns is None:
+            self._next_tick_ns = self._first_edge_after(stamp_ns)
+        elif stamp_ns == self._next_tick_ns:
+            out.append(self._update(now, stamp_ns))
+            self._next_tick_ns = stamp_ns + self.period_ns
+        return out
+
+    def _update(self, now: float, tick_ns: int) -> tuple[int, MonitorReport]:
+        return tick_ns, self.monitor.update(now, tick_ns * 1e-9)
+
+
 def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift, voltage=None,
                 gap_acceleration=None, stride: int = 1) -> list[MonitorReport]:
     """Re-run the monitor on aligned per-step arrays (a log or synthetic data).
 
-    Updates at ``config.monitor_rate`` of the stamps ``t`` (s); ``stride`` > 1 keeps only every
-    stride-th report (the estimators still update at the monitor rate).
+    Updates at the multiples of ``1/config.monitor_rate`` of the stamps ``t`` (s) after the
+    first sample, each over the samples stamped up to that instant (as :class:`StampedMonitor`
+    in the node); ``stride`` > 1 keeps only every stride-th report (the estimators still
+    update at the monitor rate).
 
     Returns
     -------
@@ -1081,8 +1216,9 @@ def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift,
     """
     t = np.asarray(t, dtype=float)
     mon = Monitor(config)
-    period = 1.0 / config.monitor_rate
-    edges = np.arange(t[0] + period, t[-1] + 1e-9, period)
+    period_ns = int(round(1e9 / config.monitor_rate))
+    first = (int(round(t[0] * 1e9)) // period_ns + 1) * period_ns
+    edges = np.arange(first, int(round(t[-1] * 1e9)) + 1, period_ns) * 1e-9
     cut = np.searchsorted(t, edges + 1e-9, side='right')
     opt = {'voltage': voltage, 'gap_acceleration': gap_acceleration}
     arrays = [np.asarray(a, dtype=float) for a in (gap, current, speed, wind_speed, lift)]

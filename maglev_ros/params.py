@@ -199,7 +199,7 @@ _PARAMS: tuple[Param, ...] = (
     _p('latency_compensation', False, '', 'realistic mode: predict gap, gap rate and acceleration over the '
        'sensor latency from the accelerometer (docs/logic.md)', group='controller'),
     # --- monitor --------------------------------------------------------------------------------
-    _p('monitor_rate', 10.0, 'Hz', 'rate of monitor estimates and diagnostics', 0.1, 1000.0, group='monitor'),
+    _p('monitor_rate', 10.0, 'Hz', 'rate of monitor estimates and diagnostics (at the multiples of 1/rate of the message stamps)', 0.1, 1000.0, group='monitor'),
     _p('warn_margin', 0.10, '', 'WARN when the speed margin to critical falls below this fraction', 0.0, 1.0,
        group='monitor'),
     _p('warn_real_part', -0.05, '1/s', 'WARN when an estimated eigenvalue real part rises above this',

@@ -1,24 +1,22 @@
 """Replay a recorded run into a fresh monitor process and compare its critical-speed flags with
 the live run's (both in ``bags/ramp_A.mcap``: the live monitor's ``/diagnostics`` are recorded).
 
-Only the inputs of the monitor are replayed (``/clock``, sensor, controller, aero), at twice
-the recorded pace (the live lockstep run went at about half real time, so this is about real
-time; at 3x the monitor falls behind and flags late), with the run's
-own parameters (the ``maglev_run`` metadata record). The monitor ticks on ``/clock`` at 10 Hz,
-and which sample is the latest at a tick depends on transport timing, live and in replay alike,
-so the stamps of its outputs differ between runs: the flags are compared as a sequence of
-levels and by the stamp at which each level is first raised, within 0.5 s of simulated time
-(5 km/h on this 10 km/h/s ramp, 0.75 % of v_A). Measured with the committed bag: WARN 7.400 s
-live / 7.401 s replayed, ERROR 14.100 s / 14.100 s (with a bag recorded while the machine was
-heavily loaded the live monitor lagged: 7.62 s / 14.40 s live against 7.40 s / 14.10 s replayed). Wall time: about 40 s.
+Only the inputs of the monitor are replayed (``/clock``, sensor, controller, aero), at RATE
+times the recorded pace (the live lockstep run went at about half real time, so 2x is about
+real time and 4x is twice as fast as the live graph fed the monitor), with the run's own
+parameters (the ``maglev_run`` metadata record). The monitor updates on the multiples of
+0.1 s of the message stamps, pairing each measurement with the aero state of its stamp
+(:class:`maglev_ros.estimation.StampedMonitor`), so its reports depend on the data only, not on
+the transport or on how far it lags: the replayed flags must equal the live ones at *every*
+stamp, level and message (189 updates; WARN first at 7.4 s, ERROR at 14.1 s). The inputs status
+of the last update shows the monitor got all 19,000 measurements. (With the earlier timer on
+the node clock, a loaded CI machine saw WARN 0.63 s late in replay.) Wall time: ~25 s per rate.
 """
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -33,17 +31,6 @@ INPUTS = [T.CLOCK, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND, T.AERO_STATE]
 TS = get_typestore(Stores.ROS2_JAZZY)
 
 
-def critical_flags(items) -> dict[int, int]:
-    """stamp (ns) -> level of the ``critical_speed`` status."""
-    out = {}
-    for data in items:
-        d = TS.deserialize_cdr(data, 'diagnostic_msgs/msg/DiagnosticArray')
-        for s in d.status:
-            if 'critical_speed' in s.name:
-                out[d.header.stamp.sec * 10**9 + d.header.stamp.nanosec] = int(s.level)
-    return out
-
-
 def first_raised(flags: dict[int, int], level: int) -> float | None:
     return min((s / 1e9 for s, lv in flags.items() if lv >= level), default=None)
 
@@ -56,38 +43,61 @@ def levels_in_order(flags: dict[int, int]) -> list[int]:
     return seq
 
 
+def diagnostics_of(items) -> list:
+    return [TS.deserialize_cdr(data, 'diagnostic_msgs/msg/DiagnosticArray') for data in items]
+
+
+def critical_statuses(arrays) -> dict[int, tuple[int, str]]:
+    """stamp (ns) -> (level, message) of the ``critical_speed`` status."""
+    return {d.header.stamp.sec * 10**9 + d.header.stamp.nanosec: (int(s.level), s.message)
+            for d in arrays for s in d.status if 'critical_speed' in s.name}
+
+
 @pytest.mark.skipif(not BAG.exists(), reason='bags/ramp_A.mcap not present')
-def test_replayed_monitor_raises_the_same_flags(ros_env, tmp_path, maglev_cmd):
-    msgs, report = mcap_io.read_messages(BAG, [T.DIAGNOSTICS])
-    live = critical_flags(m.data for m in msgs)
-    assert levels_in_order(live) == [0, 1, 2]  # OK -> WARN -> ERROR in the live run
+@pytest.mark.parametrize('rate', [2, 4])
+def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(ros_env, tmp_path, maglev_cmd, rate):
+    msgs, _report = mcap_io.read_messages(BAG, [T.DIAGNOSTICS])
+    live = critical_statuses(diagnostics_of(m.data for m in msgs))
+    live_levels = {ns: lv for ns, (lv, _m) in live.items()}
+    assert levels_in_order(live_levels) == [0, 1, 2]  # OK -> WARN -> ERROR in the live run
+    sensor_stamps = [m.publish_time for m in mcap_io.read_messages(BAG, [T.SENSOR_MEASUREMENT])[0]]  # header stamps
     params = tmp_path / 'params.yaml'
     params.write_text(mcap_io.read_metadata(BAG)['maglev_run']['parameters_yaml'])
     out = tmp_path / 'flags.json'
     monitor = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args',
                                 '--params-file', str(params), '-p', 'use_sim_time:=true'],
                                env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    collector = subprocess.Popen([sys.executable, str(HELPERS / 'collector.py'), str(out), '1e9', '300',
-                                  f'{T.DIAGNOSTICS}:{T.TOPIC_TYPES[T.DIAGNOSTICS]}'],
+    # 'ready' once the monitor's publishers are matched; stop once the margins of every live
+    # update have arrived (or after 120 s)
+    collector = subprocess.Popen([sys.executable, str(HELPERS / 'collector.py'), str(out), '1e9', '120',
+                                  f'{T.DIAGNOSTICS}:{T.TOPIC_TYPES[T.DIAGNOSTICS]}:0',
+                                  f'{T.MONITOR_MARGINS}:{T.TOPIC_TYPES[T.MONITOR_MARGINS]}:{len(live)}'],
                                  env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert collector.stdout.readline().strip() == 'ready'
-        replay = subprocess.run(maglev_cmd + ['replay', str(BAG), '--topics', *INPUTS, '--rate', '2',
+        replay = subprocess.run(maglev_cmd + ['replay', str(BAG), '--topics', *INPUTS, '--rate', str(rate),
                                               '--wait-subscribers', '30', '--start-delay', '1'],
                                 env=ros_env, capture_output=True, text=True, timeout=300)
         assert replay.returncode == 0, replay.stderr
-        time.sleep(1.5)  # the monitor's last ticks
-        collector.send_signal(signal.SIGTERM)
-        collector.communicate(timeout=30)
+        collector.communicate(timeout=150)
     finally:
         for proc in (collector, monitor):
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    replayed = critical_flags(bytes.fromhex(h) for _t, _ns, h in json.loads(out.read_text()))
-    assert len(replayed) >= 0.8 * len(live)
-    assert levels_in_order(replayed) == [0, 1, 2]
+    got = json.loads(out.read_text())
+    arrays = diagnostics_of(bytes.fromhex(h) for topic, _ns, h in got if topic == T.DIAGNOSTICS)
+    replayed = critical_statuses(arrays)
+    last_inputs = {kv.key: kv.value for kv in [s for d in arrays for s in d.status if s.name.endswith('inputs')
+                                               and d.status[0].name.endswith('critical_speed')][-1].values}
+    # the last update (at 18.9 s) is over the measurements stamped up to it: were they all received?
+    n_sensor = sum(1 for ns in sensor_stamps if ns <= max(live))
+    print(f'\nrate {rate}: {len(replayed)} of {len(live)} updates replayed, sensor received '
+          f"{last_inputs['sensor received']} of {n_sensor} by the last update")
     for level in (1, 2):
-        live_t, replay_t = first_raised(live, level), first_raised(replayed, level)
-        print(f'level {level}: live {live_t:.3f} s, replay {replay_t:.3f} s')
-        assert abs(replay_t - live_t) <= 0.5
+        print(f'level {level}: live {first_raised(live_levels, level):.3f} s, '
+              f'replay {first_raised({ns: lv for ns, (lv, _m) in replayed.items()}, level):.3f} s')
+    assert int(last_inputs['sensor received']) == n_sensor
+    assert sorted(replayed) == sorted(live)
+    mismatch = [(ns / 1e9, live[ns], replayed[ns]) for ns in sorted(live) if replayed[ns] != live[ns]]
+    assert not mismatch, mismatch[:3]

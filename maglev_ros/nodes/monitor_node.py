@@ -2,22 +2,25 @@
 
 Subscribes ``SENSOR_MEASUREMENT`` (gap, current, gap acceleration), ``CONTROLLER_COMMAND``
 (voltage; input health only) and ``AERO_STATE`` (speed, wind speed, lift); the estimates never use
-the true plant state. Every ``1/monitor_rate`` s of the node clock (simulated time under
-``use_sim_time``) it runs :class:`maglev_ros.estimation.Monitor` and publishes
+the true plant state. :class:`maglev_ros.estimation.StampedMonitor` pairs each measurement with
+the aero state of the same stamp and updates at every multiple of ``1/monitor_rate`` of the
+*message stamps* (simulated time in lockstep), so what it publishes depends on the data alone:
+a live run, its replay at any rate and ``maglev analyze log`` agree stamp for stamp, and a
+monitor that falls behind catches up instead of skipping updates. Each update publishes
 
 * ``/diagnostics`` -- ``DiagnosticArray`` with the ``critical_speed`` status (OK/WARN/ERROR and
   a one-line message) and the ``inputs`` status (ERROR for missing, stale or NaN/inf inputs);
 * ``MONITOR_EIGENVALUES`` / ``MONITOR_MARGINS`` -- ``JointState`` with the channels of
-  :mod:`maglev_ros.monitor_fields`.
+  :mod:`maglev_ros.monitor_fields`,
 
-Measurements are paired with the aero state of the same stamp. A wall-clock watchdog
-publishes the inputs status even when simulated time stops (a dead plant or controller). All
+all stamped with the update's instant. A wall-clock watchdog publishes the inputs status when
+no update has come for a second (no measurements: a dead sensor, plant or clock). All
 parameters come from :data:`maglev_ros.params.SCHEMA`.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
-from collections import OrderedDict
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -26,7 +29,8 @@ from sensor_msgs.msg import JointState
 
 from .. import params, qos, ros_params
 from .. import topics as T
-from ..estimation import Monitor, MonitorConfig, Status, critical_speeds_cached
+from ..estimation import AERO, COMMAND, SENSOR, MonitorConfig, MonitorReport, StampedMonitor, Status, \
+    critical_speeds_cached
 from ..monitor_fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 from ..physics import MaglevParams
 from ._common import run_main
@@ -36,7 +40,6 @@ _LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter
                                'latency_compensation') if k in params.SCHEMA)
 KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS))
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
-_PAIRING = 4000  # aero states kept for stamp pairing (4 s at 1 kHz)
 
 
 def set_stamp(msg, ns: int) -> None:
@@ -67,8 +70,7 @@ class MonitorNode(Node):
             # the sampled critical speeds depend on the parameters only: compute them before spinning
             critical_speeds_cached(MaglevParams.from_mapping(self.values), self.config.control_rate,
                                    self.config.control_delay_steps, self.config.loop_model)
-        self.monitor = Monitor(self.config)
-        self._aero_by_stamp: OrderedDict[int, tuple[float, float, float]] = OrderedDict()
+        self.feed = StampedMonitor(self.config)
         self._idx: dict[str, dict | None] = {}
         self.malformed = {T.SENSOR_MEASUREMENT: 0, T.CONTROLLER_COMMAND: 0, T.AERO_STATE: 0}
         lockstep = qos.qos_for_topic(T.SENSOR_MEASUREMENT)
@@ -81,10 +83,8 @@ class MonitorNode(Node):
         self.pub_mar = self.create_publisher(JointState, T.MONITOR_MARGINS, qos.qos_for_topic(T.MONITOR_MARGINS))
         self._eig = JointState(name=list(MONITOR_EIGENVALUE_FIELDS))
         self._mar = JointState(name=list(MONITOR_MARGIN_FIELDS))
-        self.timer = self.create_timer(1.0 / self.config.monitor_rate, self._on_timer)
         self._last_publish_wall = time.monotonic()
         self.watchdog = self.create_timer(0.5, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.update_times: list[float] = []
         self.get_logger().info(
             f'monitor: {self.config.monitor_rate:g} Hz, model: '
             + (f'sampled loop {self.config.control_rate:g} Hz d={self.config.control_delay_steps}'
@@ -94,15 +94,17 @@ class MonitorNode(Node):
     # --- parameters ------------------------------------------------------------------------------
     def _on_change(self, changed: dict) -> None:
         self.values.update(changed)
-        f = self.monitor.flags
-        if 'warn_margin' in changed:
-            f.warn_margin = float(changed['warn_margin'])
-        if 'warn_real_part' in changed:
-            f.warn_real_part = float(changed['warn_real_part'])
-        if 'monitor_persistence' in changed:
-            f.persistence = int(changed['monitor_persistence'])
-        if 'monitor_stale_timeout' in changed:
-            self.monitor.health.stale_timeout = float(changed['monitor_stale_timeout'])
+        renamed = {'warn_margin': 'warn_margin', 'warn_real_part': 'warn_real_part',
+                   'monitor_persistence': 'persistence', 'monitor_stale_timeout': 'stale_timeout'}
+        kw = {field: type(getattr(self.config, field))(changed[key]) for key, field in renamed.items() if key in changed}
+        if not kw:
+            return
+        # the config for a reset (StampedMonitor.reset) and the running monitor alike
+        self.config = self.feed.config = dataclasses.replace(self.config, **kw)
+        mon = self.feed.monitor
+        mon.flags.warn_margin, mon.flags.warn_real_part = self.config.warn_margin, self.config.warn_real_part
+        mon.flags.persistence = max(1, self.config.persistence)
+        mon.health.stale_timeout = self.config.stale_timeout
 
     # --- inputs ----------------------------------------------------------------------------------
     def _fields(self, topic: str, msg, wanted) -> dict[str, float] | None:
@@ -124,29 +126,26 @@ class MonitorNode(Node):
         now = time.monotonic()
         v = self._fields(T.AERO_STATE, msg, ('speed', 'wind_speed', 'lift'))
         if v is None:
-            self.monitor.health.seen('aero', now, valid=False)
+            self.feed.on_invalid(AERO, now)
             return
-        self.monitor.on_aero(now, v['speed'], v['wind_speed'], v['lift'])
-        self._aero_by_stamp[stamp_ns(msg.header.stamp)] = (v['speed'], v['wind_speed'], v['lift'])
-        while len(self._aero_by_stamp) > _PAIRING:
-            self._aero_by_stamp.popitem(last=False)
+        self._publish(self.feed.on_aero(now, stamp_ns(msg.header.stamp), v['speed'], v['wind_speed'], v['lift']))
 
     def _on_sensor(self, msg: JointState) -> None:
         now = time.monotonic()
         v = self._fields(T.SENSOR_MEASUREMENT, msg, ('gap', 'current', 'gap_acceleration'))
         if v is None:
-            self.monitor.health.seen('sensor', now, valid=False)
+            self.feed.on_invalid(SENSOR, now)
             return
-        aero = self._aero_by_stamp.get(stamp_ns(msg.header.stamp))  # the lift of the same step
-        self.monitor.on_measurement(now, v['gap'], v['current'], v['gap_acceleration'], aero)
+        self._publish(self.feed.on_measurement(now, stamp_ns(msg.header.stamp), v['gap'], v['current'],
+                                               v['gap_acceleration']))
 
     def _on_command(self, msg: JointState) -> None:
         now = time.monotonic()
         v = self._fields(T.CONTROLLER_COMMAND, msg, ('voltage',))
         if v is None:
-            self.monitor.health.seen('command', now, valid=False)
+            self.feed.on_invalid(COMMAND, now)
             return
-        self.monitor.on_command(now, v['voltage'])
+        self.feed.on_command(now, v['voltage'])
 
     # --- outputs ---------------------------------------------------------------------------------
     def _status(self, st: Status) -> DiagnosticStatus:
@@ -158,37 +157,29 @@ class MonitorNode(Node):
         out.values = [KeyValue(key=str(k), value=str(x)) for k, x in values.items()]
         return out
 
-    def _on_timer(self) -> None:
-        t0 = time.perf_counter()
-        wall = time.monotonic()
-        try:
-            rep = self.monitor.update(wall, self.get_clock().now().nanoseconds * 1e-9)
-        except Exception as exc:  # never crash the monitor on odd data; say so
-            self.get_logger().error(f'monitor update failed: {exc!r}')
-            return
-        ns = self.get_clock().now().nanoseconds
-        arr = DiagnosticArray()
-        set_stamp(arr, ns)
-        arr.status = [self._status(rep.critical), self._status(rep.inputs)]
-        self.pub_diag.publish(arr)
-        for msg, fields, values, pub in ((self._eig, MONITOR_EIGENVALUE_FIELDS, rep.eigenvalues, self.pub_eig),
-                                         (self._mar, MONITOR_MARGIN_FIELDS, rep.margins, self.pub_mar)):
-            set_stamp(msg, ns)
-            msg.position = [float(values[k]) for k in fields]
-            pub.publish(msg)
-        self._last_publish_wall = wall
-        self.update_times.append(time.perf_counter() - t0)
+    def _publish(self, updates: list[tuple[int, MonitorReport]]) -> None:
+        for ns, rep in updates:
+            arr = DiagnosticArray()
+            set_stamp(arr, ns)
+            arr.status = [self._status(rep.critical), self._status(rep.inputs)]
+            self.pub_diag.publish(arr)
+            for msg, fields, values, pub in ((self._eig, MONITOR_EIGENVALUE_FIELDS, rep.eigenvalues, self.pub_eig),
+                                             (self._mar, MONITOR_MARGIN_FIELDS, rep.margins, self.pub_mar)):
+                set_stamp(msg, ns)
+                msg.position = [float(values[k]) for k in fields]
+                pub.publish(msg)
+            self._last_publish_wall = time.monotonic()
 
     def _on_watchdog(self) -> None:
-        """Simulated time stopped (no timer update for > 1 s wall): publish the inputs status alone."""
+        """No update for > 1 s wall (no measurements arrive): publish the inputs status alone."""
         wall = time.monotonic()
         if wall - self._last_publish_wall < 1.0:
             return
-        st = self.monitor.health.status(wall)
+        st = self.feed.monitor.health.status(wall)
         arr = DiagnosticArray()
         set_stamp(arr, self.get_clock().now().nanoseconds)
         st = st._replace(message=st.message + ('; ' if st.level else '') + 'no monitor update for '
-                         f'{wall - self._last_publish_wall:.1f} s (clock stopped?)', level=2)
+                         f'{wall - self._last_publish_wall:.1f} s (no measurements: sensor silent or clock stopped?)', level=2)
         arr.status = [self._status(st)]
         self.pub_diag.publish(arr)
 

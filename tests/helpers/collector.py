@@ -1,8 +1,11 @@
 """Test helper process: subscribe (raw) to topics and dump what arrives as JSON.
 
-``python collector.py OUT.json IDLE_S TIMEOUT_S TOPIC:TYPE ...`` prints ``ready`` once its
+``python collector.py OUT.json IDLE_S TIMEOUT_S TOPIC:TYPE[:COUNT] ...`` prints ``ready`` once its
 subscriptions exist, then collects until IDLE_S seconds pass without a message (after the
-first one), TIMEOUT_S in all, or SIGINT/SIGTERM, and writes ``[[topic, receive_ns, hex_data], ...]``.
+first one), TIMEOUT_S in all, SIGINT/SIGTERM, or every topic given a COUNT > 0 has had that many
+messages, and writes ``[[topic, receive_ns, hex_data], ...]``. Topics given a COUNT (0: no
+count) are waited for: ``ready`` comes only once each has a matched publisher, so nothing
+published after ``ready`` is missed.
 """
 from __future__ import annotations
 
@@ -28,12 +31,22 @@ def main() -> int:
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = rclpy.create_node('collector')
     got: list = []
+    counts: dict[str, int] = {}
+    awaited = []
     for spec in sys.argv[4:]:
-        topic, type_name = spec.split(':')
+        topic, type_name, *count = spec.split(':')
+        if count:
+            counts[topic] = int(count[0])
         package, kind, name = type_name.split('/')
         cls = getattr(importlib.import_module(f'{package}.{kind}'), name)
-        node.create_subscription(cls, topic, lambda data, topic=topic: got.append((topic, time.time_ns(), data)),
-                                 QOS, raw=True)
+        sub = node.create_subscription(cls, topic, lambda data, topic=topic: got.append((topic, time.time_ns(), data)),
+                                       QOS, raw=True)
+        if count:
+            awaited.append(sub)
+    start = time.monotonic()
+    while any(sub.get_publisher_count() == 0 for sub in awaited) and time.monotonic() - start < timeout and not stop:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    counts = {topic: c for topic, c in counts.items() if c > 0}
     print('ready', flush=True)
     start = last = time.monotonic()
     n = 0
@@ -41,6 +54,8 @@ def main() -> int:
         rclpy.spin_once(node, timeout_sec=0.05)
         if len(got) != n:
             n, last = len(got), time.monotonic()
+            if counts and all(sum(1 for t, _ns, _d in got if t == topic) >= c for topic, c in counts.items()):
+                break
         elif n and time.monotonic() - last > idle:
             break
     with open(out, 'w') as f:

@@ -1,0 +1,123 @@
+"""The monitor driven by message stamps (:class:`maglev_ros.estimation.StampedMonitor`, what the
+monitor node runs) against :func:`maglev_ros.estimation.run_offline` (what ``maglev analyze log``
+runs), on a synthetic ramp through v_A,eff. No ROS. Wall time ~15 s.
+
+The messages of each step are delivered in several orders a live graph or a replay can produce
+(aero first, sensor first, aero lagging 15 steps, aero 2-3 steps ahead): the reports must be
+the same, at the same stamps, as offline -- that is what makes a replayed monitor raise the
+same flags at the same stamps as the live one.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from maglev_ros.estimation import ERROR, OK, WARN, MonitorConfig, StampedMonitor, run_offline
+from maglev_ros.monitor_sim import ramp_profile, simulate
+from maglev_ros.physics import MaglevParams
+
+P_A = MaglevParams(lift_coefficient=-0.03)
+V_A_EFF = 668.659 / 3.6
+CONFIG = MonitorConfig(params=P_A)
+
+
+@pytest.fixture(scope='module')
+def ramp():
+    """0.85 -> 1.02 v_A,eff at 10 km/h/s after 1 s (14 s, gusts): OK, WARN and ERROR all occur."""
+    log = simulate(P_A, 14.0, ramp_profile(0.85 * V_A_EFF, 10 / 3.6, t0=1.0), seed=11)
+    offline = run_offline(CONFIG, log.t, log.gap_meas, log.current_meas, log.speed, log.wind_speed, log.lift,
+                          log.voltage, log.accel_meas)
+    return log, offline
+
+
+def _deliver(log, aero_offset: float, sensor_offset: float, seed: int = 0, aero_stretch: float = 0.0):
+    """Feed every step's aero state and measurement at 'arrival times' k + offset (+ jitter < 0.4
+    step); the aero state of step k at k * (1 + aero_stretch) + offset (a growing lag)."""
+    rng = np.random.default_rng(seed)
+    n = len(log.t)
+    stamps = np.round(log.t * 1e9).astype(np.int64)
+    events = [(k * (1 + aero_stretch) + aero_offset + 0.4 * rng.random(), 0, k) for k in range(n)]
+    events += [(k + sensor_offset + 0.4 * rng.random(), 1, k) for k in range(n)]
+    events.sort()
+    feed = StampedMonitor(CONFIG)
+    out = []
+    for arrival, topic, k in events:
+        now = arrival * 1e-3
+        if topic == 0:
+            out += feed.on_aero(now, stamps[k], log.speed[k], log.wind_speed[k], log.lift[k])
+        else:
+            feed.on_command(now, log.voltage[k])
+            out += feed.on_measurement(now, stamps[k], log.gap_meas[k], log.current_meas[k], log.accel_meas[k])
+    return out, feed
+
+
+@pytest.mark.parametrize('aero_offset, sensor_offset', [(0.0, 0.5), (0.5, 0.0), (15.0, 0.0), (0.0, 2.6)],
+                         ids=['aero first', 'sensor first', 'aero 15 steps late', 'aero 2-3 steps ahead'])
+def test_stamp_driven_reports_equal_offline_in_any_arrival_order(ramp, aero_offset, sensor_offset):
+    log, offline = ramp
+    live, _ = _deliver(log, aero_offset, sensor_offset)
+    assert [lv for lv in (r.critical.level for r in offline)].count(WARN) > 0
+    assert {r.critical.level for r in offline} == {OK, WARN, ERROR}
+    # the last sample's update is not due yet online (it waits for the next sample past the edge)
+    assert len(live) == len(offline) or len(live) == len(offline) - 1
+    for (ns, rep), ref in zip(live, offline):
+        assert ns == round(ref.stamp * 1e9)
+        assert rep.critical.level == ref.critical.level, f'at {ref.stamp:.1f} s'
+        assert rep.critical.message == ref.critical.message
+        for key, x in ref.eigenvalues.items():
+            y = rep.eigenvalues[key]
+            assert (math.isnan(x) and math.isnan(y)) or y == pytest.approx(x, rel=1e-12, abs=1e-15), key
+        assert rep.margins['speed_margin'] == pytest.approx(ref.margins['speed_margin'], rel=1e-12)
+
+
+def test_updates_are_on_the_monitor_rate_grid_of_the_stamps(ramp):
+    log, _ = ramp
+    live, _ = _deliver(log, 0.0, 0.5)
+    stamps = np.array([ns for ns, _ in live])
+    assert stamps[0] == 100_000_000          # the first multiple of 0.1 s after the first sample (t = 0)
+    assert np.all(np.diff(stamps) == 100_000_000)
+    assert len(stamps) == 139                # 0.1 ... 13.9 s; the edge at the last sample waits for the next one
+
+
+def test_silent_aero_topic_does_not_stall_the_monitor(ramp):
+    """No aero state ever: a measurement waits at most stale_timeout (0.5 s) of node time for
+    its aero state, then updates come again (no speed: no model estimate; inputs ERROR)."""
+    log, _ = ramp
+    feed = StampedMonitor(CONFIG)
+    out = []
+    for k in range(3000):   # received in real time (node time = stamp)
+        out += feed.on_measurement(k * 1e-3, round(log.t[k] * 1e9), log.gap_meas[k], log.current_meas[k],
+                                   log.accel_meas[k])
+    assert [ns for ns, _ in out][:3] == [100_000_000, 200_000_000, 300_000_000]
+    assert len(out) == 29                    # 0.1 ... 2.9 s: after the first 0.5 s, no waiting
+    assert out[-1][1].model is None
+    assert out[-1][1].inputs.level == ERROR and 'no valid data on aero' in out[-1][1].inputs.message
+
+
+def test_a_lagging_aero_topic_is_waited_for(ramp):
+    """The aero topic falling behind the sensor topic to 2.1 s (2,100 messages) at the end, but
+    alive (a loaded monitor taking one topic late): nothing is released without its aero state;
+    the same reports as offline."""
+    log, offline = ramp
+    live, feed = _deliver(log, 0.0, 0.5, aero_stretch=0.15)
+    assert feed.monitor.health.received['aero'] == len(log.t)
+    assert [ns for ns, _ in live] == [round(r.stamp * 1e9) for r in offline][:len(live)]
+    assert [r.critical.message for _, r in live] == [r.critical.message for r in offline][:len(live)]
+
+
+def test_stamps_going_back_start_a_fresh_monitor(ramp):
+    """A replay restarted with --loop: time jumps back to 0; the monitor forgets and starts over."""
+    log, _ = ramp
+    feed = StampedMonitor(CONFIG)
+    first, second = [], []
+    for target in (first, second):
+        for k in range(1500):
+            ns = round(log.t[k] * 1e9)
+            target += feed.on_aero(k * 1e-3, ns, log.speed[k], log.wind_speed[k], log.lift[k])
+            target += feed.on_measurement(k * 1e-3, ns, log.gap_meas[k], log.current_meas[k], log.accel_meas[k])
+    assert feed.resets == 1
+    assert [ns for ns, _ in first] == [ns for ns, _ in second]
+    assert [r.margins['speed_margin'] for _, r in first] == [r.margins['speed_margin'] for _, r in second]
+    assert feed.monitor.health.received['sensor'] == 3000   # input counts survive the reset
