@@ -143,12 +143,18 @@ class LeanLoop:
             self._poll()
         ready = ws.get_ready_entities('subscription')
         if ready:
-            for h, ptr, msg_type, raw, cb in self._subs:
-                if ptr in ready:
-                    while True:
-                        info = h.take_message(msg_type, raw)
-                        if info is None:
-                            break
+            # Round robin, one message per ready subscription per pass, until all are empty: a
+            # node that has fallen behind (a monitor or recorder under load, a fast replay) then
+            # takes its topics at the same pace. Draining one subscription before the next let a
+            # steadily refilled queue starve the others for seconds.
+            active = [s for s in self._subs if s[1] in ready]
+            while active:
+                for entry in tuple(active):
+                    h, _ptr, msg_type, raw, cb = entry
+                    info = h.take_message(msg_type, raw)
+                    if info is None:
+                        active.remove(entry)
+                    else:
                         cb(info[0])
         if self._timers:
             ready = ws.get_ready_entities('timer')
