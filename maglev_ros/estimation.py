@@ -1088,12 +1088,14 @@ class StampedMonitor:
     Parameters
     ----------
     config : MonitorConfig
-    max_pending : int
-        Measurements held back waiting for their aero state (10 s at 1 kHz: a monitor that has
-        fallen behind may take one topic seconds after the other). Beyond that, or while no
-        aero state has come for ``config.stale_timeout`` (node time; counted from the first
-        measurement if none ever came), measurements are used with the latest aero state; aero stamps that never match (another source on
-        another grid) release them as soon as a later aero stamp arrives.
+    pairing_wait : float, s
+        How far (in stamps) the newest measurement may run ahead of the oldest one still waiting
+        for its aero state. Reliable delivery can hold one topic back for a while (a lost
+        shared-memory sample is resent after a heartbeat; a loaded node takes its topics late),
+        so this is generous; beyond it the oldest measurements are used with the latest aero
+        state (the aero topic is dead: updates then lag by this much, with the inputs status at
+        ERROR). Aero stamps that never match (another source on another grid) release waiting
+        measurements as soon as a later aero stamp arrives. Nothing here depends on wall time.
     pairing_history : int
         Aero states kept for pairing by stamp.
 
@@ -1103,10 +1105,10 @@ class StampedMonitor:
     starts a fresh :class:`Monitor`: estimates from before the jump do not carry over.
     """
 
-    def __init__(self, config: MonitorConfig, max_pending: int = 10_000, pairing_history: int = 10_000):
+    def __init__(self, config: MonitorConfig, pairing_wait: float = 10.0, pairing_history: int = 20_000):
         self.config = config
         self.period_ns = int(round(1e9 / config.monitor_rate))
-        self.max_pending = int(max_pending)
+        self.pairing_wait_ns = int(round(pairing_wait * 1e9))
         self.pairing_history = int(pairing_history)
         self.monitor = Monitor(config)
         self.resets = 0
@@ -1116,7 +1118,6 @@ class StampedMonitor:
         self._pending: deque[tuple[int, float, float, float, float]] = deque()
         self._last_ns: int | None = None
         self._next_tick_ns: int | None = None
-        self._first_measurement_time: float | None = None
 
     def reset(self) -> None:
         """Forget all estimates and pending data (keeps :attr:`config` and the input counts)."""
@@ -1154,11 +1155,7 @@ class StampedMonitor:
                        gap_acceleration: float = 0.0) -> list[tuple[int, MonitorReport]]:
         """Sensor measurement stamped ``stamp_ns`` received at ``now``; returns the updates that became due."""
         self._pending.append((int(stamp_ns), now, gap, current, gap_acceleration))
-        if self._first_measurement_time is None:
-            self._first_measurement_time = now
-        last_aero = self.monitor.health.last[AERO]
-        heard = self._first_measurement_time if last_aero is None else last_aero
-        return self._release(aero_silent=now - heard > self.config.stale_timeout)
+        return self._release()
 
     def on_command(self, now: float, voltage: float) -> None:
         """Controller command (health only)."""
@@ -1168,11 +1165,12 @@ class StampedMonitor:
         """A message that could not be read (wrong layout): counted as invalid input of ``topic``."""
         self.monitor.health.seen(topic, now, valid=False)
 
-    def _release(self, aero_silent: bool = False) -> list[tuple[int, MonitorReport]]:
+    def _release(self) -> list[tuple[int, MonitorReport]]:
         out: list[tuple[int, MonitorReport]] = []
         latest = self._latest_aero_ns
-        while self._pending and (aero_silent or (latest is not None and self._pending[0][0] <= latest)
-                                 or len(self._pending) > self.max_pending):
+        pending = self._pending
+        while pending and ((latest is not None and pending[0][0] <= latest)
+                           or pending[-1][0] - pending[0][0] > self.pairing_wait_ns):
             stamp_ns, now, gap, current, acc = self._pending.popleft()
             out.extend(self._sample(stamp_ns, now, gap, current, acc, self._aero_by_stamp.get(stamp_ns)))
         return out

@@ -78,3 +78,21 @@ def test_truncated_log_gives_the_readable_part(maglev_cmd, tmp_path):
     rep = json.loads(proc.stdout)
     assert 'DAMAGED' in rep['read']
     assert 5.0 < rep['duration_s'] < 15.0
+
+
+@pytest.mark.parametrize('bag', ['ramp_A.mcap', 'ramp_B.mcap'])
+def test_offline_monitor_reproduces_the_live_flags_of_the_sample_bags(bag):
+    """The monitor node and ``analyze log`` run the same stamp-driven updates: on the shipped
+    recordings every live ``critical_speed`` status (stamp, level, message) is reproduced offline."""
+    from maglev_ros import params
+    from maglev_ros.commands import analyze_log
+
+    arrays, log_values, live, _read = analyze_log.read_mcap(str(REPO / 'bags' / bag))
+    values = params.defaults()
+    values.update(log_values)
+    reps, _summary = analyze_log.analyze(arrays, values)
+    offline = {round(r.stamp * 1e9): (r.critical.level, r.critical.message) for r in reps}
+    recorded = {round(stamp * 1e9): (level, message) for stamp, level, message, _speed in live}
+    assert len(recorded) >= 100 and {lv for lv, _m in recorded.values()} == {0, 1, 2}
+    assert set(recorded) <= set(offline) and len(offline) - len(recorded) <= 1
+    assert [s for s in recorded if recorded[s] != offline[s]] == []

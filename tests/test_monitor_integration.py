@@ -1,7 +1,10 @@
 """Integration tests of the monitor node over real node processes (lockstep, SHM).
 
 ``maglev run`` starts the whole graph with the monitor and records it; the monitor's live
-``/diagnostics`` are read back from the MCAP file. Wall time ~3-4 min on 2 shared cores (three
+``/diagnostics`` are read back from the MCAP file, and every ramp run also checks that the live
+monitor gave exactly what ``maglev analyze log`` computes offline from the same recording (same
+stamp, level and message for every update: the monitor's outputs depend on the data, not on the
+transport). Wall time ~3-4 min on 2 shared cores (three
 runs of ~18-20 s simulated at a real-time factor of ~0.5, plus short node tests).
 """
 from __future__ import annotations
@@ -15,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maglev_ros.commands.analyze_log import read_mcap
+from maglev_ros import params
+from maglev_ros.commands.analyze_log import analyze, read_mcap
 
 REPO = Path(__file__).resolve().parent.parent
 V_A_EFF = 668.66   # km/h, 1 kHz sampled loop, d = 0 (SPEC.md section 7)
@@ -31,9 +35,21 @@ def _run(maglev_cmd, ros_env, tmp_path, name, sets, duration, scenario):
         cmd += ['--set', s]
     proc = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=TIMEOUT)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    arrays, _, live, _ = read_mcap(str(mcap))
+    arrays, log_values, live, _ = read_mcap(str(mcap))
     assert live, 'no critical_speed diagnostics recorded'
+    _assert_live_equals_offline(arrays, log_values, live)
     return arrays, live, json.loads((tmp_path / f'{name}.json').read_text())
+
+
+def _assert_live_equals_offline(arrays, log_values, live):
+    values = params.defaults()
+    values.update(log_values)
+    reps, _ = analyze(arrays, values)
+    offline = {round(r.stamp * 1e9): (r.critical.level, r.critical.message) for r in reps}
+    recorded = {round(stamp * 1e9): (level, message) for stamp, level, message, _speed in live}
+    assert set(recorded) <= set(offline) and len(offline) - len(recorded) <= 1
+    differ = [(ns / 1e9, recorded[ns], offline[ns]) for ns in sorted(recorded) if recorded[ns] != offline[ns]]
+    assert not differ, f'{len(differ)} of {len(recorded)} live updates differ from offline, first: {differ[0]}'
 
 
 def _first(live, level):

@@ -82,24 +82,25 @@ def test_updates_are_on_the_monitor_rate_grid_of_the_stamps(ramp):
 
 
 def test_silent_aero_topic_does_not_stall_the_monitor(ramp):
-    """No aero state ever: a measurement waits at most stale_timeout (0.5 s) of node time for
-    its aero state, then updates come again (no speed: no model estimate; inputs ERROR)."""
+    """No aero state ever: a measurement waits for its aero state until the newest one is
+    pairing_wait (10 s) of stamps ahead, then updates come, 10 s late (no speed: no model
+    estimate; inputs ERROR)."""
     log, _ = ramp
     feed = StampedMonitor(CONFIG)
     out = []
-    for k in range(3000):   # received in real time (node time = stamp)
+    for k in range(len(log.t)):
         out += feed.on_measurement(k * 1e-3, round(log.t[k] * 1e9), log.gap_meas[k], log.current_meas[k],
                                    log.accel_meas[k])
     assert [ns for ns, _ in out][:3] == [100_000_000, 200_000_000, 300_000_000]
-    assert len(out) == 29                    # 0.1 ... 2.9 s: after the first 0.5 s, no waiting
+    assert len(out) == 39                    # 0.1 ... 3.9 s: the last 10 s still wait
     assert out[-1][1].model is None
     assert out[-1][1].inputs.level == ERROR and 'no valid data on aero' in out[-1][1].inputs.message
 
 
 def test_a_lagging_aero_topic_is_waited_for(ramp):
-    """The aero topic falling behind the sensor topic to 2.1 s (2,100 messages) at the end, but
-    alive (a loaded monitor taking one topic late): nothing is released without its aero state;
-    the same reports as offline."""
+    """The aero topic falling behind the sensor topic to 2.1 s (2,100 messages) at the end (a
+    loaded monitor taking one topic late, a resent sample holding a topic back): nothing is
+    released without its aero state; the same reports as offline."""
     log, offline = ramp
     live, feed = _deliver(log, 0.0, 0.5, aero_stretch=0.15)
     assert feed.monitor.health.received['aero'] == len(log.t)
