@@ -67,6 +67,14 @@ class LeanLoop:
     served by the node's regular executor, which :meth:`spin_once` runs without blocking every
     ``service_period`` seconds, so ``ros2 param`` keeps working.
 
+    Lazy subscriptions: a node may list ``(subscription, wanted)`` pairs in an attribute
+    ``lazy_subscriptions``. Such a subscription is waited on only while ``wanted()`` is true;
+    otherwise whatever it has is taken (and its callback called) after every wake-up, before the
+    other subscriptions' messages are dispatched. For an input that a node needs only together
+    with another one (the lift that goes with a command), this saves a wake-up per message and
+    changes nothing else: the input is handled before the message that needs it, and waited for
+    when the node is blocked on it.
+
     Limitations: subscriptions with ``MessageOnly`` callbacks and timers only (what the testbed
     nodes use); entities created later are picked up (the wait set is rebuilt when the counts change).
     """
@@ -94,11 +102,22 @@ class LeanLoop:
         ros_timer = any(t.clock.clock_type == ClockType.ROS_TIME for t in timers)
         polled = [s for s in subs if s is clock_sub and not ros_timer and len(subs) > 1]
         self._polled = [(s.handle, s.msg_type, s.raw, s.callback, ts) for s in polled]
-        subs = [s for s in subs if s not in polled]
+        wanted = {id(s): w for s, w in (getattr(self.node, 'lazy_subscriptions', None) or ())}
+        lazy = [s for s in subs if id(s) in wanted and s not in polled]
+        self._lazy = [(s.handle, s.msg_type, s.raw, s.callback, wanted[id(s)]) for s in lazy]
+        subs = [s for s in subs if s not in polled and s not in lazy]
         self._subs = [(s.handle, s.handle.pointer, s.msg_type, s.raw, s.callback) for s in subs]
         self._timers = [(t.handle, t.handle.pointer, t.callback) for t in timers]
         self._counts = (len(self.node._subscriptions), len(self.node._timers))
-        self._ws = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, self.node.context.handle)
+        self._ws = _rclpy.WaitSet(len(subs) + len(lazy), 0, len(timers), 0, 0, 0, self.node.context.handle)
+
+    def _take_lazy(self) -> None:
+        for h, msg_type, raw, cb, _ in self._lazy:
+            while True:
+                info = h.take_message(msg_type, raw)
+                if info is None:
+                    break
+                cb(info[0])
 
     def _poll(self) -> None:
         for h, msg_type, raw, cb, ts in self._polled:
@@ -134,6 +153,9 @@ class LeanLoop:
         ws.clear_entities()
         for h, *_ in self._subs:
             ws.add_subscription(h)
+        for h, _, _, _, wanted in self._lazy:
+            if wanted():
+                ws.add_subscription(h)
         for h, *_ in self._timers:
             ws.add_timer(h)
         ws.wait(int(timeout_sec * 1e9))
@@ -141,6 +163,8 @@ class LeanLoop:
             raise ExternalShutdownException()
         if self._polled:
             self._poll()
+        if self._lazy:
+            self._take_lazy()
         ready = ws.get_ready_entities('subscription')
         if ready:
             # Round robin, one message per ready subscription per pass, until all are empty: a

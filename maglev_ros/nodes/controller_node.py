@@ -71,6 +71,8 @@ class ControllerNode(Node):
         self.sub_meas = self.create_subscription(JointState, T.SENSOR_MEASUREMENT, self.on_measurement, qos.LOCKSTEP,
                                                  raw=True)
         self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
+        if not self.realtime:  # the lift is taken with the measurement; waited for only when missing
+            self.lazy_subscriptions = [(self.sub_aero, lambda: self.pending is not None)]
         # a steady (wall) clock: with use_sim_time the node's clock stops when the graph stops
         self.timer = self.create_timer(CHECK_PERIOD, self.on_check, clock=RclClock(clock_type=ClockType.STEADY_TIME))
 

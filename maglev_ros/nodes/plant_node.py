@@ -103,6 +103,8 @@ class PlantNode(Node):
         self.sub_cmd = self.create_subscription(
             JointState, T.CONTROLLER_COMMAND, self.on_command_rt if self.mode == 'realtime' else self.on_command,
             qos.LOCKSTEP, raw=True)
+        if self.mode == 'lockstep':  # the lift is taken with the command; waited for only when missing
+            self.lazy_subscriptions = [(self.sub_aero, lambda: self.published < self.k)]
         self.state_out = cdr.JointStateLayout(T.PLANT_STATE_FIELDS)
         self.aero_in = cdr.JointStateReader(T.AERO_STATE_FIELDS)
         self.cmd_in = cdr.JointStateReader(('voltage',))
