@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -124,30 +125,94 @@ def maglev_run(mode: str, duration: float, domain: int, full_graph: bool = False
 
 
 
+NOTES = """One lockstep step is three message hops on the critical path (plant -> sensor -> controller -> plant) plus
+the clock -> aero hop beside it, i.e. at least 1.5 ping-pong round trips, and every node with `use_sim_time`
+also receives each `/clock` message. `LeanLoop` (one `rcl` wait set, direct callbacks) replaces
+`SingleThreadedExecutor.spin_once`, which costs ~150 us of Python per dispatched message here. In realtime mode
+the plant's wall timer cannot apply a command before the tick after its sample (d >= 1 by construction), and on
+this shared machine late ticks (other processes holding both cores) show up as catch-up steps and long delays.
+
+What changed the figures, each measured A/B alternately (pairs of 6 s lockstep runs, loop nodes only, the
+other tree's code via `PYTHONPATH`), because the machine's load (other work on the same 2 cores, load average
+2-7 during these measurements) moves single runs by +-30 %:
+
+* earlier: the plant publishes its state *before* `/clock`, and `LeanLoop` polls the `TimeSource`'s `/clock`
+  (newest sample, serialized, decoded from the CDR) instead of waking up for it: 870 -> 977 steps/s (4 pairs, idle
+  machine), ratio 0.29 -> 0.41 (1,133 / 2,788 in one run).
+* raw CDR (`maglev_ros/cdr.py`): the loop nodes publish `JointState` and `/clock` as bytes packed into a
+  precomputed template (`JointStateLayout.encode`, ~1 us instead of ~8 us of rclpy serialization) and take them
+  with `raw=True` (`JointStateReader.read`: the layout check, two `bytes.startswith`, and one `struct.unpack_from`,
+  ~1 us instead of ~17 us of conversion to a Python `JointState`). A message of any other layout (another
+  publisher's names, order, frame id, velocity; big endian) is decoded in full and its layout learned, so it is
+  read correctly; malformed bytes raise `CdrError` (a `ValueError`, as a missing channel did before). The wire
+  bytes are unchanged: every recorded loop topic byte-identical to the previous code's. 4 pairs: 722 -> 898
+  steps/s mean (every pair in favour, +18 to +34 %), -15 % CPU per run.
+* lazy subscriptions in `LeanLoop`: the plant and the controller take the aero state (one step ahead) when the
+  command / measurement wakes them, and wait on it only while it is missing: two wake-ups fewer per step, results
+  identical. Steps/s: within the noise (5 pairs, load 5-7: 739 vs 716 mean); CPU per step of the four loop nodes
+  during stepping (from /proc, 4 pairs): lower in every pair, ~1.3 ms -> ~1.0 ms (noisy: +-20 % with the load).
+* both together against the code before the raw CDR path, 4 pairs, load 3-4: 614 -> 749 steps/s mean (per pair
+  x1.19, x1.49, x1.31, x0.97), CPU per run -22 %.
+
+Where the time goes now (py-spy, 8 s of a 25 s run, wall-clock samples, load ~2): the Python of the nodes is
+small -- cdr encode/decode ~1-2 %, `rk4_step` ~10 % of the plant, `physics.equilibrium` (called by
+`GapController.command` for the feed-forward bias, every step, in `control.py`) ~10 % of the controller -- and
+~50 % of every loop node's samples are inside `Publisher.publish` (rmw_fastrtps' synchronous publish, which with
+two busy cores includes being preempted by the reader it wakes), ~25-35 % waiting. CPU per step of the four
+nodes, ~1.0 ms, is mostly the middleware's: every delivery wakes the receiving process's Fast DDS listener thread,
+and a step has 10 of them (state 1, `/clock` 5 -- the aero node and the four `TimeSource`s --, aero state 2,
+measurement 1, command 1). Tried and not kept: starting the loop nodes without `use_sim_time` (3 fewer `/clock`
+deliveries per step): -10 % CPU, steps/s within the noise (3 pairs), and it would change what the nodes' clocks
+say. Not done: a cheaper feed-forward bias in `control.py` (not the testbed's code).
+
+How the ratio moves with the load: the ping-pong needs two runnable processes, the lockstep graph four (five
+with the runner), on two cores shared with other work, so the ratio drops when the machine is busy: single runs
+of this script gave 0.42 at load 2.5 with the code before the raw CDR path and 0.23 at load 6 with it."""
+
+
+def _spread(values: list[float], fmt: str = '{:,.0f}') -> str:
+    """'median (min-max)' of repeated measurements."""
+    v = sorted(values)
+    med = statistics.median(v)
+    return fmt.format(med) if len(v) == 1 else f'{fmt.format(med)} ({fmt.format(v[0])}-{fmt.format(v[-1])})'
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration', type=float, default=10.0, help='simulated s of the lockstep run')
     ap.add_argument('--realtime-duration', type=float, default=5.0)
     ap.add_argument('--round-trips', type=int, default=5000)
+    ap.add_argument('--repeat', type=int, default=3,
+                    help='rounds of (ping-pong, LeanLoop ping-pong, lockstep), interleaved (default 3)')
     ap.add_argument('--no-doc', action='store_true')
     ap.add_argument('--domain', type=int, default=None,
                     help='ROS_DOMAIN_ID of every process (default: 40 + pid %% 8)')
     args = ap.parse_args(argv)
     base = args.domain if args.domain is not None else 40 + os.getpid() % 8
-    raw = pingpong('executor', args.round_trips, base)
-    lean = pingpong('lean', args.round_trips, base)
-    lock = maglev_run('lockstep', args.duration, base)
+    raws, leans, locks = [], [], []
+    for i in range(max(1, args.repeat)):
+        raws.append(pingpong('executor', args.round_trips, base))
+        leans.append(pingpong('lean', args.round_trips, base))
+        locks.append(maglev_run('lockstep', args.duration, base))
+        sps = locks[-1]['steps_per_second']
+        print(f'round {i + 1}: ping-pong {raws[-1]:,.0f}, LeanLoop ping-pong {leans[-1]:,.0f} round trips/s; '
+              f'lockstep {sps:,.0f} steps/s; ratio {sps / raws[-1]:.2f} (load {os.getloadavg()[0]:.1f})', flush=True)
     full = maglev_run('lockstep', args.duration, base, full_graph=True)
     rt = maglev_run('realtime', args.realtime_duration, base)
-    sps = lock['steps_per_second']
+    sps_all = [lk['steps_per_second'] for lk in locks]
+    ratios = [s_ / r_ for s_, r_ in zip(sps_all, raws)]
+    lean_ratios = [s_ / r_ for s_, r_ in zip(sps_all, leans)]
+    rtf = [lk['real_time_factor'] for lk in locks]
     full_sps = full['steps_per_second']
-    ratio = sps / raw
     r = rt['realtime']
     load = os.getloadavg()[0]
-    print(f'raw rclpy ping-pong (rclpy executor): {raw:,.0f} round trips/s')
-    print(f'ping-pong with LeanLoop dispatch:     {lean:,.0f} round trips/s')
-    print(f'lockstep graph, 1 kHz:                {sps:,.0f} steps/s (real-time factor {lock["real_time_factor"]:.2f}); '
-          f'ratio to raw ping-pong {ratio:.2f} (goal >= 0.5), to LeanLoop ping-pong {sps / lean:.2f}')
+    n = len(locks)
+    print(f'{n} round(s), median (min-max):')
+    print(f'raw rclpy ping-pong (rclpy executor): {_spread(raws)} round trips/s')
+    print(f'ping-pong with LeanLoop dispatch:     {_spread(leans)} round trips/s')
+    print(f'lockstep graph, 1 kHz:                {_spread(sps_all)} steps/s (real-time factor {_spread(rtf, "{:.2f}")})')
+    print(f'ratio lockstep : raw ping-pong, same round: {_spread(ratios, "{:.2f}")} (goal >= 0.5); '
+          f': LeanLoop ping-pong {_spread(lean_ratios, "{:.2f}")}')
     print(f'lockstep, + monitor + recorder:       {full_sps:,.0f} steps/s (real-time factor '
           f'{full["real_time_factor"]:.2f})')
     print(f'realtime 1 kHz, {args.realtime_duration:g} s: {r["deadline_misses"]} deadline misses of '
@@ -158,45 +223,28 @@ def main(argv=None) -> int:
     if not args.no_doc:
         stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
         va = r['predicted_critical_speed_A_kmh']
+        per_round = '; '.join(f'{s_:,.0f} / {r_:,.0f} = {q:.2f}' for s_, r_, q in zip(sps_all, raws, ratios))
         text = f"""{SECTION}
 
-`benchmarks/bench_lockstep.py`, all in one run: {stamp}, {platform.machine()}, {os.cpu_count()} CPU(s) shared with other work (load average {load:.1f} at the end), Python {platform.python_version()}, SHM transport.
+`benchmarks/bench_lockstep.py`, all in one run: {stamp}, {platform.machine()}, {os.cpu_count()} CPU(s) shared with other work (load average {load:.1f} at the end), Python {platform.python_version()}, SHM transport. The ping-pongs and the lockstep run are repeated {n} times, interleaved; figures are median (min-max) over the rounds, each ratio taken within its round.
 
 | measurement | figure |
 |---|---|
-| raw rclpy ping-pong, 2 processes, `rclpy` executor | {raw:,.0f} round trips/s |
-| same ping-pong, testbed `LeanLoop` dispatch | {lean:,.0f} round trips/s |
-| lockstep graph (plant, aero, sensor, controller), 1 kHz, {args.duration:g} s simulated | {sps:,.0f} steps/s (real-time factor {lock['real_time_factor']:.2f}) |
-| the default `maglev run` graph (+ monitor + recorder), lockstep 1 kHz | {full_sps:,.0f} steps/s (real-time factor {full['real_time_factor']:.2f}) |
-| ratio lockstep steps/s : raw ping-pong round trips/s | **{ratio:.2f}** (goal >= 0.5) |
-| ratio lockstep steps/s : LeanLoop ping-pong round trips/s | {sps / lean:.2f} |
+| raw rclpy ping-pong, 2 processes, `rclpy` executor | {_spread(raws)} round trips/s |
+| same ping-pong, testbed `LeanLoop` dispatch | {_spread(leans)} round trips/s |
+| lockstep graph (plant, aero, sensor, controller), 1 kHz, {args.duration:g} s simulated | {_spread(sps_all)} steps/s (real-time factor {_spread(rtf, '{:.2f}')}) |
+| ratio lockstep steps/s : raw ping-pong round trips/s, same round | **{_spread(ratios, '{:.2f}')}** (goal >= 0.5) |
+| ... per round (steps/s / round trips/s) | {per_round} |
+| ratio lockstep steps/s : LeanLoop ping-pong round trips/s | {_spread(lean_ratios, '{:.2f}')} |
+| the default `maglev run` graph (+ monitor + recorder), lockstep 1 kHz, once | {full_sps:,.0f} steps/s (real-time factor {full['real_time_factor']:.2f}) |
 | realtime 1 kHz, {args.realtime_duration:g} s: deadline misses (steps caught up late) | {r['deadline_misses']} of {rt['steps']} |
 | realtime tick jitter abs(interval - 1 ms) p50 / p99 | {r['jitter_p50_s'] * 1e6:.0f} us / {r['jitter_p99_s'] * 1e6:.0f} us |
 | realtime end-to-end delay, sample published -> its command applied, p50 / p99 | {r['end_to_end_delay_p50_s'] * 1e6:.0f} us / {r['end_to_end_delay_p99_s'] * 1e6:.0f} us |
 | realtime delay in steps (median) and the v_A sampled.py predicts for it | {r['delay_steps_median']} step(s): {va:.1f} km/h (d = 0: 668.7 km/h) |
 
-One lockstep step is three message hops on the critical path (plant -> sensor -> controller -> plant) plus
-the clock -> aero hop beside it, i.e. at least 1.5 ping-pong round trips, and every node with `use_sim_time`
-also takes each `/clock` message. `LeanLoop` (one `rcl` wait set, direct callbacks) replaces
-`SingleThreadedExecutor.spin_once`, which costs ~150 us of Python per dispatched message here. In realtime mode
-the plant's wall timer cannot apply a command before the tick after its sample (d >= 1 by construction), and on
-this shared machine late ticks (other processes holding both cores) show up as catch-up steps and long delays.
+{NOTES}
 
-Where a lockstep step's time goes (idle machine, 15 s run, CPU time per process / 15,000 steps, before the
-two changes below): plant ~0.37 ms, controller ~0.3 ms, sensor and aero ~0.17 ms each; the critical path
-plant -> sensor -> controller is ~0.85 ms of Python per step, against ~0.4 ms for three bare hops. py-spy (samples,
-not CPU): a quarter of the plant's is in publishing `/clock` (one writer, 5 readers: aero + every node's `TimeSource`), a
-sixth of the sensor's in taking `/clock` and building `Clock`/`Time` objects for the `TimeSource`, another sixth
-converting `JointState` to Python. Two changes, measured A/B alternately (4 pairs of 6 s runs, every pair in
-favour): the plant publishes its state *before* `/clock` (the clock publish is then off the critical path), and
-`LeanLoop` polls the `TimeSource`'s `/clock` subscription (newest sample, taken serialized, `sec`/`nanosec`
-decoded from the CDR, ROS time override set directly) before each dispatch instead of waking up for it;
-`use_sim_time` stays on in every node: together 870 -> 977 steps/s mean, -7 % CPU per run; lockstep results
-bit-identical. Polling alone, or the fast decode alone, did not show beyond the run-to-run noise (+-10 %). Not
-done: raw CDR `JointState` subscriptions/publishing (`JointState` -> Python costs ~17 us per message, publishing
-~8 us of serialization); py-spy puts much of the rest in the middleware's publish path (not measured further). The goal of 0.5 x the
-ping-pong is not met; the ping-pong itself varies between runs (2,063-3,150 round trips/s on this machine),
-and so does the ratio (two runs after the change: 865 and 1,133 steps/s, ratio 0.42 and 0.41; before: 0.29).
+Goal: the median ratio of this run, {statistics.median(ratios):.2f}, {'meets' if statistics.median(ratios) >= 0.5 else 'does not meet'} the goal of 0.5 x the raw ping-pong (rounds: {', '.join(f'{q:.2f}' for q in ratios)}; load average {load:.1f} at the end).
 """
         update_section(SECTION, text)
     return 0
