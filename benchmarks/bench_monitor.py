@@ -70,9 +70,9 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def bench_node(seconds: float = 10.0) -> dict:
+def bench_node(seconds: float = 10.0, module: str = 'maglev_ros.nodes.monitor_node') -> dict:
     env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='SHM', ROS_DOMAIN_ID=str(80 + os.getpid() % 9))
-    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+    mon = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '-p',
                             'use_sim_time:=true'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(3.0)                                  # start-up (imports, critical-speed scan)

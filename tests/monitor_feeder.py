@@ -1,11 +1,12 @@
 """Publish a synthetic run (maglev_ros.monitor_sim) on the testbed topics, with /clock.
 
 Test helper for the monitor node without the rest of the graph: ``python tests/monitor_feeder.py
-OUT.json [--duration S] [--start-kmh V] [--rate-kmh-s R] [--cl C] [--bad nan|inf|none]
+OUT.json [--duration S] [--start-kmh V] [--rate-kmh-s R] [--cl C] [--bad nan|inf|layout|none]
 [--stop-after S]``. It publishes, per control step k: ``/clock`` = t_k, the aero state, the
 sensor measurement and the controller command stamped t_k; collects the monitor's
 ``/diagnostics`` and margins; and writes them to OUT.json when done. ``--bad`` corrupts every
-100th measurement; ``--stop-after`` stops publishing the sensor topic after S simulated seconds.
+100th measurement (``layout``: without its ``current`` channel; the others then in a foreign
+channel order); ``--stop-after`` stops publishing the sensor topic after S simulated seconds.
 """
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument('--start-kmh', type=float, default=300.0)
     ap.add_argument('--rate-kmh-s', type=float, default=10.0)
     ap.add_argument('--cl', type=float, default=-0.03)
-    ap.add_argument('--bad', choices=('nan', 'inf', 'none'), default='none')
+    ap.add_argument('--bad', choices=('nan', 'inf', 'layout', 'none'), default='none')
     ap.add_argument('--stop-after', type=float, default=math.inf)
     ap.add_argument('--steps-per-s', type=float, default=0.0, help='throttle (0: as fast as possible)')
     ap.add_argument('--linger', type=float, default=3.0, help='wall seconds to keep listening after the data')
@@ -88,9 +89,16 @@ def main(argv=None) -> int:
         pa.publish(_js(T.AERO_STATE_FIELDS, (log.speed[k], log.wind_speed[k], log.lift[k]), ns))
         if log.t[k] < a.stop_after:
             gap = log.gap_meas[k]
-            if a.bad != 'none' and k % 100 == 50:
-                gap = math.nan if a.bad == 'nan' else math.inf
-            ps.publish(_js(T.SENSOR_FIELDS_REALISTIC, (gap, log.accel_meas[k], log.current_meas[k]), ns))
+            if a.bad == 'layout':
+                if k % 100 == 50:
+                    ps.publish(_js(('gap', 'gap_acceleration'), (gap, log.accel_meas[k]), ns))
+                else:   # another publisher's channel order: read by name
+                    ps.publish(_js(('current', 'gap_acceleration', 'gap'),
+                                   (log.current_meas[k], log.accel_meas[k], gap), ns))
+            else:
+                if a.bad != 'none' and k % 100 == 50:
+                    gap = math.nan if a.bad == 'nan' else math.inf
+                ps.publish(_js(T.SENSOR_FIELDS_REALISTIC, (gap, log.accel_meas[k], log.current_meas[k]), ns))
             pu.publish(_js(T.COMMAND_FIELDS, (log.voltage[k], log.voltage[k]), ns))
         if k % 20 == 0:
             rclpy.spin_once(node, timeout_sec=0.0)

@@ -188,6 +188,22 @@ def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
     assert got['margins'] and 'speed_margin' in got['margins'][-1]
 
 
+def test_foreign_and_malformed_layouts(ros_env, tmp_path):
+    """Measurements in another channel order are read by name; every 100th lacks its current
+    channel: counted as malformed and invalid, the estimates go on (the monitor reads CDR itself)."""
+    got = _feeder(ros_env, tmp_path, '--duration', '12', '--bad', 'layout', '--steps-per-s', '3000', '--linger', '2')
+    inputs = _statuses(got, 'inputs')
+    last = inputs[-1][1]['values']
+    print(f"\n[layouts] sensor malformed {last['/maglev/sensor/measurement malformed']}, "
+          f"invalid {last['sensor invalid']} of {last['sensor received']}")
+    assert 115 <= int(last['/maglev/sensor/measurement malformed']) <= 120   # 120 in 12 s, minus the last update's
+    assert last['sensor invalid'] == last['/maglev/sensor/measurement malformed']
+    crit = _statuses(got, 'critical_speed')
+    assert len(crit) >= 100
+    assert got['margins'][-1]['speed_margin'] > 0                 # the model-based estimate runs
+    assert crit[-1][1]['values']['data_pair_real'] != 'nan'       # and the data-driven one
+
+
 def test_monitor_alone_reports_missing_inputs(ros_env, tmp_path):
     """No graph at all (no /clock, no topics): the wall-clock watchdog still says so."""
     import rclpy

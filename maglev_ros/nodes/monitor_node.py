@@ -27,36 +27,19 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .. import params, qos, ros_params
+from .. import cdr, params, qos, ros_params
 from .. import topics as T
 from ..estimation import AERO, COMMAND, SENSOR, MonitorConfig, MonitorReport, StampedMonitor, Status, \
     critical_speeds_cached
 from ..monitor_fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 from ..physics import MaglevParams
-from ._common import run_main
+from ._common import run_main, set_stamp
 
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
 _LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter_cutoff', 'bias_mode', 'integral_gain',
                                'latency_compensation') if k in params.SCHEMA)
 KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS))
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
-
-
-def set_stamp(msg, ns: int) -> None:
-    """``msg.header.stamp`` from integer nanoseconds."""
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), 1_000_000_000)
-
-
-def stamp_ns(stamp) -> int:
-    """Integer nanoseconds of a ``builtin_interfaces/Time``."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def _index(names, wanted) -> dict[str, int] | None:
-    pos = {n: i for i, n in enumerate(names)}
-    if not all(w in pos for w in wanted):
-        return None
-    return {w: pos[w] for w in wanted}
 
 
 class MonitorNode(Node):
@@ -71,13 +54,13 @@ class MonitorNode(Node):
             critical_speeds_cached(MaglevParams.from_mapping(self.values), self.config.control_rate,
                                    self.config.control_delay_steps, self.config.loop_model)
         self.feed = StampedMonitor(self.config)
-        self._idx: dict[str, dict | None] = {}
-        self.malformed = {T.SENSOR_MEASUREMENT: 0, T.CONTROLLER_COMMAND: 0, T.AERO_STATE: 0}
-        lockstep = qos.qos_for_topic(T.SENSOR_MEASUREMENT)
-        self.create_subscription(JointState, T.SENSOR_MEASUREMENT, self._on_sensor, lockstep)
-        self.create_subscription(JointState, T.CONTROLLER_COMMAND, self._on_command,
-                                 qos.qos_for_topic(T.CONTROLLER_COMMAND))
-        self.create_subscription(JointState, T.AERO_STATE, self._on_aero, qos.qos_for_topic(T.AERO_STATE))
+        self._readers = {T.SENSOR_MEASUREMENT: cdr.JointStateReader(('gap', 'current', 'gap_acceleration')),
+                         T.AERO_STATE: cdr.JointStateReader(('speed', 'wind_speed', 'lift')),
+                         T.CONTROLLER_COMMAND: cdr.JointStateReader(('voltage',))}
+        self.malformed = dict.fromkeys(self._readers, 0)
+        for topic, callback in ((T.SENSOR_MEASUREMENT, self._on_sensor), (T.AERO_STATE, self._on_aero),
+                                (T.CONTROLLER_COMMAND, self._on_command)):
+            self.create_subscription(JointState, topic, callback, qos.qos_for_topic(topic), raw=True)
         self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.qos_for_topic(T.DIAGNOSTICS))
         self.pub_eig = self.create_publisher(JointState, T.MONITOR_EIGENVALUES, qos.qos_for_topic(T.MONITOR_EIGENVALUES))
         self.pub_mar = self.create_publisher(JointState, T.MONITOR_MARGINS, qos.qos_for_topic(T.MONITOR_MARGINS))
@@ -107,45 +90,42 @@ class MonitorNode(Node):
         mon.health.stale_timeout = self.config.stale_timeout
 
     # --- inputs ----------------------------------------------------------------------------------
-    def _fields(self, topic: str, msg, wanted) -> dict[str, float] | None:
-        idx = self._idx.get(topic)
-        if idx is None or len(msg.name) != len(msg.position):
-            idx = _index(msg.name, wanted) if len(msg.name) == len(msg.position) else None
-            self._idx[topic] = idx
-        if idx is None:
-            self.malformed[topic] += 1
-            return None
-        pos = msg.position
+    # Inputs are taken serialized and read with maglev_ros.cdr (fixed layouts at known offsets,
+    # every message checked against its layout): three topics at the control rate, and an
+    # rclpy JointState object costs ~17 us each to build.
+    def _read(self, topic: str, data: bytes) -> tuple[int, tuple[float, ...]] | None:
         try:
-            return {k: float(pos[i]) for k, i in idx.items()}
-        except (IndexError, TypeError, ValueError):
+            stamp, _names, values = self._readers[topic].read(data)
+        except cdr.CdrError:
             self.malformed[topic] += 1
             return None
+        return stamp, values
 
-    def _on_aero(self, msg: JointState) -> None:
+    def _on_aero(self, data: bytes) -> None:
         now = time.monotonic()
-        v = self._fields(T.AERO_STATE, msg, ('speed', 'wind_speed', 'lift'))
-        if v is None:
+        msg = self._read(T.AERO_STATE, data)
+        if msg is None:
             self.feed.on_invalid(AERO, now)
             return
-        self._publish(self.feed.on_aero(now, stamp_ns(msg.header.stamp), v['speed'], v['wind_speed'], v['lift']))
+        stamp, (speed, wind_speed, lift) = msg
+        self._publish(self.feed.on_aero(now, stamp, speed, wind_speed, lift))
 
-    def _on_sensor(self, msg: JointState) -> None:
+    def _on_sensor(self, data: bytes) -> None:
         now = time.monotonic()
-        v = self._fields(T.SENSOR_MEASUREMENT, msg, ('gap', 'current', 'gap_acceleration'))
-        if v is None:
+        msg = self._read(T.SENSOR_MEASUREMENT, data)
+        if msg is None:
             self.feed.on_invalid(SENSOR, now)
             return
-        self._publish(self.feed.on_measurement(now, stamp_ns(msg.header.stamp), v['gap'], v['current'],
-                                               v['gap_acceleration']))
+        stamp, (gap, current, gap_acceleration) = msg
+        self._publish(self.feed.on_measurement(now, stamp, gap, current, gap_acceleration))
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
         now = time.monotonic()
-        v = self._fields(T.CONTROLLER_COMMAND, msg, ('voltage',))
-        if v is None:
+        msg = self._read(T.CONTROLLER_COMMAND, data)
+        if msg is None:
             self.feed.on_invalid(COMMAND, now)
             return
-        self.feed.on_command(now, v['voltage'])
+        self.feed.on_command(now, msg[1][0])
 
     # --- outputs ---------------------------------------------------------------------------------
     def _status(self, st: Status) -> DiagnosticStatus:
