@@ -79,6 +79,12 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
             rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # rclpy race under load: SIGINT shuts the context down while the executor is taking a
+        # message ("Unable to convert call argument"; ros/joint_state_publisher#117). A shutdown
+        # is what was asked for; anything else is a real error.
+        if rclpy.ok():
+            raise
     except (rerun_view.RerunMissing, rerun_view.RerunSinkError) as exc:
         print(f'rerun_bridge: error: {exc}', file=sys.stderr)
         return 2
