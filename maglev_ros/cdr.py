@@ -15,8 +15,8 @@ the header, strings as ``uint32`` length (NUL included), bytes, NUL, sequences a
 count then elements, padding bytes zero, no slack at the end.
 
 Reading checks the layout: :class:`JointStateReader` takes the fast path only for a message
-whose every byte outside the stamp and the values equals the layout's (encapsulation, frame id,
-names, counts), and decodes any other message completely (:func:`decode_joint_state`, both
+whose every byte outside the stamp, the values and the padding equals the layout's (encoding,
+frame id, names, counts), and decodes any other message completely (:func:`decode_joint_state`, both
 byte orders), learning its layout for the next ones. So a foreign publisher (a user's node, a
 bag of another program: other names, order, frame id, non-empty velocity) is read correctly,
 and malformed bytes raise :class:`CdrError`.
