@@ -121,10 +121,13 @@ def section(logic: dict, node: dict | None) -> str:
             f"| ... messages received / published, updates | {node['received']} / {node['published']}, "
             f"{node['updates']} |",
         ]
-    lines += ['', 'The estimate itself is cheap; the node process is dominated by message handling: four topics at '
-              'the control rate (the three inputs and `/clock` for simulated time), ~45 us of rclpy `take_message` '
-              '(deserialisation) each in a profile, plus the middleware\'s receive threads. The node uses '
-              '`_common.run_main`\'s lean dispatch loop (not `SingleThreadedExecutor`).', '']
+    lines += ['', 'The estimate itself is cheap; the node process is message handling, now much less of it. '
+              'Updates are driven by the message stamps (no timer on the node clock), so `_common.LeanLoop` '
+              'polls the `TimeSource`\'s `/clock` instead of waking up for it, and the three inputs are taken '
+              'as CDR bytes and read with `maglev_ros.cdr` (checked per layout) instead of rclpy `JointState` '
+              'objects (~45 us each of `take_message` in a profile before). Same measurement before these '
+              'changes (timer-driven node, rclpy messages): 61 % of a core (8.7 s CPU in 14.2 s); A/B of the '
+              'CDR reading alone, 3 pairs of 8 s at load ~3: 2.21 -> 1.74 s CPU (-21 %).', '']
     return '\n'.join(lines)
 
 
