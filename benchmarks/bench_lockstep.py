@@ -167,7 +167,10 @@ say. Not done: a cheaper feed-forward bias in `control.py` (not the testbed's co
 
 How the ratio moves with the load: the ping-pong needs two runnable processes, the lockstep graph four (five
 with the runner), on two cores shared with other work, so the ratio drops when the machine is busy: single runs
-of this script gave 0.42 at load 2.5 with the code before the raw CDR path and 0.23 at load 6 with it."""
+of this script gave 0.42 at load 2.5 with the code before the raw CDR path and 0.23 at load 6 with it. Three runs
+after both changes (2026-12-14 19:34-19:52 UTC, load 1.7-3.5; 3, 3 and 5 rounds): median ratios 0.40, 0.48, 0.42,
+single rounds 0.30-0.63, lockstep 749-1,153 steps/s, the raw ping-pong itself 1,213-3,093 round trips/s. The
+goal of 0.5 is reached in some rounds, not as a median."""
 
 
 def _spread(values: list[float], fmt: str = '{:,.0f}') -> str:
@@ -182,8 +185,8 @@ def main(argv=None) -> int:
     ap.add_argument('--duration', type=float, default=10.0, help='simulated s of the lockstep run')
     ap.add_argument('--realtime-duration', type=float, default=5.0)
     ap.add_argument('--round-trips', type=int, default=5000)
-    ap.add_argument('--repeat', type=int, default=3,
-                    help='rounds of (ping-pong, LeanLoop ping-pong, lockstep), interleaved (default 3)')
+    ap.add_argument('--repeat', type=int, default=5,
+                    help='rounds of (ping-pong, LeanLoop ping-pong, lockstep), interleaved (default 5)')
     ap.add_argument('--no-doc', action='store_true')
     ap.add_argument('--domain', type=int, default=None,
                     help='ROS_DOMAIN_ID of every process (default: 40 + pid %% 8)')
