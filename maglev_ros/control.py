@@ -197,6 +197,11 @@ class GapController:
             raise ValueError(f'prediction_steps must be an integer >= 0, got {prediction_steps!r}')
         self.prediction_steps = int(prediction_steps)
         self.weight_bias = float(equilibrium(physics, lift=0.0).voltage)  # V0 holding the weight alone
+        # physics.equilibrium as scalars, same operations in the same order (bit-identical V0):
+        # it runs every step, and the array version cost ~10 % of the controller node's time
+        self._weight = float(physics.weight)
+        self._force_constant = float(physics.force_constant)
+        self._resistance = float(physics.resistance)
         self.reset()
 
     @classmethod
@@ -260,11 +265,11 @@ class GapController:
             lift, self._bias_source = self._lift, 'last_lift'
         else:
             self._lift, self._bias_source = lift, 'lift'
-        eq = equilibrium(self.physics, lift=lift)
-        if not bool(eq.exists):
+        load = self._weight + lift
+        if not load > 0.0:
             self._bias_source = 'no_equilibrium'
             return 0.0
-        return float(eq.voltage)
+        return self._resistance * (self.nominal_gap * math.sqrt(load / self._force_constant))
 
     def feedback(self, measurement: Mapping[str, float], dt: float) -> float:
         """``u = kp*z + kd*dz + ka*z''`` (V) from one measurement (advances the estimator).

@@ -79,6 +79,9 @@ class LeanLoop:
     nodes use); entities created later are picked up (the wait set is rebuilt when the counts change).
     """
 
+    MAX_ROUNDS = 256
+    """Messages taken per ready subscription in one :meth:`spin_once` at most."""
+
     def __init__(self, node, executor, service_period: float = 0.25):
         self.node = node
         self.executor = executor
@@ -170,9 +173,13 @@ class LeanLoop:
             # Round robin, one message per ready subscription per pass, until all are empty: a
             # node that has fallen behind (a monitor or recorder under load, a fast replay) then
             # takes its topics at the same pace. Draining one subscription before the next let a
-            # steadily refilled queue starve the others for seconds.
+            # steadily refilled queue starve the others for seconds. At most MAX_ROUNDS passes,
+            # so that a node with a backlog still sees shutdown, its timers and the service
+            # executor (what is left stays ready for the next wait).
             active = [s for s in self._subs if s[1] in ready]
-            while active:
+            for _round in range(self.MAX_ROUNDS):
+                if not active:
+                    break
                 for entry in tuple(active):
                     h, _ptr, msg_type, raw, cb = entry
                     info = h.take_message(msg_type, raw)
@@ -239,7 +246,12 @@ def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object,
                 loop.spin_once(0.1)
         else:
             status = int(spin(node, executor) or 0)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, RuntimeError) as exc:
+        # RuntimeError: rclpy race under load, SIGINT shuts the context down while a message is
+        # being taken ("Unable to convert call argument"; ros/joint_state_publisher#117). That
+        # is the shutdown asked for; with the context still up it is a real error.
+        if isinstance(exc, RuntimeError) and (node is None or node.context.ok()):
+            raise
         closing = getattr(node, 'on_interrupt', None)
         if closing is not None:
             status = int(closing() or 0)
