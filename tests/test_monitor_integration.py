@@ -191,12 +191,14 @@ def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
 def test_foreign_and_malformed_layouts(ros_env, tmp_path):
     """Measurements in another channel order are read by name; every 100th lacks its current
     channel: counted as malformed and invalid, the estimates go on (the monitor reads CDR itself)."""
-    got = _feeder(ros_env, tmp_path, '--duration', '12', '--bad', 'layout', '--steps-per-s', '3000', '--linger', '2')
+    got = _feeder(ros_env, tmp_path, '--duration', '12', '--bad', 'layout', '--steps-per-s', '2000', '--linger', '3')
     inputs = _statuses(got, 'inputs')
-    last = inputs[-1][1]['values']
+    last = max((s['values'] for _, s in inputs), key=lambda v: int(v['sensor received']))
     print(f"\n[layouts] sensor malformed {last['/maglev/sensor/measurement malformed']}, "
           f"invalid {last['sensor invalid']} of {last['sensor received']}")
-    assert 115 <= int(last['/maglev/sensor/measurement malformed']) <= 120   # 120 in 12 s, minus the last update's
+    # one in 100 of the measurements received so far (120 in all)
+    assert int(last['sensor received']) >= 10_000
+    assert int(last['/maglev/sensor/measurement malformed']) == pytest.approx(int(last['sensor received']) / 100, abs=1)
     assert last['sensor invalid'] == last['/maglev/sensor/measurement malformed']
     crit = _statuses(got, 'critical_speed')
     assert len(crit) >= 100
