@@ -4,7 +4,9 @@ Subscribes to the JointState topics of :mod:`maglev_ros.topics` and ``/diagnosti
 :class:`maglev_ros.rerun_view.RerunView` (timeline ``sim_time`` from the header stamps).
 Parameters: ``sink`` (``spawn`` | ``connect`` | ``rrd``), ``url`` (viewer address for
 ``connect``; empty = rerun's default local address), ``rrd_path`` (for ``rrd``),
-``flush_period`` (s between sends of buffered samples).
+``flush_period`` (s between sends of buffered samples). JointState topics are taken as CDR bytes
+and read with :mod:`maglev_ros.cdr` (five topics at the control rate); the dispatch is
+:class:`maglev_ros.nodes._common.LeanLoop`.
 """
 from __future__ import annotations
 
@@ -15,14 +17,16 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from .. import cdr
 from .. import qos as named_qos
 from .. import rerun_view
 from .. import topics as T
+from ._common import LeanLoop
 
 JOINT_STATE_TOPICS = [t for t, ty in T.TOPIC_TYPES.items() if ty == 'sensor_msgs/msg/JointState']
 
@@ -45,9 +49,11 @@ class RerunBridgeNode(Node):
         gp = self.get_parameter
         self.view = rerun_view.RerunView(gp('sink').value, path=gp('rrd_path').value or None,
                                          url=gp('url').value or None)
+        self.malformed = dict.fromkeys(JOINT_STATE_TOPICS, 0)
         for topic in JOINT_STATE_TOPICS:
-            self.create_subscription(JointState, topic, lambda m, topic=topic: self._joint_state(topic, m),
-                                     _qos(topic))
+            reader = cdr.JointStateReader()   # every channel, by the message's names
+            self.create_subscription(JointState, topic, lambda data, topic=topic, reader=reader:
+                                     self._joint_state(topic, reader, data), _qos(topic), raw=True)
         self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, _qos(T.DIAGNOSTICS))
         self.create_timer(gp('flush_period').value, self.view.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'streaming {len(JOINT_STATE_TOPICS) + 1} topics to rerun ({gp("sink").value})')
@@ -56,8 +62,13 @@ class RerunBridgeNode(Node):
     def _stamp(msg) -> int:
         return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
-    def _joint_state(self, topic: str, msg: JointState) -> None:
-        self.view.joint_state(topic, self._stamp(msg), msg.name, msg.position)
+    def _joint_state(self, topic: str, reader: cdr.JointStateReader, data: bytes) -> None:
+        try:
+            stamp, names, values = reader.read(data)
+        except cdr.CdrError:
+            self.malformed[topic] += 1
+            return
+        self.view.joint_state(topic, stamp, names, values)
 
     def _diagnostics(self, msg: DiagnosticArray) -> None:
         self.view.diagnostics(self._stamp(msg), [(s.level if isinstance(s.level, int) else ord(s.level),
@@ -70,13 +81,17 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
     node = None
     try:
         node = RerunBridgeNode(**(node_kwargs or {}))
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        loop = LeanLoop(node, executor)
         if duration is not None:
             import time
             end = time.monotonic() + duration
-            while rclpy.ok() and time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.05)
+            while node.context.ok() and time.monotonic() < end:
+                loop.spin_once(0.05)
         else:
-            rclpy.spin(node)
+            while node.context.ok():
+                loop.spin_once(0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
@@ -96,7 +111,9 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
                 node.view.close()
             except rerun_view.RerunSinkError as exc:
                 print(f'rerun_bridge: error: {exc}', file=sys.stderr)
-            print(f'rerun_bridge: {sum(node.view.counts.values())} samples sent', flush=True)
+            bad = sum(node.malformed.values())
+            print(f'rerun_bridge: {sum(node.view.counts.values())} samples sent'
+                  + (f', {bad} malformed JointState messages skipped' if bad else ''), flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
