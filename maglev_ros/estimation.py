@@ -1102,7 +1102,9 @@ class StampedMonitor:
     Notes
     -----
     A stamp earlier than the last one used (a replay restarted with ``--loop``, a clock reset)
-    starts a fresh :class:`Monitor`: estimates from before the jump do not carry over.
+    starts a fresh :class:`Monitor`: estimates from before the jump do not carry over. Measurements
+    that arrive after such a jump but before the first aero state after it are paired with the
+    aero state of their stamp from before the jump, if any (the same values when a log is looped).
     """
 
     def __init__(self, config: MonitorConfig, pairing_wait: float = 10.0, pairing_history: int = 20_000):
@@ -1121,14 +1123,19 @@ class StampedMonitor:
 
     def reset(self) -> None:
         """Forget all estimates and pending data (keeps :attr:`config` and the input counts)."""
-        health = self.monitor.health
-        self.monitor = Monitor(self.config)
-        self.monitor.health = health
-        self.resets += 1
+        self._restart_estimates()
         self._aero_by_stamp.clear()
         self._aero_order.clear()
         self._latest_aero_ns = None
         self._pending.clear()
+
+    def _restart_estimates(self) -> None:
+        # time went back: new estimators and update grid; the pairing keeps what has arrived
+        # (aero states are keyed by stamp and overwritten by the new ones)
+        health = self.monitor.health
+        self.monitor = Monitor(self.config)
+        self.monitor.health = health
+        self.resets += 1
         self._last_ns = None
         self._next_tick_ns = None
 
@@ -1147,8 +1154,9 @@ class StampedMonitor:
         self._aero_by_stamp[stamp_ns] = (speed, wind_speed, lift)
         while len(self._aero_order) > self.pairing_history:
             self._aero_by_stamp.pop(self._aero_order.popleft(), None)
-        if self._latest_aero_ns is None or stamp_ns > self._latest_aero_ns:
-            self._latest_aero_ns = stamp_ns
+        latest = self._latest_aero_ns
+        if latest is None or stamp_ns > latest or stamp_ns < latest - self.period_ns:
+            self._latest_aero_ns = stamp_ns   # (the last: time went back, e.g. replay --loop)
         return self._release()
 
     def on_measurement(self, now: float, stamp_ns: int, gap: float, current: float,
@@ -1180,7 +1188,7 @@ class StampedMonitor:
 
     def _sample(self, stamp_ns, now, gap, current, acc, aero) -> list[tuple[int, MonitorReport]]:
         if self._last_ns is not None and stamp_ns < self._last_ns:
-            self.reset()
+            self._restart_estimates()
         self._last_ns = stamp_ns
         out = []
         if self._next_tick_ns is not None and stamp_ns > self._next_tick_ns:

@@ -122,3 +122,48 @@ def test_stamps_going_back_start_a_fresh_monitor(ramp):
     assert [ns for ns, _ in first] == [ns for ns, _ in second]
     assert [r.margins['speed_margin'] for _, r in first] == [r.margins['speed_margin'] for _, r in second]
     assert feed.monitor.health.received['sensor'] == 3000   # input counts survive the reset
+
+
+def _feed_passes(logs, n, aero_lead):
+    """Every log in turn over the same n stamps (as ``replay --loop``), the aero state of each
+    step arriving ``aero_lead`` steps before the measurement."""
+    stamps = np.round(logs[0].t[:n] * 1e9).astype(np.int64)
+    events = sorted([(j * n + k - aero_lead, 0, j, k) for j in range(len(logs)) for k in range(n)]
+                    + [(j * n + k + 0.0, 1, j, k) for j in range(len(logs)) for k in range(n)])
+    feed = StampedMonitor(CONFIG)
+    out = []
+    for arrival, topic, j, k in events:
+        log = logs[j]
+        if topic == 0:
+            out += feed.on_aero(arrival * 1e-3, stamps[k], log.speed[k], log.wind_speed[k], log.lift[k])
+        else:
+            out += feed.on_measurement(arrival * 1e-3, stamps[k], log.gap_meas[k], log.current_meas[k],
+                                       log.accel_meas[k])
+    return out, feed
+
+
+@pytest.mark.parametrize('aero_lead', [2.6, -2.6], ids=['aero ahead', 'aero behind'])
+def test_time_going_back_restarts_the_estimates(ramp, aero_lead):
+    """As ``replay --loop`` delivers it: the stamps go back to 0 after 12 s. The second pass
+    (another run: other gusts) reports what a fresh monitor reports for it alone: exactly with
+    the aero state ahead; with it behind, the 2-3 measurements that arrive before the first aero
+    state after the jump are paired with the first pass's aero state of their stamp (the pairing
+    cannot tell that it is old), which leaves the speed margins exact after the first update and the
+    identified real part within 1e-3 1/s."""
+    log, _ = ramp
+    other = simulate(P_A, 12.0, ramp_profile(0.85 * V_A_EFF, 10 / 3.6, t0=1.0), seed=12)
+    n = 12_000
+    both, feed = _feed_passes([log, other], n, aero_lead)
+    alone, _ = _feed_passes([other], n, aero_lead)
+    assert feed.resets == 1
+    second = both[len(both) - len(alone):]
+    assert [ns for ns, _ in second] == [ns for ns, _ in alone]
+    margins = [[r.margins['speed_margin'] for _, r in reps[1:]] for reps in (second, alone)]
+    real = [np.array([r.eigenvalues['data_pair_real'] for _, r in reps]) for reps in (second, alone)]
+    assert np.isfinite(real[1]).sum() >= 15    # valid from 10 s on (2 s warm-up + 8 s window)
+    if aero_lead > 0:
+        assert margins[0] == margins[1]
+        assert np.array_equal(real[0], real[1], equal_nan=True)
+    else:
+        assert margins[0] == pytest.approx(margins[1], rel=1e-12)
+        assert np.allclose(real[0], real[1], atol=1e-3, equal_nan=True)
