@@ -1,6 +1,9 @@
 """The shipped recordings are reproducible: re-running their scenario through the real graph
 (every node its own process, lockstep, SHM, with the monitor and the recorder) gives the same
-bytes on every loop topic and on the monitor's outputs, message for message, as ``bags/``.
+messages on every loop topic and on the monitor's outputs as ``bags/``: same stamps, same
+channels, the values equal to 1e-9 relative on the loop topics and 1e-6 on the monitor's (the
+bags were made on another machine, whose libm and BLAS kernels may round the last bits
+differently; on the machine that made them every message is byte-identical, which is printed).
 
 Only a prefix of each scenario is re-run (the run is causal, so the first seconds must match
 the bag's first seconds). ``/diagnostics`` is not compared: the plant's and controller's status
@@ -12,11 +15,14 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
+from rosbags.typesys import Stores, get_typestore
 
 from maglev_ros import mcap_io, topics as T
 
 REPO = Path(__file__).resolve().parent.parent
+TS = get_typestore(Stores.ROS2_JAZZY)
 COMPARED = [T.CLOCK, T.PLANT_STATE, T.AERO_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND,
             T.MONITOR_EIGENVALUES, T.MONITOR_MARGINS]
 
@@ -30,6 +36,15 @@ def _by_topic(path: Path, until_ns: int) -> dict[str, list[tuple[int, bytes]]]:
     return out
 
 
+def _values(topic: str, data: bytes) -> tuple:
+    """(stamp ns, names, values) read with rosbags (an independent CDR reader)."""
+    if topic == T.CLOCK:
+        c = TS.deserialize_cdr(data, 'rosgraph_msgs/msg/Clock').clock
+        return c.sec * 10**9 + c.nanosec, (), np.zeros(0)
+    js = TS.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+    return js.header.stamp.sec * 10**9 + js.header.stamp.nanosec, tuple(js.name), np.asarray(js.position)
+
+
 @pytest.mark.parametrize('bag, scenario, seconds', [('ramp_A.mcap', 'scenario_ramp_A.yaml', 8.0),
                                                     ('ramp_B.mcap', 'scenario_ramp_B.yaml', 6.0)])
 def test_rerun_of_the_scenario_reproduces_the_shipped_bag(ros_env, tmp_path, maglev_cmd, bag, scenario, seconds):
@@ -40,12 +55,22 @@ def test_rerun_of_the_scenario_reproduces_the_shipped_bag(ros_env, tmp_path, mag
     assert proc.returncode == 0, proc.stderr[-2000:]
     until = int(seconds * 1e9) - 1_000_000          # the last step of the shorter run
     shipped, rerun = _by_topic(REPO / 'bags' / bag, until), _by_topic(out, until)
+    identical = total = 0
     for topic in COMPARED:
         assert rerun[topic], f'{topic}: nothing recorded'
         # the monitor's last update of the short run may still be due; compare what both have
         n = min(len(shipped[topic]), len(rerun[topic]))
         assert n >= len(shipped[topic]) - 1, f'{topic}: {len(rerun[topic])} of {len(shipped[topic])} messages'
-        differ = [i for i in range(n) if shipped[topic][i] != rerun[topic][i]]
-        assert not differ, (f'{topic}: {len(differ)} of {n} messages differ from bags/{bag}, first at '
-                            f'{shipped[topic][differ[0]][0] / 1e9:.3f} s')
-    print(f'\n[{bag}] {sum(len(v) for v in rerun.values())} messages over {seconds:g} s identical to the shipped bag')
+        rel = 1e-6 if topic.startswith('/maglev/monitor/') else 1e-9
+        for (_t, a), (_t2, b) in zip(shipped[topic][:n], rerun[topic][:n]):
+            total += 1
+            if a == b:
+                identical += 1
+                continue
+            (sa, na, va), (sb, nb, vb) = _values(topic, a), _values(topic, b)
+            assert (sa, na) == (sb, nb), f'{topic}: stamp or channels differ at {sa / 1e9:.3f} s'
+            assert np.array_equal(np.isnan(va), np.isnan(vb)), f'{topic}: NaN pattern differs at {sa / 1e9:.3f} s'
+            ok = np.isnan(va) | np.isclose(va, vb, rtol=rel, atol=1e-12)
+            assert ok.all(), (f'{topic} at {sa / 1e9:.3f} s: {[na[i] for i in np.flatnonzero(~ok)]} = '
+                              f'{vb[~ok]} against {va[~ok]} in bags/{bag}')
+    print(f'\n[{bag}] {total} messages over {seconds:g} s equal to the shipped bag, {identical} byte-identical')
