@@ -1090,9 +1090,9 @@ class StampedMonitor:
     config : MonitorConfig
     pairing_wait : float, s
         How far (in stamps) the newest measurement may run ahead of the oldest one still waiting
-        for its aero state. Reliable delivery can hold one topic back for a while (a lost
-        shared-memory sample is resent after a heartbeat; a loaded node takes its topics late),
-        so this is generous; beyond it the oldest measurements are used with the latest aero
+        for its aero state. One topic can be held back for a while (seen: the aero state over
+        0.5 s of wall time behind the measurements in a loaded live run; a lagging node takes
+        its topics late), so this is generous; beyond it the oldest measurements are used with the latest aero
         state (the aero topic is dead: updates then lag by this much, with the inputs status at
         ERROR). Aero stamps that never match (another source on another grid) release waiting
         measurements as soon as a later aero stamp arrives. Nothing here depends on wall time.
