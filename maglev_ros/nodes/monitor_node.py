@@ -39,6 +39,7 @@ from ._common import run_main, set_stamp
 _LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter_cutoff', 'bias_mode', 'integral_gain',
                                'latency_compensation') if k in params.SCHEMA)
 KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS))
+_HEALTH_NAME = {T.SENSOR_MEASUREMENT: SENSOR, T.AERO_STATE: AERO, T.CONTROLLER_COMMAND: COMMAND}  # InputHealth's names
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
 
 
@@ -93,39 +94,31 @@ class MonitorNode(Node):
     # Inputs are taken serialized and read with maglev_ros.cdr (fixed layouts at known offsets,
     # every message checked against its layout): three topics at the control rate, and an
     # rclpy JointState object costs ~17 us each to build.
-    def _read(self, topic: str, data: bytes) -> tuple[int, tuple[float, ...]] | None:
+    def _read(self, topic: str, data: bytes) -> tuple[float, int, tuple[float, ...]] | None:
+        """``(receive time, stamp ns, values)``, or None for a malformed message (counted)."""
+        now = time.monotonic()
         try:
             stamp, _names, values = self._readers[topic].read(data)
         except cdr.CdrError:
             self.malformed[topic] += 1
+            self.feed.on_invalid(_HEALTH_NAME[topic], now)
             return None
-        return stamp, values
+        return now, stamp, values
 
     def _on_aero(self, data: bytes) -> None:
-        now = time.monotonic()
-        msg = self._read(T.AERO_STATE, data)
-        if msg is None:
-            self.feed.on_invalid(AERO, now)
-            return
-        stamp, (speed, wind_speed, lift) = msg
-        self._publish(self.feed.on_aero(now, stamp, speed, wind_speed, lift))
+        if (msg := self._read(T.AERO_STATE, data)) is not None:
+            now, stamp, (speed, wind_speed, lift) = msg
+            self._publish(self.feed.on_aero(now, stamp, speed, wind_speed, lift))
 
     def _on_sensor(self, data: bytes) -> None:
-        now = time.monotonic()
-        msg = self._read(T.SENSOR_MEASUREMENT, data)
-        if msg is None:
-            self.feed.on_invalid(SENSOR, now)
-            return
-        stamp, (gap, current, gap_acceleration) = msg
-        self._publish(self.feed.on_measurement(now, stamp, gap, current, gap_acceleration))
+        if (msg := self._read(T.SENSOR_MEASUREMENT, data)) is not None:
+            now, stamp, (gap, current, gap_acceleration) = msg
+            self._publish(self.feed.on_measurement(now, stamp, gap, current, gap_acceleration))
 
     def _on_command(self, data: bytes) -> None:
-        now = time.monotonic()
-        msg = self._read(T.CONTROLLER_COMMAND, data)
-        if msg is None:
-            self.feed.on_invalid(COMMAND, now)
-            return
-        self.feed.on_command(now, msg[1][0])
+        if (msg := self._read(T.CONTROLLER_COMMAND, data)) is not None:
+            now, _stamp, (voltage,) = msg
+            self.feed.on_command(now, voltage)
 
     # --- outputs ---------------------------------------------------------------------------------
     def _status(self, st: Status) -> DiagnosticStatus:
