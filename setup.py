@@ -25,13 +25,13 @@ setup(
     entry_points={
         'console_scripts': [
             'maglev = maglev_ros.cli:main',
-            'plant = maglev_ros.nodes.plant_node:main',
-            'aero = maglev_ros.nodes.aero_node:main',
-            'sensor = maglev_ros.nodes.sensor_node:main',
-            'controller = maglev_ros.nodes.controller_node:main',
-            'monitor = maglev_ros.nodes.monitor_node:main',
-            'recorder = maglev_ros.nodes.recorder_node:main',
-            'rerun_bridge = maglev_ros.nodes.rerun_bridge_node:main',
+            'plant = maglev_ros.ros.nodes.plant_node:main',
+            'aero = maglev_ros.ros.nodes.aero_node:main',
+            'sensor = maglev_ros.ros.nodes.sensor_node:main',
+            'controller = maglev_ros.ros.nodes.controller_node:main',
+            'monitor = maglev_ros.ros.nodes.monitor_node:main',
+            'recorder = maglev_ros.ros.nodes.recorder_node:main',
+            'rerun_bridge = maglev_ros.ros.nodes.rerun_bridge_node:main',
         ],
     },
 )

@@ -4,12 +4,12 @@
 Measures, in one run and on the same random parameter sets (gains, lift coefficient, mass, head
 wind drawn around the study's values):
 
-* the vectorised closed-form critical speeds A and B (:func:`maglev_ros.physics.critical_speed_A`
+* the vectorised closed-form critical speeds A and B (:func:`maglev_ros.model.physics.critical_speed_A`
   and ``_B`` on arrays), target >= 1e6 parameter sets/s;
 * a plain-Python scalar loop (``math`` module, same formulas and existence conditions) as the
   baseline, checked to give the same numbers;
 * the vectorised continuous closed-loop eigenvalues (:func:`closed_loop_eigenvalues`) and the
-  sampled loop's multipliers (:func:`maglev_ros.sampled.sampled_eigenvalues`, batched ``expm``).
+  sampled loop's multipliers (:func:`maglev_ros.model.sampled.sampled_eigenvalues`, batched ``expm``).
 
 Prints the figures and writes them into the ``## Critical-speed computation`` section of
 ``docs/benchmarks.md`` (the section is replaced, other sections are kept).
@@ -33,9 +33,9 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from maglev_ros import physics as ph  # noqa: E402
+from maglev_ros.model import physics as ph  # noqa: E402
 from _doc_section import update_section  # noqa: E402
-from maglev_ros import sampled as sp  # noqa: E402
+from maglev_ros.model import sampled as sp  # noqa: E402
 
 HEADING = '## Critical-speed computation'
 

@@ -6,7 +6,7 @@ and a private ROS_DOMAIN_ID:
 
 1. raw rclpy ping-pong between two processes (JointState of 4 doubles, RELIABLE, the testbed's
    QoS), dispatched by ``rclpy.spin`` (SingleThreadedExecutor) -- round trips/s;
-2. the same ping-pong dispatched by the testbed's :class:`maglev_ros.nodes._common.LeanLoop`;
+2. the same ping-pong dispatched by the testbed's :class:`maglev_ros.ros.nodes._common.LeanLoop`;
 3. ``maglev run`` lockstep at 1 kHz, ideal sensors, 10 s simulated: steps/s while stepping (the
    plant's own count, start-up excluded). One step is 3 hops on the critical path
    (plant -> sensor -> controller -> plant) plus the clock -> aero hop beside it, so one step
@@ -39,8 +39,8 @@ SECTION = '## Lockstep and realtime loop'
 PINGPONG = r'''
 import sys, time, rclpy
 from sensor_msgs.msg import JointState
-from maglev_ros import qos
-from maglev_ros.nodes._common import LeanLoop
+from maglev_ros.ros import qos
+from maglev_ros.ros.nodes._common import LeanLoop
 role, loop_kind, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 rclpy.init()
 node = rclpy.create_node('bench_' + role)
@@ -139,7 +139,7 @@ other tree's code via `PYTHONPATH`), because the machine's load (other work on t
 * earlier: the plant publishes its state *before* `/clock`, and `LeanLoop` polls the `TimeSource`'s `/clock`
   (newest sample, serialized, decoded from the CDR) instead of waking up for it: 870 -> 977 steps/s (4 pairs, idle
   machine), ratio 0.29 -> 0.41 (1,133 / 2,788 in one run).
-* raw CDR (`maglev_ros/cdr.py`): the loop nodes publish `JointState` and `/clock` as bytes packed into a
+* raw CDR (`maglev_ros/io/cdr.py`): the loop nodes publish `JointState` and `/clock` as bytes packed into a
   precomputed template (`JointStateLayout.encode`, ~1 us instead of ~8 us of rclpy serialization) and take them
   with `raw=True` (`JointStateReader.read`: the layout check, two `bytes.startswith`, and one `struct.unpack_from`,
   ~1 us instead of ~17 us of conversion to a Python `JointState`). A message of any other layout (another

@@ -1,6 +1,6 @@
 """CPU cost of the monitor at its default rate; writes the '## Monitor' section of docs/benchmarks.md.
 
-1. The estimation code alone (:class:`maglev_ros.estimation.Monitor`): per update at the default
+1. The estimation code alone (:class:`maglev_ros.monitor.estimation.Monitor`): per update at the default
    10 Hz (model-based + ARMAX identification over the 8 s window + trend prediction + flags),
    per input message (the node's callbacks' share), and the one-off sampled critical-speed scan.
 2. The monitor node process: CPU time (user + system from /proc) while a feeder publishes the
@@ -27,9 +27,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from maglev_ros import estimation as E  # noqa: E402
-from maglev_ros.monitor_sim import ramp_profile, simulate  # noqa: E402
-from maglev_ros.physics import MaglevParams  # noqa: E402
+from maglev_ros.monitor import estimation as E  # noqa: E402
+from maglev_ros.monitor.synthetic import ramp_profile, simulate  # noqa: E402
+from maglev_ros.model.physics import MaglevParams  # noqa: E402
 
 
 def bench_logic(seconds: float = 40.0) -> dict:
@@ -70,7 +70,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def bench_node(seconds: float = 10.0, module: str = 'maglev_ros.nodes.monitor_node') -> dict:
+def bench_node(seconds: float = 10.0, module: str = 'maglev_ros.ros.nodes.monitor_node') -> dict:
     env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='SHM', ROS_DOMAIN_ID=str(80 + os.getpid() % 9))
     mon = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '-p',
                             'use_sim_time:=true'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -124,7 +124,7 @@ def section(logic: dict, node: dict | None) -> str:
     lines += ['', 'The estimate itself is cheap; the node process is message handling, now much less of it. '
               'Updates are driven by the message stamps (no timer on the node clock), so `_common.LeanLoop` '
               'polls the `TimeSource`\'s `/clock` instead of waking up for it, and the three inputs are taken '
-              'as CDR bytes and read with `maglev_ros.cdr` (checked per layout) instead of rclpy `JointState` '
+              'as CDR bytes and read with `maglev_ros.io.cdr` (checked per layout) instead of rclpy `JointState` '
               'objects (~45 us each of `take_message` in a profile before). Same measurement before these '
               'changes (timer-driven node, rclpy messages): 61 % of a core (8.7 s CPU in 14.2 s); A/B of the '
               'CDR reading alone, 3 pairs of 8 s at load ~3: 2.21 -> 1.74 s CPU (-21 %).', '']

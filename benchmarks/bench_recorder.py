@@ -4,7 +4,7 @@
 Three figures, each in messages/s and MB/s of serialized payload (100-byte JointState CDR):
 
 1. bare ``mcap.writer.Writer`` loop (zstd, 1 MiB chunks): the ceiling of writing in Python;
-2. :class:`maglev_ros.mcap_io.McapRecordingWriter` loop (the recorder's writer, time-bounded
+2. :class:`maglev_ros.io.mcap_io.McapRecordingWriter` loop (the recorder's writer, time-bounded
    chunks, no ROS): the cost of the crash-safety bookkeeping;
 3. the recorder node process fed by a publisher process over SHM (3 topics as fast as the
    publisher can go, then at the testbed's default 1 kHz): received / published (drops) and the
@@ -62,7 +62,7 @@ def bench_bare(n: int, data: bytes) -> float:
 
 
 def bench_ours(n: int, data: bytes) -> float:
-    from maglev_ros import mcap_io
+    from maglev_ros.io import mcap_io
     buf = io.BytesIO()
     w = mcap_io.McapRecordingWriter(buf)
     w.add_channel('/x', 'sensor_msgs/msg/JointState')
@@ -79,7 +79,7 @@ def bench_node(count: int, rate: float, env: dict, executor: str = 'events') -> 
     helpers = REPO / 'tests' / 'helpers'
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'bench.mcap'
-        rec = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.recorder_node', '--ros-args',
+        rec = subprocess.Popen([sys.executable, '-m', 'maglev_ros.ros.nodes.recorder_node', '--ros-args',
                                 '-p', f'output_path:={out}', '-p', f'executor:={executor}'], env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         try:
@@ -93,7 +93,7 @@ def bench_node(count: int, rate: float, env: dict, executor: str = 'events') -> 
             if rec.poll() is None:
                 rec.kill()
         sent = json.loads(pub.stdout.strip().splitlines()[-1])
-        from maglev_ros import mcap_io
+        from maglev_ros.io import mcap_io
         msgs, report = mcap_io.read_messages(out)
         logs = [m.log_time for m in msgs]
         span = (max(logs) - min(logs)) / 1e9 if logs else float('nan')
@@ -147,7 +147,7 @@ def main() -> int:
                   f'{fast["rate"] / 8000:.1f}x the testbed\'s nominal load of 8 topics at 1 kHz '
                   f'(publisher flat out: {fast["sent"] / fast["elapsed_pub"]:,.0f} msg/s offered; the drops there '
                   'are the test publisher\'s depth-1000 history being overwritten before the recorder acknowledged '
-                  'it: the testbed publishes with depth 5000, see `maglev_ros/qos.py`). '
+                  'it: the testbed publishes with depth 5000, see `maglev_ros/ros/qos.py`). '
                   f'Recorder CPU: {1e6 * fast["cpu"] / max(fast["received"], 1):.0f} us per message '
                   '(including process start-up).']
         update_section(HEADING, '\n'.join(lines))

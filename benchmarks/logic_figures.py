@@ -3,11 +3,11 @@ that runs, estimator noise, hold-safe roots). Run: .venv/bin/python benchmarks/l
 (about 15 s)."""
 import math, time
 import numpy as np
-from maglev_ros.aero import DrydenGust
-from maglev_ros.control import LoopModel, estimator_frequency_response, GapController
-from maglev_ros.physics import MaglevParams, equilibrium, state_space, rk4_step, PlantLimits, lift_force, gap_acceleration
-from maglev_ros.sensor_model import SensorModel
-from maglev_ros import sampled
+from maglev_ros.testbed.aero import DrydenGust
+from maglev_ros.testbed.control import LoopModel, estimator_frequency_response, GapController
+from maglev_ros.model.physics import MaglevParams, equilibrium, state_space, rk4_step, PlantLimits, lift_force, gap_acceleration
+from maglev_ros.testbed.sensor_model import SensorModel
+from maglev_ros.model import sampled
 p = MaglevParams()
 print('## Dryden')
 for sigma, L, V, dt in [(1.0, 200.0, 100.0, 0.001), (1.0, 20.0, 200.0, 0.01)]:

@@ -1,6 +1,6 @@
 """Accuracy figures and plots of the monitor's estimators on synthetic runs (docs/monitor.md).
 
-Runs the synthetic closed loop (:mod:`maglev_ros.monitor_sim`: nonlinear plant, sampled control
+Runs the synthetic closed loop (:mod:`maglev_ros.monitor.synthetic`: nonlinear plant, sampled control
 law at 1 kHz, Dryden gusts 1 m/s rms) along ramps through v_A,eff and v_B for several seeds,
 re-runs the monitor offline, and prints the errors against the analytic sampled-loop values:
 model-based pair, data-driven pair (real part, frequency), real root, data-only critical-speed
@@ -21,11 +21,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from maglev_ros import sampled  # noqa: E402
+from maglev_ros.model import sampled  # noqa: E402
 from maglev_ros.commands.analyze_log import plot  # noqa: E402
-from maglev_ros.estimation import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
-from maglev_ros.monitor_sim import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
-from maglev_ros.physics import MaglevParams  # noqa: E402
+from maglev_ros.monitor.estimation import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
+from maglev_ros.monitor.synthetic import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
+from maglev_ros.model.physics import MaglevParams  # noqa: E402
 
 KMH = 3.6
 

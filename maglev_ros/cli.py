@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-from .params import ConfigError
+from maglev_ros.params import ConfigError
 
 # sub-command -> (module, one-line help); modules are imported lazily so that `maglev analyze`
 # does not pay for rclpy or rerun imports

@@ -4,7 +4,7 @@ Every tunable of the physics core, the nodes, the scenarios and the CLI is decla
 with its SI unit, allowed range and default. The same table feeds
 
 * ROS-format YAML files in ``msg_config/`` (``/**: ros__parameters: {...}``),
-* node parameter declarations (see :mod:`maglev_ros.ros_params`),
+* node parameter declarations (see :mod:`maglev_ros.ros.ros_params`),
 * ``--set NAME=VALUE`` on the command line, and
 * the tests.
 

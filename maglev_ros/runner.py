@@ -1,6 +1,6 @@
 """Process orchestration of a testbed run (no rclpy import): ``maglev run`` is a thin CLI over this.
 
-Every node is its own OS process (``python -m maglev_ros.nodes.<name>_node --ros-args
+Every node is its own OS process (``python -m maglev_ros.ros.nodes.<name>_node --ros-args
 --params-file F -p use_sim_time:=...``), in its own process group, on real DDS. The transport is
 shared memory only (``FASTDDS_BUILTIN_TRANSPORTS=SHM``) unless the user has set
 ``FASTDDS_BUILTIN_TRANSPORTS`` (e.g. ``DEFAULT`` or ``UDPv4`` to let other machines see the graph).
@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from . import params
-from .params import ConfigError
+from maglev_ros import params
+from maglev_ros.params import ConfigError
 
 __all__ = ['CORE_NODES', 'OPTIONAL_NODES', 'RunPlan', 'plan', 'node_command', 'node_names', 'ros_env', 'Runner',
            'format_summary', 'EXIT_OK', 'EXIT_NODE_FAILED', 'EXIT_INTERRUPTED']
@@ -47,11 +47,11 @@ OPTIONAL_NODES = ('recorder', 'monitor', 'rerun_bridge')
 
 EXIT_OK, EXIT_NODE_FAILED, EXIT_INTERRUPTED = 0, 3, 130
 STOP_GRACE = (5.0, 3.0)  # s after SIGINT, then after SIGTERM, before SIGKILL
-NODES_DIR = Path(__file__).resolve().parent / 'nodes'
+NODES_DIR = Path(__file__).resolve().parent / 'ros' / 'nodes'
 
 
 def node_available(name: str) -> bool:
-    """Whether ``maglev_ros/nodes/<name>_node.py`` exists (optional nodes land from other work)."""
+    """Whether ``maglev_ros/ros/nodes/<name>_node.py`` exists (optional nodes land from other work)."""
     return (NODES_DIR / f'{name}_node.py').is_file()
 
 
@@ -115,7 +115,7 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
             raise ConfigError(f"invalid value for 'speed_csv': {cfg['speed_csv']!r}; allowed: an existing CSV file "
                               "of time_s,speed_kmh rows (speed_profile=csv)")
         try:
-            from .aero import load_speed_csv
+            from maglev_ros.testbed.aero import load_speed_csv
             load_speed_csv(path)
         except ValueError as exc:
             raise ConfigError(f"invalid value for 'speed_csv': {str(path)!r}; {exc}") from None
@@ -187,7 +187,7 @@ def _view_args(view: str | None) -> list[str]:
 def node_command(name: str, params_file: str | os.PathLike, use_sim_time: bool, extra: Iterable[str] = (),
                  python: str = sys.executable) -> list[str]:
     """Command line that starts one node as its own process."""
-    return [python, '-m', f'maglev_ros.nodes.{name}_node', '--ros-args', '--params-file', str(params_file),
+    return [python, '-m', f'maglev_ros.ros.nodes.{name}_node', '--ros-args', '--params-file', str(params_file),
             '-p', f"use_sim_time:={'true' if use_sim_time else 'false'}", *extra]
 
 

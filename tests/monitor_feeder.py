@@ -1,4 +1,4 @@
-"""Publish a synthetic run (maglev_ros.monitor_sim) on the testbed topics, with /clock.
+"""Publish a synthetic run (maglev_ros.monitor.synthetic) on the testbed topics, with /clock.
 
 Test helper for the monitor node without the rest of the graph: ``python tests/monitor_feeder.py
 OUT.json [--duration S] [--start-kmh V] [--rate-kmh-s R] [--cl C] [--bad nan|inf|layout|none]
@@ -22,9 +22,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from maglev_ros import qos, topics as T
-from maglev_ros.monitor_sim import ramp_profile, simulate
-from maglev_ros.physics import MaglevParams
+from maglev_ros.ros import qos
+from maglev_ros.io import topics as T
+from maglev_ros.monitor.synthetic import ramp_profile, simulate
+from maglev_ros.model.physics import MaglevParams
 
 
 def _js(names, values, ns):

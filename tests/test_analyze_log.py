@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maglev_ros.monitor_sim import ramp_profile, simulate
-from maglev_ros.physics import MaglevParams
+from maglev_ros.monitor.synthetic import ramp_profile, simulate
+from maglev_ros.model.physics import MaglevParams
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -1,4 +1,4 @@
-"""Unit tests of maglev_ros.cdr against rclpy's serializer and rosbags (no ROS graph; ~1 s wall time).
+"""Unit tests of maglev_ros.io.cdr against rclpy's serializer and rosbags (no ROS graph; ~1 s wall time).
 
 Every byte string this module writes must be what rclpy (rmw_fastrtps) would read, what
 rosbags reads and writes (an independent CDR implementation), and, for the testbed's layouts,
@@ -16,8 +16,8 @@ from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from maglev_ros import cdr
-from maglev_ros import topics as T
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 JS = 'sensor_msgs/msg/JointState'

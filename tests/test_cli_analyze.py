@@ -11,8 +11,8 @@ import subprocess
 
 import pytest
 
-from maglev_ros import physics as ph
-from maglev_ros import sampled as sp
+from maglev_ros.model import physics as ph
+from maglev_ros.model import sampled as sp
 
 P0 = ph.MaglevParams()
 

@@ -1,8 +1,8 @@
 """Unit tests of the monitor's estimation code on synthetic data (no ROS). Wall time ~15-30 s.
 
-The synthetic loop (:mod:`maglev_ros.monitor_sim`) is the nonlinear plant under the sampled
+The synthetic loop (:mod:`maglev_ros.monitor.synthetic`) is the nonlinear plant under the sampled
 control law at 1 kHz with seeded Dryden gusts -- the loop of SPEC.md section 7 -- so its
-analytic eigenvalues are :mod:`maglev_ros.sampled`'s.
+analytic eigenvalues are :mod:`maglev_ros.model.sampled`'s.
 """
 from __future__ import annotations
 
@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from maglev_ros import sampled
-from maglev_ros.estimation import (ERROR, OK, WARN, DataEstimate, FlagLogic, Monitor, MonitorConfig,
+from maglev_ros.model import sampled
+from maglev_ros.monitor.estimation import (ERROR, OK, WARN, DataEstimate, FlagLogic, Monitor, MonitorConfig,
                                    ModelEstimate, Prediction, critical_message, critical_speeds_cached,
                                    identify_armax, run_offline)
-from maglev_ros.monitor_fields import CRITICAL_SPEED_STATUS, INPUTS_STATUS, MONITOR_EIGENVALUE_FIELDS, \
+from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS, INPUTS_STATUS, MONITOR_EIGENVALUE_FIELDS, \
     MONITOR_MARGIN_FIELDS
-from maglev_ros.monitor_sim import constant_profile, ramp_profile, realistic_loop_eigenvalues, simulate
-from maglev_ros.physics import MaglevParams
+from maglev_ros.monitor.synthetic import constant_profile, ramp_profile, realistic_loop_eigenvalues, simulate
+from maglev_ros.model.physics import MaglevParams
 
 KMH = 3.6
 P_A = MaglevParams(lift_coefficient=-0.03)   # upward lift: critical state A
@@ -120,7 +120,7 @@ def test_model_based_realistic_sensors_constant_speed():
     log = simulate(P_A, 30.0, constant_profile(v), gust_intensity=0.0, initial_gap_offset=1e-4,
                    sensor_mode='realistic')
     rep = _run(P_A, log)[-1]
-    from maglev_ros.physics import equilibrium
+    from maglev_ros.model.physics import equilibrium
     assert rep.model.current == pytest.approx(float(equilibrium(P_A, v).current), rel=1e-3)
     want = _analytic_pair(P_A, v)
     assert abs(rep.model.pair() - want) / abs(want) < 2e-3
@@ -310,9 +310,10 @@ def test_monitor_inputs_nan_inf_missing_and_stale():
 def test_monitor_model_loop_uses_the_full_loop():
     """monitor_model=loop: the model-based estimate uses control.LoopModel (sensor latency and
     gap-rate estimator of the realistic loop): v_A 548.1 km/h instead of 668.7."""
-    from maglev_ros import control, params
-    from maglev_ros.estimation import ModelBasedEstimator
-    from maglev_ros.physics import equilibrium
+    from maglev_ros.testbed import control
+    from maglev_ros import params
+    from maglev_ros.monitor.estimation import ModelBasedEstimator
+    from maglev_ros.model.physics import equilibrium
     values = params.load_config(overrides=['sensor_mode=realistic', 'monitor_model=loop', 'lift_coefficient=-0.03'])
     cfg = MonitorConfig.from_mapping(values)
     assert cfg.loop_model == control.LoopModel.from_config(values)

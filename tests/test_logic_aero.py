@@ -1,4 +1,4 @@
-"""Unit tests of maglev_ros.aero: speed profiles, Dryden gusts, lift (no ROS; ~3 s wall time)."""
+"""Unit tests of maglev_ros.testbed.aero: speed profiles, Dryden gusts, lift (no ROS; ~3 s wall time)."""
 from __future__ import annotations
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from maglev_ros.aero import AeroModel, DrydenGust, SpeedProfile, load_speed_csv
+from maglev_ros.testbed.aero import AeroModel, DrydenGust, SpeedProfile, load_speed_csv
 from maglev_ros.params import ConfigError
-from maglev_ros.physics import MaglevParams, lift_force
+from maglev_ros.model.physics import MaglevParams, lift_force
 
 KMH = 1.0 / 3.6
 

@@ -1,4 +1,4 @@
-"""Unit tests of maglev_ros.control: the law, the bias, the estimator, the loop model, and the
+"""Unit tests of maglev_ros.testbed.control: the law, the bias, the estimator, the loop model, and the
 pure-Python closed loop (physics.rk4_step + SensorModel + GapController, 1 kHz) against the
 sampled-data analysis. No ROS. Wall time ~10 s (about 270 s of simulated 1 kHz loop)."""
 from __future__ import annotations
@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from maglev_ros import sampled
-from maglev_ros.control import (GapController, LoopModel, RateEstimator, estimator_closed_loop_matrix,
+from maglev_ros.model import sampled
+from maglev_ros.testbed.control import (GapController, LoopModel, RateEstimator, estimator_closed_loop_matrix,
                                 estimator_frequency_response, realistic_critical_speeds)
-from maglev_ros.physics import MaglevParams, PlantLimits, equilibrium, gap_acceleration, lift_force, rk4_step
-from maglev_ros.sensor_model import SensorModel
+from maglev_ros.model.physics import MaglevParams, PlantLimits, equilibrium, gap_acceleration, lift_force, rk4_step
+from maglev_ros.testbed.sensor_model import SensorModel
 
 P = MaglevParams()
 RATE = 1000.0

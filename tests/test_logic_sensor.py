@@ -1,11 +1,11 @@
-"""Unit tests of maglev_ros.sensor_model (no ROS; ~1 s wall time)."""
+"""Unit tests of maglev_ros.testbed.sensor_model (no ROS; ~1 s wall time)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from maglev_ros.sensor_model import SensorModel, latency_steps, quantize
-from maglev_ros.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
+from maglev_ros.testbed.sensor_model import SensorModel, latency_steps, quantize
+from maglev_ros.io.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
 
 CLEAN = {'sensor_mode': 'realistic', 'gap_noise_std': 0.0, 'accel_noise_std': 0.0, 'current_noise_std': 0.0,
          'gap_resolution': 0.0, 'accel_resolution': 0.0, 'current_resolution': 0.0, 'gap_bias': 0.0}

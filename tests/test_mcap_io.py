@@ -1,4 +1,4 @@
-"""Unit tests of maglev_ros.mcap_io, read back with independent readers (mcap + mcap_ros2, rosbags).
+"""Unit tests of maglev_ros.io.mcap_io, read back with independent readers (mcap + mcap_ros2, rosbags).
 
 No ROS processes; rclpy is used only to serialize the test messages. Wall time: about 3 s.
 """
@@ -15,7 +15,7 @@ import pytest
 import yaml
 from rosbags.typesys import Stores, get_typestore
 
-from maglev_ros import mcap_io
+from maglev_ros.io import mcap_io
 
 STATE, CLOCK, DIAG = '/maglev/plant/state', '/clock', '/diagnostics'
 TYPES = {STATE: 'sensor_msgs/msg/JointState', CLOCK: 'rosgraph_msgs/msg/Clock',
@@ -100,7 +100,7 @@ def assert_same(expected: tuple, got) -> None:
 
 
 def test_module_is_rclpy_free():
-    code = 'import sys, maglev_ros.mcap_io, maglev_ros.rerun_view; assert "rclpy" not in sys.modules'
+    code = 'import sys, maglev_ros.io.mcap_io, maglev_ros.io.rerun_view; assert "rclpy" not in sys.modules'
     subprocess.run([sys.executable, '-c', code], check=True)
 
 

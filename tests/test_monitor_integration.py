@@ -87,7 +87,8 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
     548 km/h (controller loop model). The monitor is given only the sampled model
     (monitor_model=sampled, 668.7 km/h), as for hardware whose extra lags are not known: the
     data-driven estimate must raise WARN before the recorded gap shows the instability."""
-    from maglev_ros import control, params
+    from maglev_ros.testbed import control
+    from maglev_ros import params
     cfg = params.load_config(scenario='scenario_ramp_A.yaml', overrides=['sensor_mode=realistic'])
     v_loop = control.realistic_critical_speeds(cfg).A.speed * 3.6
     assert 540 < v_loop < 556
@@ -122,8 +123,9 @@ def test_model_based_eigenvalues_settled_constant_speed(maglev_cmd, ros_env, tmp
     within 1e-3 relative, and its margin is the sampled one."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
-    from maglev_ros import mcap_io, sampled, topics as T
-    from maglev_ros.physics import MaglevParams
+    from maglev_ros.io import mcap_io, topics as T
+    from maglev_ros.model import sampled
+    from maglev_ros.model.physics import MaglevParams
     mcap = tmp_path / 'const.mcap'
     cmd = maglev_cmd + ['run', '--scenario', 'scenario_constant.yaml', '--duration', '6', '--record', str(mcap),
                         '--monitor', '--quiet', '--set', 'speed_kmh=300', '--set', 'initial_gap_offset=0',
@@ -150,7 +152,7 @@ def test_model_based_eigenvalues_settled_constant_speed(maglev_cmd, ros_env, tmp
 
 def _feeder(ros_env, tmp_path, *extra, timeout=120):
     out = tmp_path / 'feed.json'
-    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.ros.nodes.monitor_node', '--ros-args', '-p',
                             'use_sim_time:=true'], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)
     try:
@@ -210,8 +212,9 @@ def test_monitor_alone_reports_missing_inputs(ros_env, tmp_path):
     """No graph at all (no /clock, no topics): the wall-clock watchdog still says so."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from maglev_ros import qos, topics as T
-    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+    from maglev_ros.ros import qos
+    from maglev_ros.io import topics as T
+    mon = subprocess.Popen([sys.executable, '-m', 'maglev_ros.ros.nodes.monitor_node', '--ros-args', '-p',
                             'use_sim_time:=true'], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)
     seen = []
@@ -242,7 +245,7 @@ def test_monitor_alone_reports_missing_inputs(ros_env, tmp_path):
 
 
 def test_monitor_rejects_bad_parameters(ros_env):
-    proc = subprocess.run([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args', '-p',
+    proc = subprocess.run([sys.executable, '-m', 'maglev_ros.ros.nodes.monitor_node', '--ros-args', '-p',
                            'warn_margin:=5.0'], env=ros_env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert 'warn_margin' in proc.stderr and 'Traceback' not in proc.stderr

@@ -13,7 +13,7 @@ from collections import defaultdict
 import pytest
 import yaml
 
-from maglev_ros import mcap_io, topics as T
+from maglev_ros.io import mcap_io, topics as T
 
 DURATION = 2.0
 RATE = 1000.0

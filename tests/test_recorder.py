@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from maglev_ros import mcap_io
+from maglev_ros.io import mcap_io
 
 HELPERS = Path(__file__).parent / 'helpers'
 sys.path.insert(0, str(HELPERS))
@@ -29,7 +29,7 @@ RATE = 1000.0
 
 def start_recorder(env, out: Path, params_file: Path | None = None, chunk_duration: float = 0.5,
                    executor: str = 'events'):
-    cmd = [sys.executable, '-m', 'maglev_ros.nodes.recorder_node', '--ros-args', '-p', f'output_path:={out}',
+    cmd = [sys.executable, '-m', 'maglev_ros.ros.nodes.recorder_node', '--ros-args', '-p', f'output_path:={out}',
            '-p', f'executor:={executor}',
            '-p', 'seed:=7', '-p', 'scenario:=unit_test', '-p', f'chunk_duration:={chunk_duration}',
            '-p', 'run_info:=\'{"mode": "test"}\'']

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from maglev_ros import mcap_io
+from maglev_ros.io import mcap_io
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_mcap_io import CLOCK, DIAG, STATE, TYPES, make_messages  # noqa: E402

@@ -6,7 +6,7 @@ times the recorded pace (the live lockstep run went at about half real time, so 
 real time and 4x is twice as fast as the live graph fed the monitor), with the run's own
 parameters (the ``maglev_run`` metadata record). The monitor updates on the multiples of
 0.1 s of the message stamps, pairing each measurement with the aero state of its stamp
-(:class:`maglev_ros.estimation.StampedMonitor`), so its reports depend on the data only, not on
+(:class:`maglev_ros.monitor.estimation.StampedMonitor`), so its reports depend on the data only, not on
 the transport or on how far it lags: the replayed flags must equal the live ones at *every*
 stamp, level and message (189 updates; WARN first at 7.4 s, ERROR at 14.1 s). The inputs status
 of the last update shows the monitor got all 19,000 measurements. (With the earlier timer on
@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from maglev_ros import mcap_io, topics as T
+from maglev_ros.io import mcap_io, topics as T
 
 REPO = Path(__file__).resolve().parent.parent
 BAG = REPO / 'bags' / 'ramp_A.mcap'
@@ -64,7 +64,7 @@ def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(ros_env, tmp_
     params = tmp_path / 'params.yaml'
     params.write_text(mcap_io.read_metadata(BAG)['maglev_run']['parameters_yaml'])
     out = tmp_path / 'flags.json'
-    monitor = subprocess.Popen([sys.executable, '-m', 'maglev_ros.nodes.monitor_node', '--ros-args',
+    monitor = subprocess.Popen([sys.executable, '-m', 'maglev_ros.ros.nodes.monitor_node', '--ros-args',
                                 '--params-file', str(params), '-p', 'use_sim_time:=true'],
                                env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     # 'ready' once the monitor's publishers are matched; stop once the margins of every live

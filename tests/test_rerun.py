@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from maglev_ros import mcap_io, topics as T
-from maglev_ros.monitor_fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
+from maglev_ros.io import mcap_io, topics as T
+from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 
 pytest.importorskip('rerun')
 from rerun.chunk import RrdReader  # noqa: E402
@@ -120,7 +120,7 @@ def test_log_to_rrd(tmp_path, log, maglev_cmd):
 
 
 def test_points_are_the_eigenvalues(tmp_path, log):
-    from maglev_ros.rerun_view import convert_mcap
+    from maglev_ros.io.rerun_view import convert_mcap
     out = tmp_path / 'b.rrd'
     counts, report = convert_mcap(log, out)
     assert report.complete and counts['plant/gap'] == N

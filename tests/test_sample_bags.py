@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from maglev_ros import mcap_io, topics as T
+from maglev_ros.io import mcap_io, topics as T
 
 REPO = Path(__file__).resolve().parent.parent
 TS = get_typestore(Stores.ROS2_JAZZY)

@@ -1,5 +1,5 @@
-"""The monitor driven by message stamps (:class:`maglev_ros.estimation.StampedMonitor`, what the
-monitor node runs) against :func:`maglev_ros.estimation.run_offline` (what ``maglev analyze log``
+"""The monitor driven by message stamps (:class:`maglev_ros.monitor.estimation.StampedMonitor`, what the
+monitor node runs) against :func:`maglev_ros.monitor.estimation.run_offline` (what ``maglev analyze log``
 runs), on a synthetic ramp through v_A,eff. No ROS. Wall time ~15 s.
 
 The messages of each step are delivered in several orders a live graph or a replay can produce
@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from maglev_ros.estimation import ERROR, OK, WARN, MonitorConfig, StampedMonitor, run_offline
-from maglev_ros.monitor_sim import ramp_profile, simulate
-from maglev_ros.physics import MaglevParams
+from maglev_ros.monitor.estimation import ERROR, OK, WARN, MonitorConfig, StampedMonitor, run_offline
+from maglev_ros.monitor.synthetic import ramp_profile, simulate
+from maglev_ros.model.physics import MaglevParams
 
 P_A = MaglevParams(lift_coefficient=-0.03)
 V_A_EFF = 668.659 / 3.6

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maglev_ros import sampled
-from maglev_ros.physics import MaglevParams
-from maglev_ros.run_summary import fit_oscillation
+from maglev_ros.model import sampled
+from maglev_ros.model.physics import MaglevParams
+from maglev_ros.testbed.run_summary import fit_oscillation
 
 from _testbed import private_env, run_graph
 

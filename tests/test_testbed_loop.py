@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maglev_ros import sampled
-from maglev_ros.physics import MaglevParams, closed_loop_eigenvalues
-from maglev_ros.run_summary import fit_oscillation
+from maglev_ros.model import sampled
+from maglev_ros.model.physics import MaglevParams, closed_loop_eigenvalues
+from maglev_ros.testbed.run_summary import fit_oscillation
 
 from _testbed import private_env, run_graph
 

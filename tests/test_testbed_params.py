@@ -9,8 +9,9 @@ import math
 import pytest
 from rclpy.parameter import Parameter
 
-from maglev_ros import params, qos, ros_params
-from maglev_ros import topics as T
+from maglev_ros import params
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.io import topics as T
 
 
 @pytest.fixture

@@ -25,8 +25,9 @@ from pathlib import Path
 import psutil
 import pytest
 
-from maglev_ros import runner, sampled
-from maglev_ros.physics import MaglevParams
+from maglev_ros import runner
+from maglev_ros.model import sampled
+from maglev_ros.model.physics import MaglevParams
 
 from _testbed import MAGLEV, private_env, run_graph
 
@@ -124,7 +125,7 @@ def test_bad_scenario_file(env, tmp_path):
 
 def test_node_alone_rejects_bad_parameter(env):
     proc = subprocess.run([MAGLEV[0].replace('maglev', 'python') if MAGLEV[0].endswith('maglev') else MAGLEV[0],
-                           '-m', 'maglev_ros.nodes.plant_node', '--ros-args', '-p', 'kp:=-1.0'],
+                           '-m', 'maglev_ros.ros.nodes.plant_node', '--ros-args', '-p', 'kp:=-1.0'],
                           env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert 'kp' in proc.stderr

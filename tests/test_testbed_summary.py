@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from maglev_ros.run_summary import GAP_BAND, envelope_growth, fit_oscillation, verdict
+from maglev_ros.testbed.run_summary import GAP_BAND, envelope_growth, fit_oscillation, verdict
 
 T = np.arange(14000) / 1000.0
 

@@ -39,9 +39,9 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 import numpy as np  # noqa: E402
 
-from .. import physics as ph
-from .. import sampled as sp
-from ..params import PHYSICS_KEYS, SCHEMA, ConfigError, load_config
+from maglev_ros.model import physics as ph
+from maglev_ros.model import sampled as sp
+from maglev_ros.params import PHYSICS_KEYS, SCHEMA, ConfigError, load_config
 
 __all__ = ['main', 'STUDY_TABLE_A', 'STUDY_TABLE_B', 'SPEC_SAMPLED_TABLE', 'LIFT_COEFFICIENTS',
            'table_rows', 'sampled_table_rows', 'printed_vb_formula', 'critical_report', 'format_tables',
@@ -370,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(report, indent=2, allow_nan=False) if args.json else format_critical(report))
         return 0
     if args.what == 'figures':
-        from ..figures import write_figures
+        from maglev_ros.model.figures import write_figures
         for path in write_figures(args.out):
             print(path)
         return 0

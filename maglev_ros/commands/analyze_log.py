@@ -1,9 +1,9 @@
 """``maglev analyze log PATH``: re-run the monitor's estimation offline on a recorded run.
 
-Reads a ROS 2 MCAP log (:mod:`maglev_ros.mcap_io`) -- or an ``.npz`` of aligned arrays ``t, gap,
+Reads a ROS 2 MCAP log (:mod:`maglev_ros.io.mcap_io`) -- or an ``.npz`` of aligned arrays ``t, gap,
 current, speed, wind_speed, lift`` (optional ``voltage, gap_acceleration``), e.g. synthetic data
 -- takes the parameters from the log's ``maglev_run`` metadata (overridable with ``--set``),
-runs :func:`maglev_ros.estimation.run_offline` (the same code as the live monitor node), and
+runs :func:`maglev_ros.monitor.estimation.run_offline` (the same code as the live monitor node), and
 reports the first WARN and ERROR of the ``critical_speed`` flag (stamp and speed), the
 model-based and data-only critical speeds, and the flags the live monitor recorded (if any).
 Writes ``<out>/<name>_eigenvalues.png``: real parts of the pair and of the real root vs speed,
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import params
-from .. import topics as T
-from ..estimation import LEVEL_NAMES, MonitorConfig, run_offline
-from ..monitor_fields import CRITICAL_SPEED_STATUS
+from maglev_ros import params
+from maglev_ros.io import topics as T
+from maglev_ros.monitor.estimation import LEVEL_NAMES, MonitorConfig, run_offline
+from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
 
 KMH = 3.6
 
@@ -75,7 +75,7 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
-    from .. import mcap_io
+    from maglev_ros.io import mcap_io
     try:
         reader = mcap_io.McapRecordingReader(path)
         wanted = (T.SENSOR_MEASUREMENT, T.AERO_STATE, T.CONTROLLER_COMMAND, T.DIAGNOSTICS)

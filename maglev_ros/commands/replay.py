@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-from .. import mcap_io
-from ..params import ConfigError
+from maglev_ros.io import mcap_io
+from maglev_ros.params import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,7 +48,7 @@ def _message_class(type_name: str):
 def _publisher_qos(topic: str, meta: dict[str, str]):
     """The testbed's named profile for a testbed topic; else adapted to the recorded offers."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from .. import qos as named
+    from maglev_ros.ros import qos as named
     if topic in named.TOPIC_QOS:
         base = named.qos_for_topic(topic)
         # a deep publisher history: playing faster than recorded must not overwrite unacknowledged
@@ -128,7 +128,7 @@ def play(messages: list[mcap_io.RecordedMessage], channels: dict, *, rate: float
         stamped = {m.topic for m in messages if mcap_io.stamp_reader(m.type) is not None} if clock else set()
         if clock:
             from rosgraph_msgs.msg import Clock
-            from .. import qos as named
+            from maglev_ros.ros import qos as named
             clock_pub = node.create_publisher(Clock, '/clock', named.CLOCK)
         if wait_subscribers > 0:
             end = time.monotonic() + wait_subscribers

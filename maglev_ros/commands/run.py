@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from .. import runner
+from maglev_ros import runner
 
 
 def build_parser() -> argparse.ArgumentParser:

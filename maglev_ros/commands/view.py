@@ -5,7 +5,7 @@
 * ``maglev view --spawn | --connect [URL] | --rrd OUT.rrd [--duration S]`` (no PATH) streams the
   live graph until Ctrl-C.
 
-Timeline ``sim_time`` from the message stamps; entity tree in :mod:`maglev_ros.rerun_view`.
+Timeline ``sim_time`` from the message stamps; entity tree in :mod:`maglev_ros.io.rerun_view`.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..params import ConfigError
+from maglev_ros.params import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    from .. import rerun_view
+    from maglev_ros.io import rerun_view
     try:
         rerun_view.require_rerun()
     except rerun_view.RerunMissing as exc:
@@ -39,12 +39,12 @@ def main(argv: list[str]) -> int:
         return 2
     sink = 'rrd' if args.rrd else 'spawn' if args.spawn else 'connect'
     if args.path is None:
-        from ..nodes.rerun_bridge_node import run
+        from maglev_ros.ros.nodes.rerun_bridge_node import run
         return run({'sink': sink, 'rrd_path': args.rrd, 'url': args.connect or None}, duration=args.duration)
     path = Path(args.path)
     if not path.is_file():
         raise ConfigError(f'{path}: no such file')
-    from .. import mcap_io
+    from maglev_ros.io import mcap_io
     try:
         if sink == 'rrd':
             counts, report = rerun_view.convert_mcap(path, args.rrd, topics=args.topics)
@@ -62,7 +62,7 @@ def main(argv: list[str]) -> int:
 
 
 def _show(path: Path, sink: str, url: str | None, topics):
-    from .. import mcap_io, rerun_view
+    from maglev_ros.io import mcap_io, rerun_view
     reader = mcap_io.McapRecordingReader(path)
     with rerun_view.RerunView(sink, url=url or None) as view:
         schema = {}

@@ -9,7 +9,7 @@ The aero node is a thin wrapper over :class:`AeroModel`: it asks for the state o
   converted to m/s here, once; :meth:`SpeedProfile.speed` returns m/s.
 * :class:`DrydenGust` -- longitudinal Dryden turbulence, exactly discretised (see its Notes).
 * :class:`AeroModel` -- speed, wind ``U + gust`` and lift ``0.5*C_L*rho*A_v*(U + gust + v)^2``
-  (N, positive down) via :func:`maglev_ros.physics.lift_force`.
+  (N, positive down) via :func:`maglev_ros.model.physics.lift_force`.
 """
 from __future__ import annotations
 
@@ -22,9 +22,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import params
-from .params import ConfigError, kmh_to_ms
-from .physics import MaglevParams, lift_force
+from maglev_ros import params
+from maglev_ros.params import ConfigError, kmh_to_ms
+from maglev_ros.model.physics import MaglevParams, lift_force
 
 __all__ = ['SpeedProfile', 'DrydenGust', 'AeroModel', 'AeroState', 'load_speed_csv', 'full_config']
 

@@ -17,7 +17,7 @@ from typing import Any, Callable, Iterable
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, \
     SetParametersResult
 
-from . import params
+from maglev_ros import params
 
 __all__ = ['READ_ONLY', 'descriptor', 'declare', 'read', 'validate_change']
 

@@ -7,7 +7,7 @@ monitor rate; the monitor node, ``maglev analyze log`` and the tests all use thi
    (with the measured gap and acceleration: the equilibrium current at the nominal gap for the
    load carried now) through a first-order filter (``current_filter_tau``), the known parameters, and the loop that
    actually runs -- sampled at ``control_rate`` with ``control_delay_steps`` (SPEC.md section 7,
-   :mod:`maglev_ros.sampled`) -- give the closed-loop eigenvalues (s-plane equivalents), the
+   :mod:`maglev_ros.model.sampled`) -- give the closed-loop eigenvalues (s-plane equivalents), the
    continuous ones for reference, Routh-Hurwitz margins, the sampled and the continuous critical
    speeds and the speed margin to the nearest one. Without a lift coefficient it is estimated by
    least squares of the measured lift against ``(U + v)^2``.
@@ -40,10 +40,10 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 from scipy import signal
 
-from . import physics, sampled
-from .monitor_fields import CRITICAL_SPEED_STATUS, INPUTS_STATUS, KIND_CODES, MONITOR_EIGENVALUE_FIELDS, \
+from maglev_ros.model import physics, sampled
+from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS, INPUTS_STATUS, KIND_CODES, MONITOR_EIGENVALUE_FIELDS, \
     MONITOR_MARGIN_FIELDS
-from .physics import MaglevParams
+from maglev_ros.model.physics import MaglevParams
 
 __all__ = ['MonitorConfig', 'ModelEstimate', 'ModelBasedEstimator', 'LiftCoefficientEstimator',
            'DataEstimate', 'identify_armax', 'DataDrivenEstimator', 'Prediction', 'CriticalSpeedPredictor',
@@ -117,7 +117,7 @@ class MonitorConfig:
         if 'monitor_persistence' in values:
             kw['persistence'] = int(values['monitor_persistence'])
         if values.get('monitor_model') == 'loop':
-            from .control import LoopModel
+            from maglev_ros.testbed.control import LoopModel
             kw['loop_model'] = LoopModel.from_config(values)
         return cls(params=p, **kw)
 
@@ -149,7 +149,7 @@ def critical_speeds_cached(p: MaglevParams, control_rate: float, delay_steps: in
                            loop_model=None) -> dict[str, float | None]:
     """Critical speeds of the loop model and the continuous ones (m/s, None if never reached), memoised.
 
-    They depend on the parameters only, so :func:`maglev_ros.sampled.sampled_critical_speeds`
+    They depend on the parameters only, so :func:`maglev_ros.model.sampled.sampled_critical_speeds`
     (0.01-1 s) runs once per parameter set. Keys ``A``, ``B`` (sampled loop, or ``loop_model``'s
     full loop) and ``A_continuous``, ``B_continuous`` (the study's closed form).
     """

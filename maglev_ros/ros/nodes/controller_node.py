@@ -1,6 +1,6 @@
 """controller: the gap controller (V = V0 + kp z + kd dz + ka z'') as an rclpy node.
 
-Thin wrapper over :class:`maglev_ros.control.GapController`. Answers each
+Thin wrapper over :class:`maglev_ros.testbed.control.GapController`. Answers each
 ``/maglev/sensor/measurement`` with exactly one ``/maglev/controller/command`` (JointState
 ``voltage``, ``bias_voltage``) carrying the measurement's stamp. The lift feed-forward uses the
 ``/maglev/aero/state`` of the same stamp: in lockstep a measurement whose lift has not arrived yet
@@ -21,9 +21,11 @@ from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .. import cdr, params, qos, ros_params
-from .. import topics as T
-from ..control import GapController
+from maglev_ros.io import cdr
+from maglev_ros import params
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.io import topics as T
+from maglev_ros.testbed.control import GapController
 from ._common import ERROR, OK, WARN, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
@@ -62,7 +64,7 @@ class ControllerNode(Node):
         self.saturated = 0
         self.errors = 0
         self.last_diag = 0.0
-        # JointState as CDR bytes (maglev_ros.cdr): fixed layouts, checked on input
+        # JointState as CDR bytes (maglev_ros.io.cdr): fixed layouts, checked on input
         self.out = cdr.JointStateLayout(T.COMMAND_FIELDS)
         self.meas_in = cdr.JointStateReader()  # every channel, by name (ideal or realistic sensor)
         self.aero_in = cdr.JointStateReader(('lift',))

@@ -2,7 +2,7 @@
 
 A plain-Python replica of the lockstep testbed loop, used by the monitor's unit tests, its
 benchmark and its documentation figures (the ROS graph itself is exercised by the integration
-tests): the *nonlinear* plant (:func:`maglev_ros.physics.rk4_step`) under the sampled control law
+tests): the *nonlinear* plant (:func:`maglev_ros.model.physics.rk4_step`) under the sampled control law
 ``V_k = V0(F_k) + kp*z_k + kd*dz_k + ka*z''_k`` at ``control_rate`` with zero-order hold and
 ``control_delay_steps`` extra samples of delay (SPEC.md section 7), lift feed-forward bias, and
 seeded first-order Dryden gusts along a speed profile. ``sensor_mode='realistic'`` adds gap
@@ -16,7 +16,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from .physics import MaglevParams, PlantLimits, equilibrium, gap_acceleration, rk4_step
+from maglev_ros.model.physics import MaglevParams, PlantLimits, equilibrium, gap_acceleration, rk4_step
 
 __all__ = ['SimLog', 'simulate', 'ramp_profile', 'constant_profile']
 
@@ -171,15 +171,15 @@ def realistic_loop_eigenvalues(p: MaglevParams, speed: float, control_rate: floa
     ``d`` delayed commands. Returns the ``ln(mu)*control_rate`` of every multiplier, sorted by
     descending real part (the dominant ones are the suspension pair and the real root).
     """
-    from .physics import equilibrium as _eq, state_space
-    from .sampled import discretize, s_plane
+    from maglev_ros.model.physics import equilibrium as _eq, state_space
+    from maglev_ros.model.sampled import discretize, s_plane
 
     T = 1.0 / control_rate
     L = int(latency_steps)
     a, b, _ = state_space(p, _eq(p, speed).current)
     phi, gamma = discretize(a, b, T)
     i0 = float(_eq(p, speed).current)
-    from .physics import linearize
+    from maglev_ros.model.physics import linearize
     lin = linearize(p, i0)
     m = float(p.mass)
     # measured acceleration z'' = (kc z - ki i)/m as a row on x

@@ -8,7 +8,7 @@ ka*z''_k`` and the plant sees ``u_{k-d}`` held constant over ``[t_k, t_{k+1})`` 
 The linearised plant is discretised exactly (matrix exponential), the loop is closed on the
 augmented state ``[x_k, u_{k-1}, ..., u_{k-d}]``, and the suspension is stable while the
 spectral radius is below 1. As ``control_rate`` grows the results converge to the continuous
-ones of :mod:`maglev_ros.physics`.
+ones of :mod:`maglev_ros.model.physics`.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm
 
-from .physics import (CriticalSpeed, Instability, MaglevParams, equilibrium,
+from maglev_ros.model.physics import (CriticalSpeed, Instability, MaglevParams, equilibrium,
                       max_holdable_speed, scan_first_instability, state_space)
 
 __all__ = ['discretize', 'closed_loop_matrix', 'sampled_eigenvalues', 's_plane', 'spectral_radius',
@@ -168,7 +168,7 @@ def critical_speeds_from_abscissa(p: MaglevParams, abscissa, max_speed: float = 
     """Critical speeds A and B of any discrete loop given its ``abscissa(speeds) -> (osc, static)``.
 
     The scan of :func:`sampled_critical_speeds`, shared with loop models that add an estimator or
-    latency (:class:`maglev_ros.control.LoopModel`).
+    latency (:class:`maglev_ros.testbed.control.LoopModel`).
     """
     from scipy.optimize import brentq
 

@@ -2,7 +2,7 @@
 
 No rclpy import: the nodes, the runner, replay, the offline analysis and the tests all use this
 module. Equations and numbers are those of SPEC.md sections 1-6 (continuous time); the sampled,
-delayed loop of section 7 is in :mod:`maglev_ros.sampled`.
+delayed loop of section 7 is in :mod:`maglev_ros.model.sampled`.
 
 Every analysis function broadcasts over NumPy arrays: a :class:`MaglevParams` may hold arrays
 (one entry per parameter set) and speeds may be arrays, so sweeps over many parameter sets are
@@ -408,7 +408,7 @@ def scan_first_instability(p: MaglevParams, max_speed: float = 10000 / 3.6, poin
         Grid size of the coarse scan.
     abscissa : callable, optional
         ``abscissa(speeds) -> (oscillatory, static)`` arrays; default the continuous loop's
-        (:func:`split_eigenvalues` of :func:`closed_loop_eigenvalues`). :mod:`maglev_ros.sampled`
+        (:func:`split_eigenvalues` of :func:`closed_loop_eigenvalues`). :mod:`maglev_ros.model.sampled`
         passes the sampled loop's.
     xtol : float, m/s
         Tolerance of the refined speed.

@@ -354,7 +354,7 @@ class McapRecordingWriter:
                  run_metadata: Mapping[str, str] | None = None, ros_distro: str = 'jazzy',
                  library: str | None = None):
         from mcap.writer import CompressionType, Writer
-        from . import __version__
+        from maglev_ros import __version__
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
         if compression not in comp:
             raise McapError(f"compression '{compression}' not supported (zstd, lz4, none)")

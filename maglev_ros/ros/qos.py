@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import topics as T
+from maglev_ros.io import topics as T
 
 __all__ = ['LOCKSTEP_DEPTH', 'LOCKSTEP', 'CLOCK', 'CLOCK_HANDSHAKE', 'DIAGNOSTICS', 'LATCHED', 'MONITOR',
            'TOPIC_QOS', 'qos_for_topic', 'recorder_qos', 'describe']
@@ -63,7 +63,7 @@ TOPIC_QOS: dict[str, QoSProfile] = {
 
 
 def qos_for_topic(topic: str) -> QoSProfile:
-    """Profile a topic of :data:`maglev_ros.topics.TOPIC_TYPES` is published with.
+    """Profile a topic of :data:`maglev_ros.io.topics.TOPIC_TYPES` is published with.
 
     Raises
     ------

@@ -14,9 +14,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from sensor_msgs.msg import JointState
 
-from .. import cdr
-from .. import topics as T
-from ..params import ConfigError
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
+from maglev_ros.params import ConfigError
 
 __all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
 

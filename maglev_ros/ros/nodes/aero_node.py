@@ -1,9 +1,9 @@
 """aero: vehicle speed profile, head wind (+ Dryden gusts) and the resulting lift, as an rclpy node.
 
-Thin wrapper over :class:`maglev_ros.aero.AeroModel`. Answers every ``/clock`` tick ``t_k`` with
+Thin wrapper over :class:`maglev_ros.testbed.aero.AeroModel`. Answers every ``/clock`` tick ``t_k`` with
 ``/maglev/aero/state`` (JointState ``speed`` m/s, ``wind_speed`` m/s, ``lift`` N positive down)
 for ``t_{k+1}`` -- and at the first tick for ``t_k`` as well -- so the lift is one step ahead and
-never on the loop's critical path (see :mod:`maglev_ros.topics`). Ticks that were skipped (a
+never on the loop's critical path (see :mod:`maglev_ros.io.topics`). Ticks that were skipped (a
 realtime plant catching up) are answered too, in order, so the model advances deterministically.
 """
 from __future__ import annotations
@@ -14,9 +14,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .. import cdr, params, qos, ros_params
-from .. import topics as T
-from ..aero import AeroModel
+from maglev_ros.io import cdr
+from maglev_ros import params
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.io import topics as T
+from maglev_ros.testbed.aero import AeroModel
 from ._common import run_main, wait_matched
 
 KEYS = ('wait_for_nodes', 'control_rate', 'lift_coefficient', 'air_density', 'reference_area', 'wind_speed', 'speed_profile',
@@ -38,7 +40,7 @@ class AeroNode(Node):
         self.rate = float(cfg['control_rate'])
         self.next = 0  # next step to publish
         self.matched = False
-        # JointState and Clock as CDR bytes (maglev_ros.cdr)
+        # JointState and Clock as CDR bytes (maglev_ros.io.cdr)
         self.out = cdr.JointStateLayout(T.AERO_STATE_FIELDS)
         self.pub = self.create_publisher(JointState, T.AERO_STATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE, raw=True)

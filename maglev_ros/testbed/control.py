@@ -31,10 +31,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import params
-from .physics import Instability, MaglevParams, equilibrium, linearize, scan_first_instability, state_space
-from .sampled import SampledCriticalSpeeds, critical_speeds_from_abscissa, discretize, s_plane, split_multipliers
-from .sensor_model import latency_steps as _latency_steps
+from maglev_ros import params
+from maglev_ros.model.physics import Instability, MaglevParams, equilibrium, linearize, scan_first_instability, state_space
+from maglev_ros.model.sampled import SampledCriticalSpeeds, critical_speeds_from_abscissa, discretize, s_plane, split_multipliers
+from maglev_ros.testbed.sensor_model import latency_steps as _latency_steps
 
 __all__ = ['GapController', 'RateEstimator', 'LoopModel', 'estimator_closed_loop_matrix',
            'estimator_frequency_response', 'realistic_critical_speeds', 'VELOCITY_SOURCES']

@@ -1,6 +1,6 @@
 """Channel names of the monitor's JointState topics (no imports beyond the standard library).
 
-``MONITOR_EIGENVALUES`` and ``MONITOR_MARGINS`` (see :mod:`maglev_ros.topics`) are
+``MONITOR_EIGENVALUES`` and ``MONITOR_MARGINS`` (see :mod:`maglev_ros.io.topics`) are
 ``sensor_msgs/JointState`` messages whose ``name[i]`` labels ``position[i]``. Values are SI
 (1/s, m/s, A); NaN means "not available" (no estimate yet, or a critical speed never reached).
 """

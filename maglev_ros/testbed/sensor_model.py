@@ -25,8 +25,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import params
-from .topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
+from maglev_ros import params
+from maglev_ros.io.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
 
 __all__ = ['SensorModel', 'latency_steps', 'quantize', 'SENSOR_SPAWN_KEY']
 

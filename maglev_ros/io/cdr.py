@@ -4,7 +4,7 @@ The lockstep nodes publish and take these two types serialized (``publisher.publ
 ``create_subscription(..., raw=True)``): converting a ``JointState`` to and from its rclpy
 Python object costs ~8 us (serialization) and ~17 us (deserialization) per message, and a
 lockstep step moves several of them on its critical path. On a testbed topic the ``name`` list
-is fixed (:mod:`maglev_ros.topics`) and only the stamp and the ``position`` values change, so a
+is fixed (:mod:`maglev_ros.io.topics`) and only the stamp and the ``position`` values change, so a
 :class:`JointStateLayout` precomputes the message's bytes once and then only packs or unpacks
 the stamp and the doubles at fixed offsets.
 

@@ -1,12 +1,12 @@
 """rerun_bridge: stream the testbed topics to rerun (live view, or an ``.rrd`` file).
 
-Subscribes to the JointState topics of :mod:`maglev_ros.topics` and ``/diagnostics`` and feeds
-:class:`maglev_ros.rerun_view.RerunView` (timeline ``sim_time`` from the header stamps).
+Subscribes to the JointState topics of :mod:`maglev_ros.io.topics` and ``/diagnostics`` and feeds
+:class:`maglev_ros.io.rerun_view.RerunView` (timeline ``sim_time`` from the header stamps).
 Parameters: ``sink`` (``spawn`` | ``connect`` | ``rrd``), ``url`` (viewer address for
 ``connect``; empty = rerun's default local address), ``rrd_path`` (for ``rrd``),
 ``flush_period`` (s between sends of buffered samples). JointState topics are taken as CDR bytes
-and read with :mod:`maglev_ros.cdr` (five topics at the control rate); the dispatch is
-:class:`maglev_ros.nodes._common.LeanLoop`.
+and read with :mod:`maglev_ros.io.cdr` (five topics at the control rate); the dispatch is
+:class:`maglev_ros.ros.nodes._common.LeanLoop`.
 """
 from __future__ import annotations
 
@@ -22,10 +22,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from .. import cdr
-from .. import qos as named_qos
-from .. import rerun_view
-from .. import topics as T
+from maglev_ros.io import cdr
+from maglev_ros.ros import qos as named_qos
+from maglev_ros.io import rerun_view
+from maglev_ros.io import topics as T
 from ._common import LeanLoop
 
 JOINT_STATE_TOPICS = [t for t, ty in T.TOPIC_TYPES.items() if ty == 'sensor_msgs/msg/JointState']

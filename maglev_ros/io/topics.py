@@ -25,7 +25,7 @@ measurement whose aero state has not arrived yet waits for it, so no result depe
 in which messages arrive. Realtime mode (``clock_mode = realtime``) uses the same topics and stamps
 (``stamp_of_step``): the plant ticks on a wall timer, publishes ``/clock`` and its state every
 tick and applies the newest command it has (from a sample at least one step old). QoS profiles
-are named in :mod:`maglev_ros.qos`.
+are named in :mod:`maglev_ros.ros.qos`.
 """
 from __future__ import annotations
 

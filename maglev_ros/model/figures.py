@@ -6,7 +6,7 @@ critical speed A against kp, kd and ka (Figs 10-12) and critical speed B against
 Fig 14 is beyond the study: the sampled loop's critical speed A against the control rate for
 0, 1 and 2 extra samples of delay, next to the continuous value (SPEC.md section 7).
 
-Every curve is one vectorised call over speeds (and |C_L|, gains) of :mod:`maglev_ros.physics`.
+Every curve is one vectorised call over speeds (and |C_L|, gains) of :mod:`maglev_ros.model.physics`.
 """
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import physics as ph
-from . import sampled as sp
-from .params import ConfigError
+from maglev_ros.model import physics as ph
+from maglev_ros.model import sampled as sp
+from maglev_ros.params import ConfigError
 
 __all__ = ['write_figures', 'FIGURES']
 

@@ -4,7 +4,7 @@ Entity tree (one timeline, ``sim_time``, a duration taken from the message stamp
 
 * ``plant/<field>``, ``aero/<field>``, ``sensor/<field>``, ``controller/<field>`` — scalars of the
   JointState topics (``plant/gap`` m, ``plant/current`` A, ``controller/voltage`` V,
-  ``aero/speed`` m/s, ``aero/lift`` N, ...), every field of :mod:`maglev_ros.topics`;
+  ``aero/speed`` m/s, ``aero/lift`` N, ...), every field of :mod:`maglev_ros.io.topics`;
 * ``monitor/eigenvalues/model``, ``monitor/eigenvalues/data``, ``monitor/eigenvalues/continuous``
   — the closed-loop eigenvalues as points in the complex plane (x = real part, y = imaginary
   part, 1/s), one set per monitor message;
@@ -24,7 +24,7 @@ import math
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
-from . import topics as T
+from maglev_ros.io import topics as T
 
 __all__ = ['RerunMissing', 'RerunSinkError', 'RerunView', 'entity_prefix', 'convert_mcap', 'require_rerun', 'INSTALL_HINT']
 
@@ -260,7 +260,7 @@ def convert_mcap(mcap_path: str | Path, rrd_path: str | Path, *, topics: Iterabl
 
     A damaged log is converted as far as it is readable (see the report).
     """
-    from . import mcap_io
+    from maglev_ros.io import mcap_io
     reader = mcap_io.McapRecordingReader(mcap_path)
     with RerunView('rrd', path=rrd_path) as view:
         schema_by_topic: dict[str, str] = {}

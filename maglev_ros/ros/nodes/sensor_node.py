@@ -1,6 +1,6 @@
 """sensor: samples the plant state and publishes what a gap / accelerometer / current sensor reads.
 
-Thin wrapper over :class:`maglev_ros.sensor_model.SensorModel`: answers each
+Thin wrapper over :class:`maglev_ros.testbed.sensor_model.SensorModel`: answers each
 ``/maglev/plant/state`` (stamped ``t_k``) with exactly one ``/maglev/sensor/measurement`` with the
 same stamp. ``ideal`` mode: ``gap, gap_acceleration, current, gap_rate``, exact, no latency (the
 loop is then SPEC.md section 7's sampled-data model); ``realistic`` mode: ``gap,
@@ -13,9 +13,11 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .. import cdr, params, qos, ros_params
-from .. import topics as T
-from ..sensor_model import SensorModel
+from maglev_ros.io import cdr
+from maglev_ros import params
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.io import topics as T
+from maglev_ros.testbed.sensor_model import SensorModel
 from ._common import run_main, wait_matched
 
 SAMPLED = ('gap', 'gap_rate', 'current', 'gap_acceleration')  # what the model samples of the plant state
@@ -37,7 +39,7 @@ class SensorNode(Node):
             raise params.ConfigError(str(exc)) from None
         self.rate = float(cfg['control_rate'])
         self.fields = self.model.fields
-        # JointState as CDR bytes (maglev_ros.cdr): fixed layouts, checked on input
+        # JointState as CDR bytes (maglev_ros.io.cdr): fixed layouts, checked on input
         self.out = cdr.JointStateLayout(self.fields)
         self.state_in = cdr.JointStateReader(SAMPLED)
         self.matched = False

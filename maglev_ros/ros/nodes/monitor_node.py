@@ -2,7 +2,7 @@
 
 Subscribes ``SENSOR_MEASUREMENT`` (gap, current, gap acceleration), ``CONTROLLER_COMMAND``
 (voltage; input health only) and ``AERO_STATE`` (speed, wind speed, lift); the estimates never use
-the true plant state. :class:`maglev_ros.estimation.StampedMonitor` pairs each measurement with
+the true plant state. :class:`maglev_ros.monitor.estimation.StampedMonitor` pairs each measurement with
 the aero state of the same stamp and updates at every multiple of ``1/monitor_rate`` of the
 *message stamps* (simulated time in lockstep), so what it publishes depends on the data alone:
 a live run, its replay at any rate and ``maglev analyze log`` agree stamp for stamp, and a
@@ -11,7 +11,7 @@ monitor that falls behind catches up instead of skipping updates. Each update pu
 * ``/diagnostics`` -- ``DiagnosticArray`` with the ``critical_speed`` status (OK/WARN/ERROR and
   a one-line message) and the ``inputs`` status (ERROR for missing, stale or NaN/inf inputs);
 * ``MONITOR_EIGENVALUES`` / ``MONITOR_MARGINS`` -- ``JointState`` with the channels of
-  :mod:`maglev_ros.monitor_fields`,
+  :mod:`maglev_ros.monitor.fields`,
 
 all stamped with the update's instant. A wall-clock watchdog publishes the inputs status when
 no update has come for a second (no measurements: a dead sensor, plant or clock). All
@@ -27,12 +27,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .. import cdr, params, qos, ros_params
-from .. import topics as T
-from ..estimation import AERO, COMMAND, SENSOR, MonitorConfig, MonitorReport, StampedMonitor, Status, \
+from maglev_ros.io import cdr
+from maglev_ros import params
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.io import topics as T
+from maglev_ros.monitor.estimation import AERO, COMMAND, SENSOR, MonitorConfig, MonitorReport, StampedMonitor, Status, \
     critical_speeds_cached
-from ..monitor_fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
-from ..physics import MaglevParams
+from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
+from maglev_ros.model.physics import MaglevParams
 from ._common import run_main, set_stamp
 
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
@@ -91,7 +93,7 @@ class MonitorNode(Node):
         mon.health.stale_timeout = self.config.stale_timeout
 
     # --- inputs ----------------------------------------------------------------------------------
-    # Inputs are taken serialized and read with maglev_ros.cdr (fixed layouts at known offsets,
+    # Inputs are taken serialized and read with maglev_ros.io.cdr (fixed layouts at known offsets,
     # every message checked against its layout): three topics at the control rate, and an
     # rclpy JointState object costs ~17 us each to build.
     def _read(self, topic: str, data: bytes) -> tuple[float, int, tuple[float, ...]] | None:

@@ -1,7 +1,7 @@
 """plant: the nonlinear EMS magnet (SPEC.md section 1) as an rclpy node; owner of the loop's clock.
 
-Integrates :func:`maglev_ros.physics.rk4_step` (``plant_substeps`` RK4 sub-steps per control
-step, limits of :class:`~maglev_ros.physics.PlantLimits`) from the commanded voltage and the
+Integrates :func:`maglev_ros.model.physics.rk4_step` (``plant_substeps`` RK4 sub-steps per control
+step, limits of :class:`~maglev_ros.model.physics.PlantLimits`) from the commanded voltage and the
 aerodynamic lift, starting at the equilibrium for the lift of ``t_0`` plus
 ``initial_gap_offset``.
 
@@ -11,7 +11,7 @@ peers, loop statistics). Subscribes ``/maglev/aero/state`` and ``/maglev/control
 
 Clock modes (parameter ``clock_mode``):
 
-* ``lockstep`` -- the handshake of :mod:`maglev_ros.topics`: step ``k`` is integrated only when
+* ``lockstep`` -- the handshake of :mod:`maglev_ros.io.topics`: step ``k`` is integrated only when
   the command stamped ``t_k`` has arrived; it applies ``u_{k-d}`` (``d = control_delay_steps``;
   before ``k = d`` the bias ``V0``). No wall-clock timer is involved, so the results do not
   depend on transport timing.
@@ -40,8 +40,12 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .. import cdr, params, physics, qos, ros_params, run_summary, sampled
-from .. import topics as T
+from maglev_ros.io import cdr
+from maglev_ros import params
+from maglev_ros.model import physics, sampled
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.testbed import run_summary
+from maglev_ros.io import topics as T
 from ._common import ERROR, OK, WARN, LeanLoop, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
@@ -98,7 +102,7 @@ class PlantNode(Node):
         self.pub_clock = self.create_publisher(Clock, T.CLOCK, qos.CLOCK)
         self.pub_state = self.create_publisher(JointState, T.PLANT_STATE, qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
-        # JointState and Clock as CDR bytes (maglev_ros.cdr): fixed layouts, checked on input
+        # JointState and Clock as CDR bytes (maglev_ros.io.cdr): fixed layouts, checked on input
         self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
         self.sub_cmd = self.create_subscription(
             JointState, T.CONTROLLER_COMMAND, self.on_command_rt if self.mode == 'realtime' else self.on_command,

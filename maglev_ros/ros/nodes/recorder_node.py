@@ -1,8 +1,8 @@
 """recorder: write every testbed topic to a ROS 2 MCAP file (serialized, no re-encoding).
 
-Subscribes (raw, serialized) to every topic of :data:`maglev_ros.topics.TOPIC_TYPES` at start
+Subscribes (raw, serialized) to every topic of :data:`maglev_ros.io.topics.TOPIC_TYPES` at start
 and to any other ``/maglev/*`` topic discovered later, and writes them with
-:class:`maglev_ros.mcap_io.McapRecordingWriter`: log time = receive time (wall clock, ns),
+:class:`maglev_ros.io.mcap_io.McapRecordingWriter`: log time = receive time (wall clock, ns),
 publish time = the message's header stamp (``/clock``: its ``clock`` field), or the publisher's
 send time for types without a stamp. The offered QoS of the publishers goes into the channel
 metadata, as rosbag2 does.
@@ -34,10 +34,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from .. import __version__
-from .. import mcap_io
-from .. import qos as named_qos
-from .. import topics as T
+from maglev_ros import __version__
+from maglev_ros.io import mcap_io
+from maglev_ros.ros import qos as named_qos
+from maglev_ros.io import topics as T
 
 DISCOVER_PREFIX = '/maglev/'
 
@@ -70,7 +70,7 @@ def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
 
 
 def subscription_qos(topic: str) -> QoSProfile:
-    """QoS the recorder subscribes with: :func:`maglev_ros.qos.recorder_qos` (the publisher's
+    """QoS the recorder subscribes with: :func:`maglev_ros.ros.qos.recorder_qos` (the publisher's
     reliability and durability), with a history at least ``LOCKSTEP_DEPTH`` deep so that a
     short stall of the recorder (start-up, discovery, a chunk write) drops nothing."""
     base = named_qos.recorder_qos(topic)

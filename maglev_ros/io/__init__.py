@@ -1,0 +1,1 @@
+"""File and wire formats: topic contract, CDR codec, MCAP recording, rerun view (no rclpy)."""

@@ -1,0 +1,1 @@
+"""The model: continuous and sampled-data dynamics, critical speeds, figures (no rclpy)."""

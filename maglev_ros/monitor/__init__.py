@@ -1,0 +1,1 @@
+"""The monitor: online eigenvalue estimation, prediction and flags (no rclpy)."""

@@ -1,0 +1,1 @@
+"""rclpy adapters: QoS profiles, parameter declaration, and the nodes."""

@@ -1,0 +1,1 @@
+"""Testbed logic the nodes run: aero, sensor, controller, run summary (no rclpy)."""
