@@ -32,6 +32,7 @@ setup(
             'monitor = maglev_ros.ros.nodes.monitor_node:main',
             'recorder = maglev_ros.ros.nodes.recorder_node:main',
             'rerun_bridge = maglev_ros.ros.nodes.rerun_bridge_node:main',
+            'composed_loop = maglev_ros.ros.nodes.composed_loop:main',
         ],
     },
 )

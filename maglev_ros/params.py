@@ -141,6 +141,21 @@ _PARAMS: tuple[Param, ...] = (
        '(empty: none)', group='loop'),
     _p('wait_for_nodes', 'aero,sensor,controller', '', 'plant: comma-separated node names that must be up '
        'before step 0', group='loop'),
+    # --- processes and real time (docs/testbed.md, "Real time") ------------------------------------
+    _p('process_layout', 'per_node', '', 'per_node: each loop node its own process (swap one for hardware); '
+       'composed: plant, aero, sensor and controller as separate nodes in one process on one dispatch loop',
+       choices=('per_node', 'composed'), group='realtime'),
+    _p('realtime_priority', 50, '', 'realtime mode: SCHED_FIFO priority of the loop processes (every thread); '
+       '0: normal scheduler', 0, 98, group='realtime'),
+    _p('loop_cpus', 'auto', '', "realtime mode: CPUs of the loop processes ('auto': the last CPU when there "
+       "are two or more; '': no pinning; or a list such as '1' or '2-3'); observers get the other CPUs",
+       group='realtime'),
+    _p('lock_memory', True, '', 'realtime mode: mlockall the loop processes (no page faults in the tick)',
+       group='realtime'),
+    _p('observer_nice', 0, '', 'realtime mode: niceness added to the observer processes (monitor, recorder, '
+       'rerun bridge)', 0, 19, group='realtime'),
+    _p('spin_ahead', 0.0002, 's', 'realtime plant: wake this long before each deadline, then poll until it',
+       0.0, 0.01, group='realtime'),
     # --- plant limits and start (SPEC.md section 1) ---------------------------------------------
     _p('initial_gap_offset', 0.0005, 'm', 'initial gap minus nominal gap (the excitation of a run)',
        -0.009, 0.009, group='plant'),
@@ -281,6 +296,14 @@ def validate_value(key: str, value: Any) -> Any:
     if p.kind is str:
         if not isinstance(value, str) or (p.choices and value not in p.choices):
             raise bad
+        if key == 'loop_cpus':
+            from maglev_ros.testbed.realtime import parse_cpus
+            try:
+                parse_cpus(value)
+            except ValueError as exc:
+                cpus = sorted(os.sched_getaffinity(0))
+                raise ConfigError(f"invalid value for 'loop_cpus': {value!r} ({exc}); allowed: '' (no pinning), "
+                                  f"'auto', or a list of this machine's CPUs {cpus} such as '1' or '0-1'") from None
         return value
     # numbers: accept ints, floats, numpy scalars and numeric strings, never bools
     if isinstance(value, bool):

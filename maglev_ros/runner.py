@@ -45,6 +45,9 @@ CORE_NODES = ('controller', 'sensor', 'aero', 'plant')
 
 OPTIONAL_NODES = ('recorder', 'monitor', 'rerun_bridge')
 
+COMPOSED_PROCESS = 'loop'
+"""Name of the one process of the four loop nodes with ``process_layout = composed``."""
+
 EXIT_OK, EXIT_NODE_FAILED, EXIT_INTERRUPTED = 0, 3, 130
 STOP_GRACE = (5.0, 3.0)  # s after SIGINT, then after SIGTERM, before SIGKILL
 NODES_DIR = Path(__file__).resolve().parent / 'ros' / 'nodes'
@@ -85,6 +88,18 @@ class RunPlan:
     @property
     def use_sim_time(self) -> bool:
         return self.config['clock_mode'] == 'lockstep'
+
+    @property
+    def processes(self) -> list[tuple[str, list[str]]]:
+        """``(process name, its nodes)`` in start order.
+
+        ``per_node``: one process per node, named after it. ``composed``: the observers as
+        before, and one process ``loop`` holding controller, sensor, aero and plant.
+        """
+        if self.config.get('process_layout') != 'composed':
+            return [(n, [n]) for n in self.nodes]
+        observers = [(n, [n]) for n in self.nodes if n not in CORE_NODES]
+        return observers + [(COMPOSED_PROCESS, [n for n in self.nodes if n in CORE_NODES])]
 
 
 def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[str] = (),
@@ -186,8 +201,9 @@ def _view_args(view: str | None) -> list[str]:
 
 def node_command(name: str, params_file: str | os.PathLike, use_sim_time: bool, extra: Iterable[str] = (),
                  python: str = sys.executable) -> list[str]:
-    """Command line that starts one node as its own process."""
-    return [python, '-m', f'maglev_ros.ros.nodes.{name}_node', '--ros-args', '--params-file', str(params_file),
+    """Command line that starts one node as its own process (``loop``: the composed loop nodes)."""
+    module = 'maglev_ros.ros.nodes.composed_loop' if name == COMPOSED_PROCESS else f'maglev_ros.ros.nodes.{name}_node'
+    return [python, '-m', module, '--ros-args', '--params-file', str(params_file),
             '-p', f"use_sim_time:={'true' if use_sim_time else 'false'}", *extra]
 
 
@@ -200,6 +216,10 @@ def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) ->
     """Environment of the node processes: SHM transport unless the user chose one; the domain id."""
     env = dict(os.environ if base is None else base)
     env.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
+    # One BLAS thread per node: OpenBLAS's workers spin while they wait for work, and in a loop
+    # process at SCHED_FIFO pinned to one CPU they spin against the thread they work for (the
+    # plant's end-of-run analysis took > 10 s instead of 0.04 s); the nodes' matrices are 3x3-6x6.
+    env.setdefault('OPENBLAS_NUM_THREADS', '1')
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env.setdefault('PYTHONUNBUFFERED', '1')
@@ -231,6 +251,8 @@ class Runner:
         self._lock = threading.Lock()
         self._tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
         self._last_shown = 0.0
+        self.plant_process = next(p for p, nodes in plan_.processes if 'plant' in nodes)
+        self.policies: dict[str, dict[str, Any]] = {}
 
     # -- output -----------------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -260,6 +282,8 @@ class Runner:
                     p = json.loads(line[16:])
                 except ValueError:
                     continue
+                if self.last_progress is None:
+                    self._read_policies()
                 self.last_progress = p
                 self.last_progress_wall = time.monotonic()
                 self.show_progress(p)
@@ -272,12 +296,19 @@ class Runner:
                 with self._lock:
                     self.stream.write(line + '\n')
 
+    def _read_policies(self) -> None:
+        """What each process runs with, read from the kernel once the run has started."""
+        from maglev_ros.testbed.realtime import read_policy
+        for name, proc in self.procs.items():
+            if proc.poll() is None:
+                self.policies[name] = read_policy(proc.pid).as_dict()
+
     # -- processes --------------------------------------------------------------------------------
     def start(self) -> None:
         env = ros_env(self.plan.domain_id)
-        for name in self.plan.nodes:
+        for name, _nodes in self.plan.processes:
             cmd = node_command(name, self.plan.params_file, self.plan.use_sim_time, self.plan.extra_args.get(name, ()))
-            is_plant = name == 'plant'
+            is_plant = name == self.plant_process
             proc = subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent,
                                     stdin=subprocess.DEVNULL,
                                     stdout=subprocess.PIPE if is_plant else self.stream.fileno()
@@ -287,7 +318,8 @@ class Runner:
             if is_plant:
                 threading.Thread(target=self._read_plant, args=(proc.stdout,), daemon=True).start()
         pids = ', '.join(f'{n} {p.pid}' for n, p in self.procs.items())
-        self.say(f"started {len(self.procs)} node processes ({pids}); domain "
+        layout = self.plan.config.get('process_layout', 'per_node')
+        self.say(f"started {len(self.procs)} node processes ({pids}); layout {layout}; domain "
                  f"{env.get('ROS_DOMAIN_ID', '0')}, transport {env['FASTDDS_BUILTIN_TRANSPORTS']}, "
                  f"{self.plan.config['clock_mode']} at {self.plan.config['control_rate']:g} Hz")
 
@@ -326,7 +358,7 @@ class Runner:
         status = EXIT_OK
         try:
             self.start()
-            plant = self.procs['plant']
+            plant = self.procs[self.plant_process]
             timeout = float(self.plan.config['handshake_timeout'])
             startup = max(60.0, 10 * timeout)
             failed_at = None
@@ -342,7 +374,7 @@ class Runner:
                         status = EXIT_NODE_FAILED
                     break
                 for name, proc in self.procs.items():
-                    if name != 'plant' and proc.poll() is not None and not any(name in f for f in self.failures):
+                    if name != self.plant_process and proc.poll() is not None and not any(name in f for f in self.failures):
                         self.failures.append(f"node '{name}' (pid {proc.pid}) died during the run: "
                                              f"{describe_status(proc.returncode)}")
                         self.say(self.failures[-1] + '; waiting for the plant to notice')
@@ -378,6 +410,9 @@ class Runner:
         s['runner'] = {'exit_status': status, 'total_wall_time': time.monotonic() - t0,
                        'failures': self.failures, 'interrupted_by': self.stop_requested or None,
                        'nodes': {n: {'pid': p.pid, 'returncode': p.returncode} for n, p in self.procs.items()},
+                       'process_layout': self.plan.config.get('process_layout', 'per_node'),
+                       'processes': {p: nodes for p, nodes in self.plan.processes},
+                       'process_policies': self.policies,
                        'params_file': str(self.plan.params_file),
                        'record': str(self.plan.record) if self.plan.record else None}
         self.summary = s
@@ -402,10 +437,33 @@ def _mm(x) -> str:
     return 'n/a' if x is None or (isinstance(x, float) and not math.isfinite(x)) else f'{x * 1e3:.4f} mm'
 
 
+def _kmh(x) -> str:
+    return 'never reached' if x is None else f'{x:.1f} km/h'
+
+
+def _realtime_lines(rt: dict[str, Any]) -> list[str]:
+    """First lines of a realtime summary: was real time held, and which loop ran."""
+    hist = ', '.join(f'{d}: {n}' for d, n in rt.get('delay_histogram', {}).items())
+    mean = rt.get('delay_steps_mean')
+    ran = (f"the loop that ran: command delay mean {mean:.3f} steps (steps: count {hist}), critical speed A "
+           f"{_kmh(rt.get('critical_speed_A_kmh'))} (designed loop {_kmh(rt.get('designed_critical_speed_A_kmh'))})"
+           if mean is not None else 'no command was applied')
+    if rt['held']:
+        return [f"  real time          held: {rt['deadline_misses']} of {rt['ticks']} ticks missed; {ran}"]
+    pad = ' ' * 21
+    out = [f"  REAL TIME NOT HELD {rt['reasons'][0]}"]
+    out += [pad + r for r in rt['reasons'][1:]]
+    out += [pad + ran, pad + 'the stability verdict below is that loop\'s, not the designed one\'s']
+    return out
+
+
 def format_summary(s: dict[str, Any]) -> str:
     """Human-readable summary of a run (the plant's summary plus the runner's)."""
     r = s.get('runner', {})
     lines = ['maglev run summary']
+    rt = s.get('realtime')
+    if rt and 'held' in rt:
+        lines.extend(_realtime_lines(rt))
     if 'steps' in s:
         lines.append(f"  mode               {s.get('clock_mode')} at {s.get('control_rate', 0):g} Hz, "
                      f"delay {s.get('control_delay_steps', 0)} step(s)")
@@ -429,7 +487,6 @@ def format_summary(s: dict[str, Any]) -> str:
                                                         for k, v in hits.items()) if hits else 'none'))
         if 'stable' in s:
             lines.append(f"  stable             {'yes' if s['stable'] else 'NO'} ({s.get('reason')})")
-        rt = s.get('realtime')
         if rt:
             def us(x):
                 return 'n/a' if x is None else f'{x * 1e6:.0f} us'
@@ -437,10 +494,13 @@ def format_summary(s: dict[str, Any]) -> str:
                          f"{us(rt['jitter_p50_s'])}, p99 {us(rt['jitter_p99_s'])}")
             lines.append(f"  end-to-end delay   sample -> command applied: p50 {us(rt['end_to_end_delay_p50_s'])}, "
                          f"p99 {us(rt['end_to_end_delay_p99_s'])}; median {rt.get('delay_steps_median')} step(s)")
-            if rt.get('delay_steps_median') is not None:
-                va = rt.get('predicted_critical_speed_A_kmh')
-                lines.append(f"  predicted v_A      {va:.1f} km/h for that delay (sampled-data analysis)"
-                             if va is not None else '  predicted v_A      never reached')
+            pol = rt.get('process_policy')
+            if pol:
+                lines.append(f"  loop process       scheduler {pol['scheduler']} priority {pol['priority']} on "
+                             f"{pol['threads_fifo']}/{pol['threads']} threads, CPUs {pol['cpus']}, memory "
+                             f"{'locked' if pol['memory_locked'] else 'not locked'}")
+                for w in pol.get('warnings', []):
+                    lines.append(f'  WARN               {w}')
         if s.get('aborted'):
             lines.append(f"  ABORTED            {s['aborted']}")
         if s.get('interrupted'):

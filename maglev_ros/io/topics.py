@@ -30,7 +30,7 @@ are named in :mod:`maglev_ros.ros.qos`.
 from __future__ import annotations
 
 __all__ = ['CLOCK', 'PLANT_STATE', 'AERO_STATE', 'SENSOR_MEASUREMENT', 'CONTROLLER_COMMAND', 'DIAGNOSTICS',
-           'MONITOR_EIGENVALUES', 'MONITOR_MARGINS', 'TOPIC_TYPES', 'PLANT_STATE_FIELDS', 'AERO_STATE_FIELDS',
+           'MONITOR_EIGENVALUES', 'MONITOR_MARGINS', 'PLANT_TIMING', 'PLANT_TIMING_FIELDS', 'TIMING_PERIOD', 'TOPIC_TYPES', 'PLANT_STATE_FIELDS', 'AERO_STATE_FIELDS',
            'SENSOR_FIELDS_IDEAL', 'SENSOR_FIELDS_REALISTIC', 'COMMAND_FIELDS', 'LOCKSTEP_SUBSCRIBERS',
            'OBSERVER_SUBSCRIPTIONS', 'required_subscribers', 'stamp_of_step', 'channels']
 
@@ -42,6 +42,7 @@ CONTROLLER_COMMAND = '/maglev/controller/command'
 DIAGNOSTICS = '/diagnostics'
 MONITOR_EIGENVALUES = '/maglev/monitor/eigenvalues'
 MONITOR_MARGINS = '/maglev/monitor/margins'
+PLANT_TIMING = '/maglev/plant/timing'
 
 TOPIC_TYPES: dict[str, str] = {
     CLOCK: 'rosgraph_msgs/msg/Clock',
@@ -52,6 +53,7 @@ TOPIC_TYPES: dict[str, str] = {
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     MONITOR_EIGENVALUES: 'sensor_msgs/msg/JointState',
     MONITOR_MARGINS: 'sensor_msgs/msg/JointState',
+    PLANT_TIMING: 'sensor_msgs/msg/JointState',
 }
 """Every testbed topic and its ROS 2 type name."""
 
@@ -66,6 +68,15 @@ SENSOR_FIELDS_IDEAL = ('gap', 'gap_acceleration', 'current', 'gap_rate')
 SENSOR_FIELDS_REALISTIC = ('gap', 'gap_acceleration', 'current')
 # voltage (V, commanded total V0 + u after saturation), bias_voltage (V, V0)
 COMMAND_FIELDS = ('voltage', 'bias_voltage')
+# The loop as it ran, over the TIMING_PERIOD of steps that ends at the stamp (published by the
+# plant, which knows which command it applies in every step): command_delay_steps = mean of
+# d_j = j - (sample of the command acting during step j), the sampled-data delay of the loop
+# (lockstep: control_delay_steps exactly; realtime: >= 1); command_delay_max_steps its maximum;
+# deadline_misses = steps integrated without their own tick; tick_lateness_max (s) = the latest
+# wake-up after a deadline (realtime; 0 in lockstep)
+PLANT_TIMING_FIELDS = ('command_delay_steps', 'command_delay_max_steps', 'deadline_misses', 'tick_lateness_max')
+TIMING_PERIOD = 0.1
+"""s of stamps per ``PLANT_TIMING`` message."""
 
 
 # Which nodes subscribe to each lockstep topic: a publisher's first message waits until all of
@@ -82,7 +93,7 @@ LOCKSTEP_SUBSCRIBERS: dict[str, tuple[str, ...]] = {
 }
 OBSERVER_SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
     'recorder': (CLOCK, PLANT_STATE, AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
-    'monitor': (AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
+    'monitor': (AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),  # + PLANT_TIMING, not waited for
     'rerun_bridge': (PLANT_STATE, AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
 }
 

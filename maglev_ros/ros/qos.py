@@ -58,6 +58,7 @@ TOPIC_QOS: dict[str, QoSProfile] = {
     T.DIAGNOSTICS: DIAGNOSTICS,
     T.MONITOR_EIGENVALUES: MONITOR,
     T.MONITOR_MARGINS: MONITOR,
+    T.PLANT_TIMING: MONITOR,
 }
 """The profile every testbed topic is published with."""
 

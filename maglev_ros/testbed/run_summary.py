@@ -19,7 +19,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ['fit_oscillation', 'envelope_growth', 'verdict', 'GROWTH_TOLERANCE', 'GAP_BAND']
+__all__ = ['fit_oscillation', 'envelope_growth', 'verdict', 'realtime_verdict', 'GROWTH_TOLERANCE', 'GAP_BAND',
+           'REALTIME_MISS_LIMIT', 'REALTIME_LATE_LIMIT']
 
 GROWTH_TOLERANCE = 2e-3
 """1/s: an envelope growth rate above this is called growing (the bracket runs see +-0.009 ... 0.25)."""
@@ -147,3 +148,59 @@ def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[
     out['reason'] = '; '.join(reasons) if reasons else (
         f'growth rate {growth:+.4f} 1/s <= {GROWTH_TOLERANCE:g} at the end' if math.isfinite(growth) else 'no limit hit')
     return out
+
+
+REALTIME_MISS_LIMIT = 0.001
+"""Largest fraction of steps integrated without their own tick for real time to count as held."""
+
+REALTIME_LATE_LIMIT = 0.01
+"""Largest fraction of steps driven by a command older than the designed delay (held)."""
+
+
+def realtime_verdict(steps: int, misses: int, delay_steps: np.ndarray, design_delay: int) -> dict[str, Any]:
+    """Whether a realtime run held real time, and the loop it really ran.
+
+    Parameters
+    ----------
+    steps : int
+        Steps integrated.
+    misses : int
+        Steps integrated without their own tick (the plant woke up a period or more late).
+    delay_steps : ndarray of int
+        ``d_j`` for every step ``j``: steps from the sample of the command that acted during
+        step ``j`` to ``j`` (negative: the bias V0 before the first command).
+    design_delay : int
+        The delay the loop is built for: ``1 + control_delay_steps`` (a realtime command acts at
+        the earliest in the step after its sample).
+
+    Returns
+    -------
+    dict
+        ``held`` (bool), ``reasons`` (list of str, empty when held), ``miss_fraction``,
+        ``late_fraction`` (steps with ``d_j > design_delay``), ``delay_steps_mean``,
+        ``delay_steps_max`` and ``delay_histogram`` (``{d: steps}``).
+
+    Notes
+    -----
+    Held means: at most :data:`REALTIME_MISS_LIMIT` of the steps missed their tick and at most
+    :data:`REALTIME_LATE_LIMIT` ran on a command older than designed. A run that was not held
+    ran another loop than the one designed (a longer and varying delay, so a lower critical
+    speed): its stability verdict says nothing about the designed loop.
+    """
+    d = np.asarray(delay_steps)
+    d = d[d >= 0]
+    miss_fraction = misses / steps if steps else 0.0
+    late = int(np.count_nonzero(d > design_delay))
+    late_fraction = late / d.size if d.size else 0.0
+    reasons = []
+    if miss_fraction > REALTIME_MISS_LIMIT:
+        reasons.append(f'{misses} of {steps} steps missed their deadline ({100 * miss_fraction:.2f} % > '
+                       f'{100 * REALTIME_MISS_LIMIT:g} %)')
+    if late_fraction > REALTIME_LATE_LIMIT:
+        reasons.append(f'{late} of {d.size} steps ran on a command older than {design_delay} step(s) '
+                       f'({100 * late_fraction:.2f} % > {100 * REALTIME_LATE_LIMIT:g} %; max {int(d.max())} steps)')
+    values, counts = np.unique(d, return_counts=True) if d.size else (np.zeros(0), np.zeros(0))
+    return {'held': not reasons, 'reasons': reasons, 'miss_fraction': miss_fraction, 'late_fraction': late_fraction,
+            'delay_steps_mean': float(d.mean()) if d.size else None,
+            'delay_steps_max': int(d.max()) if d.size else None,
+            'delay_histogram': {str(int(v)): int(c) for v, c in zip(values, counts)}}

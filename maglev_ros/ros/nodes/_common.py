@@ -17,6 +17,8 @@ from sensor_msgs.msg import JointState
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
 from maglev_ros.params import ConfigError
+from maglev_ros.ros import ros_params
+from maglev_ros.testbed import realtime
 
 __all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
 
@@ -82,17 +84,32 @@ class LeanLoop:
     MAX_ROUNDS = 256
     """Messages taken per ready subscription in one :meth:`spin_once` at most."""
 
-    def __init__(self, node, executor, service_period: float = 0.25):
-        self.node = node
+    def __init__(self, nodes, executor, service_period: float = 0.25):
+        # one node, or several nodes of one process (process_layout = composed): one wait set
+        # for all of them, so a message from one node of the process to another is dispatched
+        # by the same thread without a context switch
+        self.nodes = list(nodes) if isinstance(nodes, (list, tuple)) else [nodes]
+        self.node = self.nodes[0]
         self.executor = executor
         self.service_period = service_period
         self._next_service = 0.0
         self._ws = None
         self._counts = None
 
+    def _entity_counts(self) -> tuple:
+        return tuple((len(n._subscriptions), len(n._timers)) for n in self.nodes)
+
     def _rebuild(self) -> None:
-        subs = list(self.node.subscriptions)
-        timers = list(self.node.timers)
+        self._polled, self._lazy, self._subs, self._timers = [], [], [], []
+        for node in self.nodes:
+            self._add_node(node)
+        self._counts = self._entity_counts()
+        self._ws = _rclpy.WaitSet(len(self._subs) + len(self._lazy), 0, len(self._timers), 0, 0, 0,
+                                  self.node.context.handle)
+
+    def _add_node(self, node) -> None:
+        subs = list(node.subscriptions)
+        timers = list(node.timers)
         # The TimeSource's /clock subscription (use_sim_time) is polled, not waited on: /clock
         # arrives once per step at every node, and waking up for it costs a context switch and a
         # pass through this loop per step, on the critical path of a lockstep graph. It is taken
@@ -100,19 +117,17 @@ class LeanLoop:
         # time is as current as before whenever a callback runs; a wait times out after at most
         # ``timeout_sec``, so an idle node still follows the clock. Not when the node has a timer on
         # the ROS clock (such a timer needs the clock's update to become ready).
-        ts = getattr(self.node, '_time_source', None)
+        ts = getattr(node, '_time_source', None)
         clock_sub = getattr(ts, '_clock_sub', None)
         ros_timer = any(t.clock.clock_type == ClockType.ROS_TIME for t in timers)
         polled = [s for s in subs if s is clock_sub and not ros_timer and len(subs) > 1]
-        self._polled = [(s.handle, s.msg_type, s.raw, s.callback, ts) for s in polled]
-        wanted = {id(s): w for s, w in (getattr(self.node, 'lazy_subscriptions', None) or ())}
+        self._polled += [(s.handle, s.msg_type, s.raw, s.callback, ts) for s in polled]
+        wanted = {id(s): w for s, w in (getattr(node, 'lazy_subscriptions', None) or ())}
         lazy = [s for s in subs if id(s) in wanted and s not in polled]
-        self._lazy = [(s.handle, s.msg_type, s.raw, s.callback, wanted[id(s)]) for s in lazy]
+        self._lazy += [(s.handle, s.msg_type, s.raw, s.callback, wanted[id(s)]) for s in lazy]
         subs = [s for s in subs if s not in polled and s not in lazy]
-        self._subs = [(s.handle, s.handle.pointer, s.msg_type, s.raw, s.callback) for s in subs]
-        self._timers = [(t.handle, t.handle.pointer, t.callback) for t in timers]
-        self._counts = (len(self.node._subscriptions), len(self.node._timers))
-        self._ws = _rclpy.WaitSet(len(subs) + len(lazy), 0, len(timers), 0, 0, 0, self.node.context.handle)
+        self._subs += [(s.handle, s.handle.pointer, s.msg_type, s.raw, s.callback) for s in subs]
+        self._timers += [(t.handle, t.handle.pointer, t.callback) for t in timers]
 
     def _take_lazy(self) -> None:
         for h, msg_type, raw, cb, _ in self._lazy:
@@ -144,13 +159,20 @@ class LeanLoop:
                 with clock.handle:
                     clock.handle.set_ros_time_override(t._time_handle)
 
-    def spin_once(self, timeout_sec: float = 0.1) -> None:
-        """Wait up to ``timeout_sec`` and dispatch everything that is ready."""
-        now = time.monotonic()
-        if now >= self._next_service:
-            self._next_service = now + self.service_period
-            self.executor.spin_once(timeout_sec=0)
-        if self._counts != (len(self.node._subscriptions), len(self.node._timers)):
+    def serve(self) -> None:
+        """Serve services (parameters) and anything else of the regular executor, without waiting."""
+        self._next_service = time.monotonic() + self.service_period
+        self.executor.spin_once(timeout_sec=0)
+
+    def spin_once(self, timeout_sec: float = 0.1, service: bool = True) -> None:
+        """Wait up to ``timeout_sec`` and dispatch everything that is ready.
+
+        ``service=False`` skips the regular executor's turn (a realtime tick calls :meth:`serve`
+        in its slack instead: the executor rebuilds its wait set, ~0.1-1 ms).
+        """
+        if service and time.monotonic() >= self._next_service:
+            self.serve()
+        if self._counts != self._entity_counts():
             self._rebuild()
         ws = self._ws
         ws.clear_entities()
@@ -221,43 +243,84 @@ def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: floa
         time.sleep(0.005)
 
 
+REALTIME_KEYS = ('clock_mode', 'realtime_priority', 'loop_cpus', 'lock_memory', 'observer_nice')
+"""Parameters of the process policy (:mod:`maglev_ros.testbed.realtime`), read by every node."""
+
+
+def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
+    """Give this process the policy of its nodes' role (loop or observer); WARN what the OS refused.
+
+    Called once the nodes (and so the middleware's threads) exist: the policy is applied to every
+    thread, and threads started later inherit it.
+    """
+    node = nodes[0]
+    declared = [k for k in REALTIME_KEYS if not node.has_parameter(k)]
+    ros_params.declare(node, declared)
+    cfg = ros_params.read(node, REALTIME_KEYS)
+    names = {n.get_name() for n in nodes}
+    role = 'loop' if names & set(realtime.LOOP_NODES) else 'observer'
+    policy = realtime.policy_for(role, cfg)
+    applied = realtime.apply_policy(policy) if not policy.empty else realtime.read_policy()
+    for line in applied.warnings:
+        node.get_logger().warning(line)
+    if not policy.empty:
+        node.get_logger().info(
+            f"{role} process ({', '.join(sorted(names))}): scheduler {applied.scheduler} priority "
+            f'{applied.priority} on {applied.threads_fifo}/{applied.threads} threads, CPUs {list(applied.cpus)}, '
+            f"nice {applied.nice}, memory {'locked' if applied.memory_locked else 'not locked'}")
+    return applied
+
+
 def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object, object], int | None] | None = None
              ) -> int:
-    """Jazzy main(): init, build the node, spin a SingleThreadedExecutor, shut down.
+    """Jazzy main(): init, build the node(s), set the process policy, spin, shut down.
 
-    ``spin(node, executor)`` replaces ``executor.spin()`` (the plant runs its own loop) and may
-    return an exit status. A :class:`ConfigError` while building the node prints one line and
-    returns 2.
+    ``make_node()`` returns one node or a list of nodes (several nodes in one process:
+    ``process_layout = composed``). ``spin(node, executor)`` (the node, or the list) replaces the
+    plain dispatch loop (the plant runs its own loop) and may return an exit status. A
+    :class:`ConfigError` while building the node prints one line and returns 2.
     """
     rclpy.init(args=args)
-    node = None
+    built = None
+    nodes: list = []
     status = 0
     try:
         try:
-            node = make_node()
+            built = make_node()
+            nodes = list(built) if isinstance(built, (list, tuple)) else [built]
+            applied = apply_process_policy(nodes)
         except ConfigError as exc:
             print(f'error: {exc}', file=sys.stderr)
             return 2
+        for node in nodes:
+            node.process_policy = applied
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
+        # everything built so far (modules, nodes, preallocated logs) is out of the collector's
+        # reach from now on: a collection in the run walks only what the run allocates
+        realtime.freeze_garbage()
         if spin is None:
-            loop = LeanLoop(node, executor)
-            while node.context.ok():
+            loop = LeanLoop(nodes, executor)
+            while nodes[0].context.ok():
                 loop.spin_once(0.1)
         else:
-            status = int(spin(node, executor) or 0)
+            status = int(spin(built, executor) or 0)
     except (KeyboardInterrupt, ExternalShutdownException, RuntimeError) as exc:
         # RuntimeError: rclpy race under load, SIGINT shuts the context down while a message is
         # being taken ("Unable to convert call argument"; ros/joint_state_publisher#117). That
         # is the shutdown asked for; with the context still up it is a real error.
-        if isinstance(exc, RuntimeError) and (node is None or node.context.ok()):
+        if isinstance(exc, RuntimeError) and (not nodes or nodes[0].context.ok()):
             raise
-        closing = getattr(node, 'on_interrupt', None)
-        if closing is not None:
-            status = int(closing() or 0)
+        for node in nodes:
+            closing = getattr(node, 'on_interrupt', None)
+            if closing is not None:
+                status = max(status, int(closing() or 0))
     finally:
-        if node is not None:
+        realtime.drop_priority()  # the middleware's teardown waits on threads a FIFO one can starve
+        for node in nodes[::-1]:
             flush_publishers(node)
+        for node in nodes[::-1]:
             node.destroy_node()
         rclpy.try_shutdown()
     return status

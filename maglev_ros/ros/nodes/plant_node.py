@@ -15,10 +15,18 @@ Clock modes (parameter ``clock_mode``):
   the command stamped ``t_k`` has arrived; it applies ``u_{k-d}`` (``d = control_delay_steps``;
   before ``k = d`` the bias ``V0``). No wall-clock timer is involved, so the results do not
   depend on transport timing.
-* ``realtime`` -- a wall-clock timer at ``control_rate``; each tick integrates the elapsed
-  step(s) with the latest command received (a late tick catches up and is counted as a
-  deadline miss), publishes the state, and measures the end-to-end delay from publishing
-  sample ``k`` to applying the command that carries stamp ``t_k``.
+* ``realtime`` -- ticks at the absolute deadlines ``t0 + j T`` of a steady clock (sleep until
+  ``spin_ahead`` before the deadline, then poll until it: no timer re-arming, no drift); each
+  tick integrates the elapsed step(s) with the latest command received (a late tick catches up
+  and counts each step without its own tick as a deadline miss), publishes the state, and
+  measures the end-to-end delay from publishing sample ``k`` to applying the command that
+  carries stamp ``t_k``. Garbage collection is kept out of the tick (off during the run, a
+  young-generation pass in the slack after a tick). The summary says first whether real time
+  was held (:func:`maglev_ros.testbed.run_summary.realtime_verdict`).
+
+Both modes publish ``/maglev/plant/timing`` every ``topics.TIMING_PERIOD`` of stamps: the delay
+(in steps) from each sample to the step its command acts in, as the loop really ran it -- the
+monitor models that loop, not the configured one.
 
 If a peer goes silent for ``handshake_timeout`` s (wall) the plant reports which one on
 ``/diagnostics`` and stderr, writes its summary and exits with status 3. At the end it writes
@@ -28,6 +36,7 @@ on stdout about twice a second (the runner shows them).
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 import sys
@@ -44,13 +53,14 @@ from maglev_ros.io import cdr
 from maglev_ros import params
 from maglev_ros.model import physics, sampled
 from maglev_ros.ros import qos, ros_params
-from maglev_ros.testbed import run_summary
+from maglev_ros.testbed import control, realtime, run_summary
 from maglev_ros.io import topics as T
 from ._common import ERROR, OK, WARN, LeanLoop, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
-    'stop_gap', 'voltage_limit', 'unipolar_current', 'summary_path', 'state_log_path', 'wait_for_nodes')
+    'stop_gap', 'voltage_limit', 'unipolar_current', 'summary_path', 'state_log_path', 'wait_for_nodes',
+    'spin_ahead', 'process_layout')
 
 EXIT_STALE = 3
 CHAIN = (T.CLOCK, T.AERO_STATE, T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND)
@@ -102,6 +112,10 @@ class PlantNode(Node):
         self.pub_clock = self.create_publisher(Clock, T.CLOCK, qos.CLOCK)
         self.pub_state = self.create_publisher(JointState, T.PLANT_STATE, qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.pub_timing = self.create_publisher(JointState, T.PLANT_TIMING, qos.qos_for_topic(T.PLANT_TIMING))
+        self.timing_out = cdr.JointStateLayout(T.PLANT_TIMING_FIELDS)
+        self.timing_steps = max(1, int(round(T.TIMING_PERIOD * self.rate)))
+        self.spin_ahead = float(cfg['spin_ahead'])
         # JointState and Clock as CDR bytes (maglev_ros.io.cdr): fixed layouts, checked on input
         self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
         self.sub_cmd = self.create_subscription(
@@ -123,7 +137,14 @@ class PlantNode(Node):
         self.rt_misses = 0
         self.rt_last_applied_step = -1
         self.rt_v = float('nan')
+        self.rt_v_sample = -1                  # sample whose command self.rt_v is (-1: the bias V0)
+        self.rt_missed = np.zeros(n, dtype=bool)  # step integrated without its own tick
+        self.rt_lateness = []                  # s from each deadline to its tick
+        self.gc_passes = 0
+        # d_j: steps from the sample of the command acting during step j to j (-1: bias V0)
+        self.delay_steps = np.full(n, -1, dtype=np.int64)
         self.timer = None
+        self.process_policy = None             # set by run_main (what the OS applied)
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_aero(self, data: bytes) -> None:
@@ -141,7 +162,10 @@ class PlantNode(Node):
             return  # not the command this step waits for (duplicate or stray)
         self.cmd[k] = voltage
         self.last_progress = time.monotonic()
+        self.delay_steps[k] = self.delay if k >= self.delay else -1
         self.advance(self.cmd[k - self.delay] if k >= self.delay else self.v0)
+        if self.k % self.timing_steps == 0:
+            self.publish_timing()
         if self.k >= self.n_steps:
             self.finish()
             return
@@ -237,19 +261,58 @@ class PlantNode(Node):
                                              {'limit': name, 'step': self.k}))
 
     # -- realtime -------------------------------------------------------------------------------
-    def start_realtime(self) -> None:
+    def run_realtime(self, loop) -> None:
+        """Tick at the absolute deadlines ``t0 + j T`` until the run is done.
+
+        Before a deadline the loop waits for messages (commands) until ``spin_ahead`` before it,
+        then polls without blocking until the deadline (a wait's wake-up comes late by tens to
+        hundreds of microseconds); the tick runs at once after. Housekeeping (progress, the
+        1 Hz diagnostics, parameter services, a young-generation garbage pass) runs in the slack
+        after a tick, never in the poll window.
+        """
         self.rt_t0 = time.perf_counter()
         self.publish_clock()
-        self.timer = self.create_timer(self.dt, self.on_tick, clock=RclClock(clock_type=ClockType.STEADY_TIME))
+        gc.disable()  # collections run in the slack after a tick (see below), not in the tick
+        try:
+            j = 0
+            housekept = time.monotonic()
+            while not self.done and not self.aborted:
+                j += 1
+                deadline = self.rt_t0 + j * self.dt
+                while True:
+                    left = deadline - time.perf_counter()
+                    if left <= 0.0:
+                        break
+                    loop.spin_once(max(0.0, left - self.spin_ahead) if left > self.spin_ahead else 0.0,
+                                   service=False)
+                now = time.perf_counter()
+                self.rt_lateness.append(now - deadline)
+                self.on_tick(now, int((now - self.rt_t0) * self.rate + 1e-6))
+                # a tick that came late by whole periods has integrated those steps already
+                j = max(j, int((time.perf_counter() - self.rt_t0) * self.rate + 1e-6))
+                slack = self.rt_t0 + (j + 1) * self.dt - time.perf_counter()
+                overdue = time.monotonic() - housekept > 1.0  # no slack for a second: do it anyway
+                if slack > 0.5 * self.dt or overdue:
+                    if gc.get_count()[0] > 500 and not overdue:
+                        gc.collect(0)
+                        self.gc_passes += 1
+                        continue
+                    housekept = time.monotonic()
+                    ok = self.housekeeping(loop)
+                    if ok is None:
+                        break
+                    if ok:
+                        loop.serve()
+        finally:
+            gc.enable()
 
-    def on_tick(self) -> None:
-        """Tick ``j``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``, publish
-        state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now."""
-        now = time.perf_counter()
+    def on_tick(self, now: float, target: int) -> None:
+        """Tick ``j = target``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``,
+        publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now."""
         self.rt_tick_wall.append(now)
         if self.done:
             return
-        target = min(self.n_steps, int((now - self.rt_t0) * self.rate))
+        target = min(self.n_steps, target)
         if self.published < self.k:  # waiting for the first lift
             if self.k in self.lift:
                 self.publish_state()
@@ -258,11 +321,15 @@ class PlantNode(Node):
         while self.k < target:
             if self.k + 1 < target:
                 self.rt_misses += 1
+                self.rt_missed[self.k] = True
             if self.logged < self.k:
                 self.log_skipped()
+            self.delay_steps[self.k] = self.k - self.rt_v_sample if self.rt_v_sample >= 0 else -1
             self.advance(self.rt_v)
             for s in [s for s in self.lift if s < self.k - 2]:
                 del self.lift[s]
+            if self.k % self.timing_steps == 0:
+                self.publish_timing()
             if self.k >= self.n_steps:
                 self.finish()
                 return
@@ -278,15 +345,31 @@ class PlantNode(Node):
         """Voltage for ``[t_k, t_{k+1})``: the newest command from a sample ``<= k - 1 - d``."""
         k_cmd = min(self.rt_latest_cmd_step, self.k - 1 - self.delay)
         if k_cmd < 0:
+            self.rt_v_sample = -1
             return self.v0
         v = self.rt_latest_cmd_v if k_cmd == self.rt_latest_cmd_step else self.cmd[k_cmd]
-        if math.isnan(v):
+        if math.isnan(v):  # that sample's command never came: the newest one that did
             v = self.rt_latest_cmd_v
+            k_cmd = self.rt_latest_cmd_step
+        self.rt_v_sample = k_cmd
         if k_cmd > self.rt_last_applied_step:
             self.rt_applied[k_cmd] = now - self.rt_pub_wall[k_cmd]
             self.rt_applied_steps[k_cmd] = self.k - k_cmd  # the sampled-data convention's d
             self.rt_last_applied_step = k_cmd
         return v
+
+    def publish_timing(self) -> None:
+        """The loop as it ran over the last ``timing_steps`` steps (``topics.PLANT_TIMING_FIELDS``)."""
+        k = self.k
+        lo = max(0, k - self.timing_steps)
+        d = self.delay_steps[lo:k]
+        d = d[d >= 0]
+        mean = float(d.mean()) if d.size else float(self.delay)
+        worst = float(d.max()) if d.size else float(self.delay)
+        misses = float(np.count_nonzero(self.rt_missed[lo:k]))
+        late = self.rt_lateness[-self.timing_steps:] if self.mode == 'realtime' else ()
+        lateness = max(0.0, max(late)) if len(late) else 0.0
+        self.pub_timing.publish(self.timing_out.encode(self.stamps[k], (mean, worst, misses, lateness)))
 
     # -- supervision ----------------------------------------------------------------------------
     def missing_peer(self) -> str:
@@ -323,33 +406,48 @@ class PlantNode(Node):
         self.aborted = f"peers not up within {max(30.0, 10 * self.timeout):g} s: {', '.join(missing) or 'topics unmatched'}"
         return False
 
-    def spin(self, executor) -> int:
-        executor = LeanLoop(self, executor)
-        if not self.wait_for_peers(executor):
-            return self.abort(executor)
+    def spin(self, executor, nodes=None) -> int:
+        """The plant's own loop; ``nodes``: every node of this process (``process_layout = composed``),
+        dispatched by the same loop."""
+        loop = LeanLoop(nodes if nodes is not None else self, executor)
+        if not self.wait_for_peers(loop):
+            return self.abort(loop)
         self.started_wall = time.perf_counter()
         self.last_progress = time.monotonic()
         if self.mode == 'lockstep':
             self.publish_clock()
+            while not self.done:
+                loop.spin_once(timeout_sec=0.1)
+                if self.housekeeping(loop) is None:
+                    return self.abort(loop)
         else:
-            self.start_realtime()
-        while not self.done:
-            executor.spin_once(timeout_sec=0.1)
-            now = time.monotonic()
-            if now - self.last_print > PROGRESS_PERIOD:
-                self.last_print = now
-                self.progress()
-            if now - self.last_diag > DIAG_PERIOD:
-                self.last_diag = now
-                self.publish_diagnostics()
-            # step 0 gets extra time: each node waits for its first publisher's matches then
-            limit = self.timeout if self.k > 0 else self.timeout + 10.0
-            if not self.done and now - self.last_progress > limit:
-                self.aborted = self.missing_peer()
-                return self.abort(executor)
+            self.run_realtime(loop)
+            if self.aborted and not self.interrupted:
+                return self.abort(loop)
         for _ in range(5):  # flush the last diagnostics
-            executor.spin_once(timeout_sec=0.01)
+            loop.spin_once(timeout_sec=0.01)
         return 0
+
+    def housekeeping(self, loop) -> bool | None:
+        """Progress lines, 1 Hz diagnostics, stale-peer check; None when a peer is stale.
+
+        Returns True when the regular executor may be served now (realtime: in the slack).
+        """
+        now = time.monotonic()
+        if now - self.last_print > PROGRESS_PERIOD:
+            self.last_print = now
+            self.progress()
+            return False
+        if now - self.last_diag > DIAG_PERIOD:
+            self.last_diag = now
+            self.publish_diagnostics()
+            return False
+        # step 0 gets extra time: each node waits for its first publisher's matches then
+        limit = self.timeout if self.k > 0 else self.timeout + 10.0
+        if not self.done and now - self.last_progress > limit:
+            self.aborted = self.missing_peer()
+            return None
+        return now >= loop._next_service
 
     def abort(self, executor) -> int:
         msg = f'plant: stopping the run: {self.aborted}'
@@ -422,19 +520,42 @@ class PlantNode(Node):
                'end_to_end_delay_mean_s': float(applied.mean()) if applied.size else None,
                'commands_applied': int(applied.size)}
         if d_steps.size:
-            d_med = int(np.median(d_steps))
-            out['delay_steps_median'] = d_med
+            out['delay_steps_median'] = int(np.median(d_steps))
             out['delay_steps_histogram'] = {str(int(v)): int(c) for v, c in zip(*np.unique(d_steps, return_counts=True))}
-            # the sampled-data convention: the command from sample k acts during step k + d
-            crit = sampled.sampled_critical_speeds(self.p, self.rate, d_med)
+        lateness = np.asarray(self.rt_lateness)
+        out['tick_lateness_p50_s'] = pct(lateness, 50)
+        out['tick_lateness_p99_s'] = pct(lateness, 99)
+        out['tick_lateness_max_s'] = float(lateness.max()) if lateness.size else None
+        out['gc_passes'] = self.gc_passes
+        worst = np.argsort(-lateness)[:5] if lateness.size else []
+        out['latest_ticks'] = [{'tick': int(i), 'lateness_s': float(lateness[i])} for i in worst]
+        steps = int(self.k)
+        loop = run_summary.realtime_verdict(steps, self.rt_misses, self.delay_steps[:steps], 1 + self.delay)
+        out.update(loop)
+        if loop['delay_steps_mean'] is not None:
+            # the loop that ran: the sampled-data model with the measured mean delay
+            model = control.LoopModel.with_delay(loop['delay_steps_mean'] / self.rate, self.rate)
+            crit = model.critical_speeds(self.p)
+            out['critical_speed_A_kmh'] = crit.A.speed_kmh
+            out['critical_speed_B_kmh'] = crit.B.speed_kmh
+            designed = sampled.sampled_critical_speeds(self.p, self.rate, 1 + self.delay)
+            out['designed_critical_speed_A_kmh'] = designed.A.speed_kmh
+            # kept for older readers of the summary: the same two numbers
             out['predicted_critical_speed_A_kmh'] = crit.A.speed_kmh
             out['predicted_critical_speed_B_kmh'] = crit.B.speed_kmh
+        policy = getattr(self, 'process_policy', None)
+        if policy is not None:
+            out['process_policy'] = policy.as_dict()
         return out
 
     def finish(self) -> None:
         if self.done:
             return
         self.done = True
+        if self.mode == 'realtime':
+            # the run is over: the analysis and the shutdown run with the normal scheduler (the
+            # middleware's teardown has waits that a SCHED_FIFO thread can starve)
+            realtime.drop_priority()
         if self.timer is not None:
             self.timer.cancel()
         s = self.summary()

@@ -1,0 +1,39 @@
+"""composed_loop: plant, aero, sensor and controller as four nodes in one process (composition).
+
+ROS 2's composition idea, for rclpy: each node keeps its name, its parameters and its topics,
+and still talks over real DDS (a recorder, a monitor or ``ros2 topic echo`` in another process
+sees the same graph as with one process per node), but the four share one process and one
+dispatch loop (:class:`maglev_ros.ros.nodes._common.LeanLoop` over all four), so a message from
+one to the next is handled by the same thread without a context switch between processes.
+That is ``process_layout = composed`` of ``maglev run``; ``per_node`` (one process per node)
+stays the way to swap one node for hardware or another implementation.
+
+Usage: ``composed_loop --ros-args --params-file F -p use_sim_time:=true`` (the same parameter
+file as the per-node processes; every node reads its own keys from it).
+"""
+from __future__ import annotations
+
+import sys
+
+from ._common import run_main
+from .aero_node import AeroNode
+from .controller_node import ControllerNode
+from .plant_node import PlantNode
+from .sensor_node import SensorNode
+
+NODE_CLASSES = (ControllerNode, SensorNode, AeroNode, PlantNode)
+"""Construction order as the per-node start order (the plant, owner of the clock, last)."""
+
+
+def build() -> list:
+    """The four loop nodes (``ConfigError`` from any of them: one line, exit status 2)."""
+    return [cls() for cls in NODE_CLASSES]
+
+
+def main(args=None) -> int:
+    """Entry point: the plant's loop drives all four nodes."""
+    return run_main(build, args, spin=lambda nodes, executor: nodes[-1].spin(executor, nodes))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

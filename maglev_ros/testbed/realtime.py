@@ -1,0 +1,254 @@
+"""Real-time process set-up and the deadline rule of the realtime loop (no rclpy).
+
+A hardware-in-the-loop run holds its rate only if the loop's processes run ahead of everything
+else on the machine. What real-time ROS 2 systems do, and what this module gives the nodes:
+
+* **priority** -- ``SCHED_FIFO`` at ``realtime_priority`` for the loop's processes (plant, aero,
+  sensor, controller), applied to *every thread* of the process (the middleware's receive and
+  event threads carry the messages, so a FIFO main thread alone does not help);
+* **CPU affinity** -- the loop on ``loop_cpus``, the observers (monitor, recorder, rerun bridge)
+  on the other CPUs, so that an observer busy with an estimate never shares a core with the loop;
+* **locked memory** -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the tick;
+* **observers niced** -- ``observer_nice`` for the observers' processes;
+* **garbage collection** -- :func:`freeze_garbage` after start-up moves every object built so far
+  out of the collector's reach, so that a collection in the run walks only the few objects the
+  run allocates (a full collection of a freshly imported rclpy + numpy process takes
+  milliseconds, the whole budget of a 1 kHz step).
+
+Where the OS refuses a setting (no privilege, no such CPU), :func:`apply_policy` says so in
+one line per setting and the run goes on with what it could apply; :class:`AppliedPolicy`
+records what really holds, read back from the kernel, for the run summary.
+"""
+from __future__ import annotations
+
+import ctypes
+import gc
+import os
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping
+
+__all__ = ['LOOP_NODES', 'OBSERVER_NODES', 'ProcessPolicy', 'AppliedPolicy', 'parse_cpus', 'policy_for',
+           'apply_policy', 'read_policy', 'drop_priority', 'freeze_garbage', 'next_deadline']
+
+LOOP_NODES = ('plant', 'aero', 'sensor', 'controller')
+"""Nodes on the loop's critical path: the ones given real-time priority."""
+
+OBSERVER_NODES = ('monitor', 'recorder', 'rerun_bridge')
+"""Nodes that watch the loop and must never delay it."""
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def parse_cpus(text: str, available: Iterable[int] | None = None) -> tuple[int, ...] | None:
+    """CPU set of a ``loop_cpus`` value.
+
+    Parameters
+    ----------
+    text : str
+        ``''`` (no pinning), ``'auto'`` (the last CPU this process may use, when it may use at
+        least two; otherwise no pinning) or a comma-separated list of CPU numbers and ranges
+        (``'1'``, ``'2,3'``, ``'0-1'``).
+    available : iterable of int, optional
+        CPUs this process may use (default: ``os.sched_getaffinity(0)``).
+
+    Returns
+    -------
+    tuple of int or None
+        The CPUs, or None for no pinning.
+
+    Raises
+    ------
+    ValueError
+        Not a CPU list, or a CPU this process may not use.
+    """
+    avail = sorted(os.sched_getaffinity(0) if available is None else available)
+    text = str(text).strip()
+    if text == '':
+        return None
+    if text == 'auto':
+        return (avail[-1],) if len(avail) >= 2 else None
+    cpus: set[int] = set()
+    for part in text.split(','):
+        lo, sep, hi = part.strip().partition('-')
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise ValueError(f'{text!r} is not a CPU list')
+        first, last = int(lo), int(hi) if sep else int(lo)
+        if last < first:
+            raise ValueError(f'{text!r}: range {part.strip()} runs backwards')
+        cpus.update(range(first, last + 1))
+    missing = sorted(cpus - set(avail))
+    if missing:
+        raise ValueError(f'{text!r}: CPU(s) {missing} not available (this machine: {avail})')
+    return tuple(sorted(cpus))
+
+
+@dataclass(frozen=True)
+class ProcessPolicy:
+    """What a process should run with.
+
+    Attributes
+    ----------
+    priority : int
+        ``SCHED_FIFO`` priority 1..98; 0 keeps the normal scheduler.
+    cpus : tuple of int or None
+        CPU affinity; None leaves it alone.
+    nice : int
+        Niceness to add (observers); 0 leaves it alone.
+    lock_memory : bool
+        ``mlockall`` current and future pages.
+    """
+
+    priority: int = 0
+    cpus: tuple[int, ...] | None = None
+    nice: int = 0
+    lock_memory: bool = False
+
+    @property
+    def empty(self) -> bool:
+        return not (self.priority or self.cpus or self.nice or self.lock_memory)
+
+
+def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
+    """The policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
+
+    Real-time settings apply in ``clock_mode = realtime`` only: in lockstep no wall clock is
+    involved, results do not depend on scheduling, and a FIFO process would only take the
+    machine from the observers that must keep up with it.
+    """
+    if cfg.get('clock_mode') != 'realtime':
+        return ProcessPolicy()
+    loop_cpus = parse_cpus(cfg.get('loop_cpus', ''))
+    if role == 'loop':
+        return ProcessPolicy(priority=int(cfg.get('realtime_priority', 0)), cpus=loop_cpus,
+                             lock_memory=bool(cfg.get('lock_memory', False)))
+    others = None
+    if loop_cpus is not None:
+        rest = tuple(c for c in sorted(os.sched_getaffinity(0)) if c not in loop_cpus)
+        others = rest or None
+    return ProcessPolicy(cpus=others, nice=int(cfg.get('observer_nice', 0)))
+
+
+@dataclass
+class AppliedPolicy:
+    """What holds for a process after :func:`apply_policy` (read back from the kernel)."""
+
+    scheduler: str = 'other'
+    priority: int = 0
+    threads: int = 0
+    threads_fifo: int = 0
+    cpus: tuple[int, ...] = ()
+    nice: int = 0
+    memory_locked: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {'scheduler': self.scheduler, 'priority': self.priority, 'threads': self.threads,
+                'threads_fifo': self.threads_fifo, 'cpus': list(self.cpus), 'nice': self.nice,
+                'memory_locked': self.memory_locked, 'warnings': list(self.warnings)}
+
+
+def _threads(pid: int | None = None) -> list[int]:
+    base = f'/proc/{pid}/task' if pid else '/proc/self/task'
+    try:
+        return sorted(int(t) for t in os.listdir(base))
+    except OSError:
+        return [pid or os.getpid()]
+
+
+def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
+    """Apply ``policy`` to every thread of this process; one warning line per refused setting.
+
+    Threads created later inherit the creating thread's policy and affinity (pthreads'
+    default), so calling this once after the node and its middleware are up covers the run.
+    """
+    warnings: list[str] = []
+    if policy.cpus is not None:
+        for tid in _threads():
+            try:
+                os.sched_setaffinity(tid, policy.cpus)
+            except OSError as exc:
+                warnings.append(f'CPU affinity {list(policy.cpus)} refused by the OS ({exc.strerror}); '
+                                'running unpinned')
+                break
+    if policy.nice:
+        try:
+            os.nice(policy.nice)
+        except OSError as exc:
+            warnings.append(f'nice {policy.nice} refused by the OS ({exc.strerror})')
+    if policy.priority:
+        param = os.sched_param(policy.priority)
+        for tid in _threads():
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            except OSError as exc:
+                warnings.append(f'SCHED_FIFO priority {policy.priority} refused by the OS ({exc.strerror}); '
+                                'running with the normal scheduler (give the user CAP_SYS_NICE or an '
+                                'rtprio limit in /etc/security/limits.conf)')
+                break
+    locked = False
+    if policy.lock_memory:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            err = ctypes.get_errno()
+            warnings.append(f'mlockall refused by the OS ({os.strerror(err)}); memory not locked '
+                            '(raise the memlock limit, ulimit -l)')
+        else:
+            locked = True
+    applied = read_policy()
+    applied.memory_locked = locked
+    applied.warnings = warnings
+    return applied
+
+
+def read_policy(pid: int | None = None) -> AppliedPolicy:
+    """Scheduler, priority and affinity of a process's threads as the kernel reports them."""
+    target = pid or 0
+    tids = _threads(pid)
+    fifo = 0
+    for tid in tids:
+        try:
+            if os.sched_getscheduler(tid) == os.SCHED_FIFO:
+                fifo += 1
+        except OSError:  # a thread that ended meanwhile
+            pass
+    try:
+        sched = os.sched_getscheduler(target)
+        prio = os.sched_getparam(target).sched_priority
+        cpus = tuple(sorted(os.sched_getaffinity(target)))
+        nice = os.getpriority(os.PRIO_PROCESS, target)
+    except OSError:
+        return AppliedPolicy(threads=len(tids), threads_fifo=fifo)
+    name = {os.SCHED_FIFO: 'fifo', os.SCHED_RR: 'rr'}.get(sched, 'other')
+    return AppliedPolicy(scheduler=name, priority=prio, threads=len(tids), threads_fifo=fifo, cpus=cpus,
+                         nice=nice)
+
+
+def drop_priority() -> None:
+    """Every thread of this process back to the normal scheduler (end of a run, shutdown)."""
+    if os.sched_getscheduler(0) == os.SCHED_OTHER:
+        return
+    for tid in _threads():
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+
+
+def freeze_garbage() -> None:
+    """Collect once, then move every object alive now out of the collector's generations.
+
+    Called after start-up (imports, node, middleware, preallocated logs): collections during
+    the run then walk only what the run allocates itself, microseconds instead of milliseconds.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+def next_deadline(start: float, period: float, now: float) -> tuple[int, float]:
+    """Index and time of the first tick ``start + j * period`` strictly after ``now``.
+
+    Absolute deadlines: a late wake-up does not shift the ticks after it (a relative timer
+    that re-arms after each callback drifts by every delay it meets).
+    """
+    j = int((now - start) // period) + 1
+    return j, start + j * period
