@@ -50,7 +50,7 @@ def random_sets(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 def scalar_critical_speeds(kp, kd, ka, cl, m, u, g=9.8, n_turns=320.0, area=2.0, r=10.0, gap=0.01,
                            mu0=4e-7 * math.pi, rho=1.225, av=10.0):
-    """Plain-Python closed form (SPEC.md section 4), None where never reached."""
+    """Plain-Python closed form (docs/model.md section 4), None where never reached."""
     l0 = mu0 * area * n_turns ** 2 / (2.0 * gap)
     gain = 0.5 * cl * rho * av
     weight = m * g

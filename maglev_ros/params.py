@@ -8,7 +8,7 @@ with its SI unit, allowed range and default. The same table feeds
 * ``--set NAME=VALUE`` on the command line, and
 * the tests.
 
-Defaults of the physical parameters are those of SPEC.md section 5 (the study's Table 1).
+Defaults of the physical parameters are those of docs/model.md section 5 (the study's Table 1).
 Speeds appear in km/h only in scenario keys that say so in their name (``speed_kmh`` ...): they
 are user-facing and converted to m/s before any computation.
 """
@@ -108,7 +108,7 @@ def _p(name, default, unit, description, low=None, high=None, *, low_open=False,
 
 
 _PARAMS: tuple[Param, ...] = (
-    # --- magnet, rail and vehicle (SPEC.md section 5) -------------------------------------------
+    # --- magnet, rail and vehicle (docs/model.md section 5) --------------------------------------
     _p('mass', 2.1e4, 'kg', 'suspended mass carried by the magnet', 0.0, None, low_open=True),
     _p('gravity', 9.8, 'm/s^2', 'gravitational acceleration (the study uses 9.8)', 0.0, None, low_open=True),
     _p('turns', 320, '', 'number of coil turns N', 1, None),
@@ -121,11 +121,11 @@ _PARAMS: tuple[Param, ...] = (
     _p('wind_speed', 10.7, 'm/s', 'steady head-wind speed U (added to vehicle speed)', -100.0, 100.0),
     _p('lift_coefficient', -0.03, '', 'lift coefficient C_L; > 0 pushes the magnet down, < 0 is upward lift',
        -1.0, 1.0),
-    # --- controller gains (SPEC.md section 3) ---------------------------------------------------
+    # --- controller gains (docs/model.md section 3) ----------------------------------------------
     _p('kp', 2.0e4, 'V/m', 'gap feedback gain', 0.0, None, group='controller'),
     _p('kd', 500.0, 'V s/m', 'gap-rate feedback gain', 0.0, None, group='controller'),
     _p('ka', 50.0, 'V s^2/m', 'gap-acceleration feedback gain', 0.0, None, group='controller'),
-    # --- the sampled, distributed loop (SPEC.md section 7) --------------------------------------
+    # --- the sampled, distributed loop (docs/model.md section 7) ---------------------------------
     _p('control_rate', 1000.0, 'Hz', 'controller sampling rate (1/T); also the lockstep step rate',
        1.0, 1.0e6, group='loop'),
     _p('control_delay_steps', 0, 'samples', 'extra whole samples between sample k and the command acting',
@@ -141,7 +141,7 @@ _PARAMS: tuple[Param, ...] = (
        '(empty: none)', group='loop'),
     _p('wait_for_nodes', 'aero,sensor,controller', '', 'plant: comma-separated node names that must be up '
        'before step 0', group='loop'),
-    # --- plant limits and start (SPEC.md section 1) ---------------------------------------------
+    # --- plant limits and start (docs/model.md section 1) ----------------------------------------
     _p('initial_gap_offset', 0.0005, 'm', 'initial gap minus nominal gap (the excitation of a run)',
        -0.009, 0.009, group='plant'),
     _p('plant_substeps', 10, '', 'RK4 sub-steps per control step', 1, 10000, group='plant'),

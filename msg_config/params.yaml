@@ -1,6 +1,6 @@
 # Default parameters of the testbed, ROS parameter-file format (usable with --params-file).
-# Physical values are the study's Table 1 (SPEC.md section 5). SI units; see maglev_ros/params.py
-# for units and allowed ranges of every key.
+# Physical values are the study's Table 1 (docs/model.md section 5). SI units; see
+# maglev_ros/params.py for units and allowed ranges of every key.
 /**:
   ros__parameters:
     # magnet, rail, vehicle

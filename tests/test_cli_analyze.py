@@ -48,7 +48,7 @@ def test_tables(maglev_cmd):
         assert re.search(rf'{closed}\s+{closed}\s+[AB]\s+{printed}', out), closed
     m = re.search(r'max \|closed form - study\|: A ([\d.]+) km/h, B ([\d.]+) km/h', out)
     assert m and float(m.group(1)) <= 0.05 and float(m.group(2)) <= 0.05
-    # SPEC section 7 table
+    # docs/model.md section 7 table
     for rate, d, va in (('1000', '0', '668.7'), ('1000', '1', '548.1'), ('1000', '2', '395.0'),
                         ('2000', '0', '695.6'), ('10000', '0', '716.5'), ('200', '0', '397.5')):
         assert re.search(rf'^\s*{rate}\s+{d}\s+{va}\s', out, re.M), (rate, d)

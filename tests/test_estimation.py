@@ -1,7 +1,7 @@
 """Unit tests of the monitor's estimation code on synthetic data (no ROS). Wall time ~15-30 s.
 
 The synthetic loop (:mod:`maglev_ros.monitor.synthetic`) is the nonlinear plant under the sampled
-control law at 1 kHz with seeded Dryden gusts -- the loop of SPEC.md section 7 -- so its
+control law at 1 kHz with seeded Dryden gusts -- the loop of docs/model.md section 7 -- so its
 analytic eigenvalues are :mod:`maglev_ros.model.sampled`'s.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ from maglev_ros.model.physics import MaglevParams
 KMH = 3.6
 P_A = MaglevParams(lift_coefficient=-0.03)   # upward lift: critical state A
 P_B = MaglevParams(lift_coefficient=0.03)    # downward lift: critical state B
-V_A_EFF = 668.659 / KMH                      # sampled 1 kHz, d = 0 (SPEC.md section 7)
+V_A_EFF = 668.659 / KMH                      # sampled 1 kHz, d = 0 (docs/model.md section 7)
 V_B = 1868.443 / KMH
 
 
@@ -94,7 +94,8 @@ def test_model_based_settled_constant_speed_matches_sampled_within_1e3():
     got = rep.model.sampled_eigenvalues
     for w in want:
         assert np.min(np.abs(got - w)) / abs(w) < 1e-3
-    assert rep.eigenvalues['model_pair_real'] == pytest.approx(-0.180, abs=0.002)   # SPEC.md section 7
+    # docs/model.md section 7: the 1 kHz pair at 300 km/h
+    assert rep.eigenvalues['model_pair_real'] == pytest.approx(-0.180, abs=0.002)
     assert rep.eigenvalues['model_continuous_pair_real'] == pytest.approx(-0.216, abs=0.002)
     assert rep.margins['critical_speed_A'] * KMH == pytest.approx(668.66, abs=0.05)
     assert rep.margins['speed_margin'] * KMH == pytest.approx(368.66, abs=0.1)

@@ -17,7 +17,7 @@ from maglev_ros.testbed.sensor_model import SensorModel
 P = MaglevParams()
 RATE = 1000.0
 T = 1.0 / RATE
-V_A_1KHZ = 668.66   # km/h, SPEC.md section 7 (1 kHz, d = 0, C_L = -0.03, ka = 50)
+V_A_1KHZ = 668.66   # km/h, docs/model.md section 7 (1 kHz, d = 0, C_L = -0.03, ka = 50)
 CLEAN_REALISTIC = {'sensor_mode': 'realistic', 'gap_noise_std': 0.0, 'accel_noise_std': 0.0,
                    'current_noise_std': 0.0, 'gap_resolution': 0.0, 'accel_resolution': 0.0,
                    'current_resolution': 0.0}
@@ -64,7 +64,8 @@ def growth_rate(z, skip=2.0):
 def test_ideal_law_is_exact(gap, rate, acc, lift):
     ctl = GapController.from_config({})
     volt, bias = ctl.command({'gap': gap, 'gap_rate': rate, 'gap_acceleration': acc, 'current': 1.0}, lift, T)
-    i0 = 0.01 * math.sqrt((21000 * 9.8 + lift) / (4e-7 * math.pi * 2.0 * 320 ** 2 / 4))   # SPEC.md section 2
+    # I0 = delta0*sqrt(load/k_F), docs/model.md section 2
+    i0 = 0.01 * math.sqrt((21000 * 9.8 + lift) / (4e-7 * math.pi * 2.0 * 320 ** 2 / 4))
     assert bias == pytest.approx(10.0 * i0, rel=1e-13)
     assert volt - bias == pytest.approx(2e4 * (gap - 0.01) + 500 * rate + 50 * acc, rel=1e-12, abs=1e-12)
     assert ctl.rate_source == 'measured' and ctl.bias_source == 'lift'
@@ -190,7 +191,7 @@ def test_loop_matrix_reduces_to_sampled_closed_loop_matrix(speed_kmh, delay):
 
 
 @pytest.mark.parametrize('loop, v_a_kmh, tol', [
-    (LoopModel(), 668.66, 0.02),                                                   # SPEC.md section 7
+    (LoopModel(), 668.66, 0.02),                                       # docs/model.md section 7
     (LoopModel(delay_steps=1), 548.14, 0.02),
     (LoopModel(velocity='complementary'), 668.66, 0.02),                           # estimator: no shift
     (LoopModel(velocity='complementary', cutoff_hz=5.0), 668.67, 0.02),

@@ -22,7 +22,7 @@ from maglev_ros import params
 from maglev_ros.commands.analyze_log import analyze, read_mcap
 
 REPO = Path(__file__).resolve().parent.parent
-V_A_EFF = 668.66   # km/h, 1 kHz sampled loop, d = 0 (SPEC.md section 7)
+V_A_EFF = 668.66   # km/h, 1 kHz sampled loop, d = 0 (docs/model.md section 7)
 V_B = 1868.44      # km/h
 TIMEOUT = 240
 

@@ -13,7 +13,7 @@ import yaml
 from maglev_ros import params
 from maglev_ros.params import SCHEMA, ConfigError, load_config, load_yaml, parse_assignment, validate_value
 
-# SPEC.md section 5 (the study's Table 1)
+# docs/model.md section 5 (the study's Table 1)
 SPEC_DEFAULTS = {'mass': 2.1e4, 'gravity': 9.8, 'turns': 320, 'pole_area': 2.0, 'resistance': 10.0,
                  'nominal_gap': 0.01, 'vacuum_permeability': 4e-7 * math.pi, 'air_density': 1.225,
                  'reference_area': 10.0, 'wind_speed': 10.7, 'kp': 2.0e4, 'kd': 500.0, 'ka': 50.0}

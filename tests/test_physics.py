@@ -1,6 +1,7 @@
-"""Physics core against SPEC.md: the study's tables, derived values, sampled loop, trends, nonlinear plant.
+"""Physics core against docs/model.md: the study's tables, derived values, sampled loop, trends,
+nonlinear plant.
 
-Pure unit tests (no ROS). Reference numbers are copied from SPEC.md here on purpose (not
+Pure unit tests (no ROS). Reference numbers are copied from docs/model.md here on purpose (not
 imported from the code under test). Wall time: about 3 s on an idle core.
 """
 from __future__ import annotations
@@ -19,10 +20,11 @@ from maglev_ros.model import sampled as sp  # noqa: E402
 
 KMH = 3.6
 LIFT = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06)
-TABLE_A = {50.0: (1278.2, 892.5, 721.7, 619.8, 550.3, 499.0),         # SPEC.md section 6 (study Table 2)
+# docs/model.md section 6 (the study's Table 2)
+TABLE_A = {50.0: (1278.2, 892.5, 721.7, 619.8, 550.3, 499.0),
            60.0: (1821.0, 1276.3, 1035.1, 891.2, 793.1, 720.6)}
 TABLE_B = (3264.4, 2297.0, 1868.4, 1613.0, 1438.6, 1309.9)              # study Table 3
-SAMPLED = [(1000.0, 0, 668.7), (1000.0, 1, 548.1), (1000.0, 2, 395.0),  # SPEC.md section 7
+SAMPLED = [(1000.0, 0, 668.7), (1000.0, 1, 548.1), (1000.0, 2, 395.0),  # docs/model.md section 7
            (2000.0, 0, 695.6), (10000.0, 0, 716.5), (200.0, 0, 397.5)]
 P0 = ph.MaglevParams()
 
@@ -110,7 +112,7 @@ def test_hold_first_instability():
     assert ph.scan_first_instability(P0.with_(lift_coefficient=0.0)) == ph.Instability(None, None)
 
 
-# --- SPEC.md section 5 derived values ----------------------------------------------------------
+# --- docs/model.md section 5 derived values ------------------------------------------------------
 
 def test_derived_values_at_rest():
     assert float(ph.inductance(P0)) == pytest.approx(12.868, abs=5e-4)
@@ -127,7 +129,7 @@ def test_eigenvalues_at_critical_speed_A():
     eig = ph.closed_loop_eigenvalues(P0, va)
     np.testing.assert_allclose(eig, [6.46j, -6.46j, -4.95], atol=5e-3)
     assert abs(eig[0].real) < 1e-9
-    # and the beta^2 = a2 of SPEC section 4
+    # and the beta^2 = a2 of docs/model.md section 4
     assert eig[0].imag ** 2 == pytest.approx(float(ph.routh_hurwitz_margins(P0, va)['a2']), rel=1e-9)
 
 
@@ -138,7 +140,7 @@ def test_no_equilibrium_gives_nan_eigenvalues_not_exceptions():
     assert np.isnan(sp.sampled_eigenvalues(p, 0.0, 1000.0)).all()
 
 
-# --- SPEC.md section 7: sampled, delayed loop ----------------------------------------------------
+# --- docs/model.md section 7: sampled, delayed loop ----------------------------------------------
 
 @pytest.mark.parametrize('rate, delay, expected', SAMPLED)
 def test_sampled_table(rate, delay, expected):
@@ -196,7 +198,7 @@ def test_sampled_input_checks():
         sp.closed_loop_matrix(P0, 17.88, 1000.0, 1.5)
 
 
-# --- SPEC.md section 6 trends (vectorised sweeps) ------------------------------------------------
+# --- docs/model.md section 6 trends (vectorised sweeps) ------------------------------------------
 
 def _sweep(kind, **arrays):
     speed, reached = (ph.critical_speed_A if kind == 'A' else ph.critical_speed_B)(P0.with_(**arrays))

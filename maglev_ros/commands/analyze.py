@@ -5,7 +5,7 @@ Sub-commands
 ``tables``
     The study's Table 2 (critical speed A, upward lift, ka = 50 and 60) and Table 3 (critical
     speed B, downward lift), each cell by the closed form and by an eigenvalue scan, next to the
-    study's printed value; then the sampled-data table of SPEC.md section 7.
+    study's printed value; then the sampled-data table of docs/model.md section 7.
 ``critical``
     Critical speeds of one parameter set (``--config``, ``--scenario``, ``--set NAME=VALUE``),
     continuous and for the configured sampled loop (``control_rate``, ``control_delay_steps``);
@@ -59,7 +59,9 @@ STUDY_TABLE_B = (3264.4, 2297.0, 1868.4, 1613.0, 1438.6, 1309.9)
 
 SPEC_SAMPLED_TABLE = ((1000.0, 0, 668.7), (1000.0, 1, 548.1), (1000.0, 2, 395.0), (2000.0, 0, 695.6),
                       (10000.0, 0, 716.5), (200.0, 0, 397.5))
-"""SPEC.md section 7: (control rate Hz, extra delay d, v_A km/h) at C_L = -0.03, ka = 50."""
+"""docs/model.md section 7: (control rate Hz, extra delay d, v_A km/h) at C_L = -0.03, ka = 50.
+
+The name predates docs/model.md and stays because it is public (``__all__``)."""
 
 DEFAULT_MAX_SPEED_KMH = 10000.0
 
@@ -119,7 +121,7 @@ def printed_vb_formula(p: ph.MaglevParams) -> float | None:
 
 def sampled_table_rows(rows: Sequence[tuple[float, int, float | None]] = SPEC_SAMPLED_TABLE + ((100.0, 0, None),),
                        ) -> list[dict[str, Any]]:
-    """SPEC.md section 7 at the defaults: sampled v_A and v_B for each (rate, delay)."""
+    """docs/model.md section 7 at the defaults: sampled v_A and v_B for each (rate, delay)."""
     p = ph.MaglevParams()
     va_cont = _kmh(float(ph.critical_speed_A(p)[0]))
     vb_cont = _kmh(float(ph.critical_speed_B(p.with_(lift_coefficient=-p.lift_coefficient))[0]))

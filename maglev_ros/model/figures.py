@@ -4,7 +4,7 @@ Figures 2-13 follow the study: the real part of the complex pair and the real ei
 against speed for |C_L| = 0.01 ... 0.06, upward and downward lift, ka = 50 and 60 (Figs 2-9);
 critical speed A against kp, kd and ka (Figs 10-12) and critical speed B against kp (Fig 13).
 Fig 14 is beyond the study: the sampled loop's critical speed A against the control rate for
-0, 1 and 2 extra samples of delay, next to the continuous value (SPEC.md section 7).
+0, 1 and 2 extra samples of delay, next to the continuous value (docs/model.md section 7).
 
 Every curve is one vectorised call over speeds (and |C_L|, gains) of :mod:`maglev_ros.model.physics`.
 """

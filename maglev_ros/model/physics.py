@@ -1,8 +1,8 @@
 """Physics core: EMS magnet model, equilibrium, linearisation, stability and critical speeds.
 
 No rclpy import: the nodes, the runner, replay, the offline analysis and the tests all use this
-module. Equations and numbers are those of SPEC.md sections 1-6 (continuous time); the sampled,
-delayed loop of section 7 is in :mod:`maglev_ros.model.sampled`.
+module. Equations and numbers are those of docs/model.md sections 1-6 (continuous time); the
+sampled, delayed loop of section 7 is in :mod:`maglev_ros.model.sampled`.
 
 Every analysis function broadcasts over NumPy arrays: a :class:`MaglevParams` may hold arrays
 (one entry per parameter set) and speeds may be arrays, so sweeps over many parameter sets are
@@ -109,7 +109,7 @@ class Equilibrium(NamedTuple):
 
 
 class LinearModel(NamedTuple):
-    """Linearisation coefficients at an operating point (SPEC.md section 2)."""
+    """Linearisation coefficients at an operating point (docs/model.md section 2)."""
     inductance: np.ndarray      # H, L0
     current: np.ndarray         # A, I0
     current_gain: np.ndarray    # N/A, ki
@@ -206,7 +206,7 @@ def characteristic_coefficients(p: MaglevParams, current: ArrayLike) -> tuple[np
     """Coefficients of ``lambda^3 + a1*lambda^2 + a2*lambda + a3`` of the closed loop at ``I0``.
 
     ``a1 = R/L0 + ka*I0/(delta0*m)``, ``a2 = kd*I0/(delta0*m)``,
-    ``a3 = kp*I0/(delta0*m) - R*I0^2/(delta0^2*m)`` (SPEC.md section 3).
+    ``a3 = kp*I0/(delta0*m) - R*I0^2/(delta0^2*m)`` (docs/model.md section 3).
     """
     i0 = np.asarray(current, dtype=float)
     c = i0 / (p.nominal_gap * p.mass)
@@ -292,7 +292,10 @@ def is_stable(p: MaglevParams, speed: ArrayLike = 0.0) -> np.ndarray:
 
 
 def critical_load_A(p: MaglevParams) -> np.ndarray:
-    """Total load ``m*g + F_lift`` (N) at the Hopf boundary ``a1*a2 = a3`` (SPEC.md section 4)."""
+    """Total load ``m*g + F_lift`` (N) at the Hopf boundary ``a1*a2 = a3``.
+
+    docs/model.md section 4.
+    """
     l0 = inductance(p)
     return (p.vacuum_permeability * p.pole_area * np.square(p.turns) * np.square(p.mass)
             * np.square(p.kp - p.resistance * p.kd / l0) / (4.0 * np.square(p.mass * p.resistance + p.ka * p.kd)))
@@ -445,7 +448,7 @@ def scan_first_instability(p: MaglevParams, max_speed: float = 10000 / 3.6, poin
 
 
 # ---------------------------------------------------------------------------------------------
-# Nonlinear plant (SPEC.md section 1) -- plain floats, because it runs once per step in a node.
+# Nonlinear plant (docs/model.md section 1) -- plain floats: it runs once per step in a node.
 # ---------------------------------------------------------------------------------------------
 
 def magnet_force(p: MaglevParams, current: float, gap: float) -> float:
@@ -508,7 +511,7 @@ def _rhs(c: _PlantConstants, gap: float, rate: float, current: float, voltage: f
 
 @dataclass(frozen=True)
 class PlantLimits:
-    """Limits a real plant has and the linear study ignores (SPEC.md section 1)."""
+    """Limits a real plant has and the linear study ignores (docs/model.md section 1)."""
     contact_gap: float = 0.002     # m, rail contact (magnet rests on its skids)
     stop_gap: float = 0.03         # m, lower mechanical stop
     voltage_limit: float = 1000.0  # V, amplifier saturation |V| <= limit

@@ -1,4 +1,4 @@
-"""Sampled-data (digital, delayed) closed loop and its critical speeds (SPEC.md section 7).
+"""Sampled-data (digital, delayed) closed loop and its critical speeds (docs/model.md section 7).
 
 No rclpy import. The convention, used everywhere in the project: the controller samples
 ``z, dz, z''`` at ``t_k = k*T`` (``T = 1/control_rate``), computes ``u_k = kp*z_k + kd*dz_k +

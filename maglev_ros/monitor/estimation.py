@@ -4,13 +4,13 @@ Three estimators and one flag logic, fed sample by sample (or in arrays) and que
 monitor rate; the monitor node, ``maglev analyze log`` and the tests all use this module.
 
 1. **Model-based** (:class:`ModelBasedEstimator`): operating current from the *measured* current
-   (with the measured gap and acceleration: the equilibrium current at the nominal gap for the
-   load carried now) through a first-order filter (``current_filter_tau``), the known parameters, and the loop that
-   actually runs -- sampled at ``control_rate`` with ``control_delay_steps`` (SPEC.md section 7,
-   :mod:`maglev_ros.model.sampled`) -- give the closed-loop eigenvalues (s-plane equivalents), the
-   continuous ones for reference, Routh-Hurwitz margins, the sampled and the continuous critical
-   speeds and the speed margin to the nearest one. Without a lift coefficient it is estimated by
-   least squares of the measured lift against ``(U + v)^2``.
+   (with the measured gap and acceleration: the equilibrium current at the nominal gap for the load
+   carried now) through a first-order filter (``current_filter_tau``), the known parameters, and
+   the loop that actually runs -- sampled at ``control_rate`` with ``control_delay_steps``
+   (docs/model.md section 7, :mod:`maglev_ros.model.sampled`) -- give the closed-loop eigenvalues
+   (s-plane equivalents), the continuous ones for reference, Routh-Hurwitz margins, the sampled and
+   the continuous critical speeds and the speed margin to the nearest one. Without a lift
+   coefficient it is estimated by least squares of the measured lift against ``(U + v)^2``.
 2. **Data-driven** (:class:`DataDrivenEstimator`): an ARMAX(3, 4, 3) model from the measured
    lift (input; the gusts are the excitation) to the measured gap (output), identified over a
    sliding window by pseudo-linear regression after a common low-pass + decimation to 50 Hz.
@@ -263,7 +263,7 @@ class ModelBasedEstimator:
         """Equilibrium current at the nominal gap for the load the magnet carries now (A).
 
         From the measured current, gap and gap acceleration: the load is
-        ``m*g + F_lift = F(I, Z) + m*Z''`` (SPEC.md section 1), so
+        ``m*g + F_lift = F(I, Z) + m*Z''`` (docs/model.md section 1), so
         ``I0 = delta0*sqrt(load/(mu0*A*N^2/4))``. Along a ramp the feed-forward bias lacks the
         ``L*dI/dt`` term, so the loop runs a little off the nominal gap (about -25 um and
         -0.045 A at 10 km/h/s near v_A); the raw current would then put the operating point

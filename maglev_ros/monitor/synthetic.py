@@ -4,8 +4,8 @@ A plain-Python replica of the lockstep testbed loop, used by the monitor's unit 
 benchmark and its documentation figures (the ROS graph itself is exercised by the integration
 tests): the *nonlinear* plant (:func:`maglev_ros.model.physics.rk4_step`) under the sampled control law
 ``V_k = V0(F_k) + kp*z_k + kd*dz_k + ka*z''_k`` at ``control_rate`` with zero-order hold and
-``control_delay_steps`` extra samples of delay (SPEC.md section 7), lift feed-forward bias, and
-seeded first-order Dryden gusts along a speed profile. ``sensor_mode='realistic'`` adds gap
+``control_delay_steps`` extra samples of delay (docs/model.md section 7), lift feed-forward bias,
+and seeded first-order Dryden gusts along a speed profile. ``sensor_mode='realistic'`` adds gap
 and accelerometer noise, quantisation, a whole-step latency and a filtered-difference gap-rate
 estimate (a stand-in for the testbed's realistic sensor and controller).
 """
@@ -69,7 +69,7 @@ def simulate(p: MaglevParams, duration: float, profile: Callable[[np.ndarray], n
         ``v(t)`` in m/s, vectorised.
     control_rate : float, Hz
     delay_steps : int
-        Extra samples of delay ``d`` of the SPEC.md section 7 convention.
+        Extra samples of delay ``d`` of the docs/model.md section 7 convention.
     gust_intensity, gust_length_scale : float
         First-order Dryden longitudinal gust (rms m/s, length scale m), exactly discretised per
         step at the current speed; 0 intensity disables gusts.

@@ -4,13 +4,13 @@ The controller node is a thin wrapper over :class:`GapController`: for each meas
 ``k`` it calls :meth:`GapController.command` and publishes ``voltage`` (``V0 + u``, saturated)
 and ``bias_voltage`` (``V0``); when its inputs go stale it publishes :meth:`GapController.hold_safe`.
 
-Control law (SPEC.md sections 2-3)::
+Control law (docs/model.md sections 2-3)::
 
     z = gap - nominal_gap,   u = kp*z + kd*dz + ka*z'',   V = sat(V0 + u, +-voltage_limit)
 
 * ``dz``: the measured ``gap_rate`` when the sensor gives one (ideal mode: then the law is
-  exactly ``u_k = kp*z_k + kd*dz_k + ka*z''_k``, no filtering, and the loop is SPEC.md
-  section 7's sampled-data model); otherwise estimated by :class:`RateEstimator`.
+  exactly ``u_k = kp*z_k + kd*dz_k + ka*z''_k``, no filtering, and the loop is
+  docs/model.md section 7's sampled-data model); otherwise estimated by :class:`RateEstimator`.
 * ``V0``: ``bias_mode = feedforward``: ``V0 = R*I0(F_lift)`` from :func:`physics.equilibrium`
   with the lift of the step (holds the gap at ``delta0`` as the study assumes);
   ``bias_mode = integral``: ``V0 = R*I0(weight only) + integral_gain * sum(z*dt)``, with
@@ -68,7 +68,7 @@ class RateEstimator:
     complementary, so the blend has no phase lag of its own at any frequency. Discretised so
     that both paths are third-order-accurate estimates *of the velocity at the current sample*
     (a plain backward difference is the velocity half a sample earlier -- a T/2 delay in the
-    ``kd`` path, which SPEC.md section 7 says moves v_A)::
+    ``kd`` path, which docs/model.md section 7 says moves v_A)::
 
         alpha  = exp(-w_c*T)
         d_k    = (z_k - z_{k-1})/T + T*(a_k/3 + a_{k-1}/6)       # difference, lag-corrected
@@ -361,7 +361,7 @@ class GapController:
         The magnet is open-loop unstable, so no constant voltage keeps it suspended; the question
         is which output does the least harm until the inputs return or a supervisor acts.
         Feedback on stale data is the worst choice: it is a loop with an unbounded delay, which
-        for this plant (critical delay a few ms, SPEC.md section 7) turns the feedback into a
+        for this plant (critical delay a few ms, docs/model.md section 7) turns the feedback into a
         destabilising push. Zero voltage drops the magnet deliberately (the current decays
         with ``L0/R`` ~ 1.3 s) but also removes the load-carrying force at once, and the
         unipolar chopper cannot brake the fall. Holding ``V0`` keeps the coil at the current
@@ -388,7 +388,7 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
                                  prediction_steps: int = 0, delay_fraction: float = 0.0) -> np.ndarray:
     """One-step transition matrix of the loop as it runs, at operating current ``I0``.
 
-    The plant is SPEC.md section 7's exact ZOH discretisation (:func:`sampled.discretize` of
+    The plant is docs/model.md section 7's exact ZOH discretisation (:func:`sampled.discretize` of
     :func:`physics.state_space`). The controller at step ``k`` sees the sample of step ``k - L``
     (``L = latency_steps``), estimates the gap rate as :class:`RateEstimator` does (or uses the
     measured one, or a naive estimator, see :data:`VELOCITY_SOURCES`), adds the integral state

@@ -5,7 +5,7 @@ it calls :meth:`SensorModel.measure` and publishes the returned channels on
 ``topics.SENSOR_MEASUREMENT`` (stamp of step ``k``).
 
 * ``sensor_mode = ideal``: the exact sampled values, ``gap_rate`` included, no latency
-  (``topics.SENSOR_FIELDS_IDEAL``) -- the loop is then exactly SPEC.md section 7's model.
+  (``topics.SENSOR_FIELDS_IDEAL``) -- the loop is then exactly docs/model.md section 7's model.
 * ``sensor_mode = realistic``: ``gap``, ``gap_acceleration``, ``current``
   (``topics.SENSOR_FIELDS_REALISTIC``; no gap rate) with, per channel, seeded white Gaussian
   noise, a gap bias, quantisation (``res*round(x/res)``, none for ``res = 0``) and a latency of

@@ -1,4 +1,4 @@
-"""plant: the nonlinear EMS magnet (SPEC.md section 1) as an rclpy node; owner of the loop's clock.
+"""plant: the nonlinear EMS magnet (docs/model.md section 1) as an rclpy node; owns the clock.
 
 Integrates :func:`maglev_ros.model.physics.rk4_step` (``plant_substeps`` RK4 sub-steps per control
 step, limits of :class:`~maglev_ros.model.physics.PlantLimits`) from the commanded voltage and the

@@ -3,7 +3,7 @@
 Thin wrapper over :class:`maglev_ros.testbed.sensor_model.SensorModel`: answers each
 ``/maglev/plant/state`` (stamped ``t_k``) with exactly one ``/maglev/sensor/measurement`` with the
 same stamp. ``ideal`` mode: ``gap, gap_acceleration, current, gap_rate``, exact, no latency (the
-loop is then SPEC.md section 7's sampled-data model); ``realistic`` mode: ``gap,
+loop is then docs/model.md section 7's sampled-data model); ``realistic`` mode: ``gap,
 gap_acceleration, current`` with noise, bias, quantisation and ``sensor_latency`` (whole steps).
 """
 from __future__ import annotations
