@@ -216,7 +216,7 @@ _PARAMS: tuple[Param, ...] = (
        'clear a level', 1, 1000, group='monitor'),
     _p('monitor_model', 'loop', '', "monitor's model of the loop: loop = the loop that runs (control rate, "
        'command delay, sensor latency, gap-rate estimator, integral; control.LoopModel); sampled = only rate '
-       'and command delay (SPEC.md section 7), as for hardware whose extra lags are unknown',
+       'and command delay (docs/model.md section 7), as for hardware whose extra lags are unknown',
        choices=('sampled', 'loop'), group='monitor'),
 )
 

@@ -169,8 +169,8 @@ def format_tables() -> str:
                  f"{_f(_kmh(printed), '.0f')} km/h at C_L = +0.03, not its own Table 3 value 1868.4 km/h; "
                  f"the corrected formula gives {_kmh(float(ph.critical_speed_B(p)[0])):.2f} km/h.")
     lines.append('')
-    lines.append('SPEC section 7 - sampled, delayed loop (zero-order hold, d extra samples), C_L = -0.03, ka = 50; '
-                 'km/h')
+    lines.append('docs/model.md section 7 - sampled, delayed loop (zero-order hold, d extra samples), '
+                 'C_L = -0.03, ka = 50; km/h')
     head = (f"{'rate Hz':>8} {'d':>2} {'v_A sampled':>11} {'spec':>7} {'diff':>6} {'v_A cont.':>9} {'shift %':>8} "
             f"{'v_B sampled':>11} {'v_B cont.':>9}")
     lines += [head, '-' * len(head)]
@@ -315,9 +315,11 @@ def _build_parser() -> argparse.ArgumentParser:
                             'Speeds are reported in km/h; every parameter is SI (see msg_config/params.yaml).\n'
                             "Run 'maglev analyze WHAT --help' for the options of one sub-command.")
     sub = parser.add_subparsers(dest='what', metavar='WHAT', required=True)
-    sub.add_parser('tables', help="the study's Tables 2 and 3 reproduced, and the sampled-loop table (SPEC 7)",
+    sub.add_parser('tables', help="the study's Tables 2 and 3 reproduced, and the sampled-loop table "
+                                    "(docs/model.md section 7)",
                    description="Print the study's Tables 2 and 3 (closed form, eigenvalue scan, study, "
-                               "differences) and the sampled-data table of SPEC.md section 7.")
+                               "differences) and the sampled-data table of docs/model.md "
+                               "section 7.")
     crit = sub.add_parser('critical', help='critical speeds of one parameter set (continuous and sampled)',
                           description='Critical speeds A (Hopf) and B (static) of one parameter set, closed '
                                       'form and eigenvalue scan, continuous and for the configured sampled loop.',
