@@ -874,7 +874,10 @@ class InputHealth:
 # ---------------------------------------------------------------------------------------------
 
 class MonitorReport(NamedTuple):
-    """One monitor update: statuses and the two channel vectors (see monitor_fields)."""
+    """One monitor update: statuses and the two channel vectors.
+
+    Channel names: :mod:`maglev_ros.monitor.fields`.
+    """
     stamp: float
     critical: Status
     inputs: Status
