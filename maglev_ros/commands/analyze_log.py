@@ -78,7 +78,7 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
     from maglev_ros.io import mcap_io
     try:
         reader = mcap_io.McapRecordingReader(path)
-        wanted = (T.SENSOR_MEASUREMENT, T.AERO_STATE, T.CONTROLLER_COMMAND, T.DIAGNOSTICS)
+        wanted = (T.SENSOR_MEASUREMENT, T.AERO_STATE, T.CONTROLLER_COMMAND, T.DIAGNOSTICS, T.PLANT_TIMING)
         rows = {t: [] for t in wanted}
         for m in reader.messages(wanted):
             rows[m.topic].append(m)
@@ -108,6 +108,11 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
     c = np.array([command.get(k, (math.nan,))[0] for k in stamps])
     arrays = {'t': stamps * 1e-9, 'gap': s[:, 0], 'current': s[:, 1], 'gap_acceleration': s[:, 2],
               'speed': a[:, 0], 'wind_speed': a[:, 1], 'lift': a[:, 2], 'voltage': c}
+    timing = channels(rows[T.PLANT_TIMING], ('command_delay_steps',))
+    if timing:  # the loop's measured command delay (recordings made before it existed have none)
+        ts = np.array(sorted(timing), dtype=np.int64)
+        arrays['timing_t'] = ts * 1e-9
+        arrays['timing_delay_steps'] = np.array([timing[k][0] for k in ts])
     live = []
     for m in rows[T.DIAGNOSTICS]:
         try:
@@ -145,7 +150,8 @@ def analyze(arrays: dict, values: dict):
     """Run the monitor offline; returns ``(reports, summary dict)``."""
     cfg = MonitorConfig.from_mapping(values)
     reps = run_offline(cfg, arrays['t'], arrays['gap'], arrays['current'], arrays['speed'], arrays['wind_speed'],
-                       arrays['lift'], arrays.get('voltage'), arrays.get('gap_acceleration'))
+                       arrays['lift'], arrays.get('voltage'), arrays.get('gap_acceleration'),
+                       timing=(arrays['timing_t'], arrays['timing_delay_steps']) if 'timing_t' in arrays else None)
     first = {}
     for r in reps:
         for lv in (1, 2):
@@ -166,6 +172,7 @@ def analyze(arrays: dict, values: dict):
         'continuous_critical_speed_A_kmh': _num(m.get('continuous_critical_speed_A', math.nan) * KMH),
         'continuous_critical_speed_B_kmh': _num(m.get('continuous_critical_speed_B', math.nan) * KMH),
         'lift_coefficient': _num(m.get('lift_coefficient', math.nan)),
+        'loop_delay_steps': _num(m.get('loop_delay_steps', math.nan)),
         'data_driven_estimates': len(valid),
         'data_prediction': None,
         'inputs_invalid': {k.split()[0]: int(v) for k, v in (last.inputs.values.items() if last else ())

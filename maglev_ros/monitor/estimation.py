@@ -31,6 +31,8 @@ monitor rate; the monitor node, ``maglev analyze log`` and the tests all use thi
 """
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -47,7 +49,7 @@ from maglev_ros.model.physics import MaglevParams
 
 __all__ = ['MonitorConfig', 'ModelEstimate', 'ModelBasedEstimator', 'LiftCoefficientEstimator',
            'DataEstimate', 'identify_armax', 'DataDrivenEstimator', 'Prediction', 'CriticalSpeedPredictor',
-           'Status', 'FlagLogic', 'InputHealth', 'MonitorReport', 'Monitor', 'StampedMonitor', 'critical_speeds_cached', 'run_offline',
+           'Status', 'FlagLogic', 'InputHealth', 'MonitorReport', 'Monitor', 'StampedMonitor', 'critical_speeds_cached', 'run_offline', 'loop_delay_at', 'DELAY_WINDOW',
            'critical_message',
            'OK', 'WARN', 'ERROR', 'LEVEL_NAMES']
 
@@ -100,6 +102,13 @@ class MonitorConfig:
     stale_timeout: float = 0.5
     persistence: int = 3
     loop_model: Any = None
+    realtime: bool = False
+
+    @property
+    def designed_delay_steps(self) -> int:
+        """The loop's delay before one is measured: ``control_delay_steps`` (+1 in realtime, where a
+        command acts at the earliest in the step after its sample)."""
+        return self.control_delay_steps + (1 if self.realtime else 0)
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> 'MonitorConfig':
@@ -116,6 +125,8 @@ class MonitorConfig:
             kw['stale_timeout'] = float(values['monitor_stale_timeout'])
         if 'monitor_persistence' in values:
             kw['persistence'] = int(values['monitor_persistence'])
+        if 'clock_mode' in values:
+            kw['realtime'] = values['clock_mode'] == 'realtime'
         if values.get('monitor_model') == 'loop':
             from maglev_ros.testbed.control import LoopModel
             kw['loop_model'] = LoopModel.from_config(values)
@@ -253,6 +264,32 @@ class ModelBasedEstimator:
         self.p = config.params
         self._current = math.nan
         self._lift = LiftCoefficientEstimator(float(self.p.air_density), float(self.p.reference_area))
+        self.loop_delay_steps = float(config.control_delay_steps)
+        self._loop_model, self._delay_steps = config.loop_model, config.control_delay_steps
+        self.set_loop_delay(config.designed_delay_steps)
+
+    def set_loop_delay(self, delay_steps: float) -> None:
+        """Model the loop with this sample-to-command delay (steps; measured, may be fractional).
+
+        The configured loop (``control_delay_steps``, and ``loop_model``) is used as it is when
+        the delay equals ``control_delay_steps`` (lockstep: always); otherwise the loop model
+        (the full loop, or the plain sampled loop) gets the delay as whole plus fractional steps
+        (:class:`maglev_ros.testbed.control.LoopModel`), rounded to 0.01 step so that its
+        critical speeds (~40 ms each) are computed once per value.
+        """
+        d = round(float(delay_steps), 2)
+        if not math.isfinite(d) or d < 0 or d == self.loop_delay_steps:
+            return
+        cfg = self.config
+        self.loop_delay_steps = d
+        if d == cfg.control_delay_steps:
+            self._loop_model, self._delay_steps = cfg.loop_model, cfg.control_delay_steps
+            return
+        from maglev_ros.testbed.control import LoopModel
+        base = cfg.loop_model if cfg.loop_model is not None else LoopModel(control_rate=cfg.control_rate)
+        whole = int(math.floor(d + 1e-9))
+        self._loop_model = dataclasses.replace(base, delay_steps=whole, delay_fraction=max(0.0, d - whole))
+        self._delay_steps = whole
 
     @property
     def filtered_current(self) -> float:
@@ -319,11 +356,12 @@ class ModelBasedEstimator:
             return None
         cfg = self.config
         p = self.p.with_(lift_coefficient=cl)
-        if cfg.loop_model is None:
+        loop_model = self._loop_model
+        if loop_model is None:
             mu = sampled.sampled_eigenvalues(p, current=i0, control_rate=cfg.control_rate,
-                                             delay_steps=cfg.control_delay_steps)
+                                             delay_steps=self._delay_steps)
         else:
-            mu = cfg.loop_model.multipliers(p, current=i0)
+            mu = loop_model.multipliers(p, current=i0)
             mu = mu[np.abs(mu) > 1e-12]   # pure delays (mu = 0) have no s-plane equivalent
         s = sampled.s_plane(mu, cfg.control_rate)
         s = s[np.isfinite(s)]
@@ -332,7 +370,7 @@ class ModelBasedEstimator:
         s = s[order]
         cont = physics.closed_loop_eigenvalues(p, current=i0)
         rh = {k: float(v) for k, v in physics.routh_hurwitz_margins(p, current=i0).items()}
-        crit = critical_speeds_cached(p, cfg.control_rate, cfg.control_delay_steps, cfg.loop_model)
+        crit = critical_speeds_cached(p, cfg.control_rate, self._delay_steps, loop_model)
         k, m, mf = _nearest(speed, crit, ('A', 'B'))
         kc, mc, mfc = _nearest(speed, crit, ('A_continuous', 'B_continuous'))
         return ModelEstimate(i0, cl, s, float(np.abs(mu).max()), cont, rh, crit, k, m, mf, kc, mc, mfc)
@@ -796,8 +834,9 @@ class FlagLogic:
 
 
 def critical_message(level: int, speed: float, model: ModelEstimate | None, pred: Prediction,
-                     reasons: list[str]) -> str:
-    """Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go``."""
+                     reasons: list[str], loop_delay_steps: float | None = None) -> str:
+    """Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go (loop delay
+    1.00 steps)``; the delay (measured, sample to command acting) is that of the modelled loop."""
     data_driven = bool(reasons) and all('identified' in r for r in reasons)
     if model is not None and model.nearest_kind is not None:
         k = model.nearest_kind
@@ -816,6 +855,8 @@ def critical_message(level: int, speed: float, model: ModelEstimate | None, pred
         head = 'no critical speed ahead (model)'
     else:
         head = 'no model estimate yet'
+    if loop_delay_steps is not None and model is not None:
+        head += f' (loop delay {loop_delay_steps:.2f} steps)'
     if pred.kind is not None:
         head += f'; data predict {pred.kind} at {pred.speed * KMH:.0f} km/h'
     if level >= WARN and reasons:
@@ -993,6 +1034,10 @@ class Monitor:
         self.model.add_lift(lift[both], speed[both] + wind_speed[both])
         self.data.add_arrays(gap[both], lift[both], speed[both], speed[both] + wind_speed[both])
 
+    def set_loop_delay(self, delay_steps: float) -> None:
+        """The measured sample-to-command delay of the loop, steps (``/maglev/plant/timing``)."""
+        self.model.set_loop_delay(delay_steps)
+
     def update(self, now: float, stamp: float | None = None) -> MonitorReport:
         """Run the estimators and the flag logic.
 
@@ -1016,9 +1061,10 @@ class Monitor:
             self.predictor.add(data)
         pred = self.predictor.predict(speed if math.isfinite(speed) else None)
         level = self.flags.update(model, data, stamp, speed, pred)
-        msg = critical_message(level, speed, model, pred, self.flags.reasons)
+        msg = critical_message(level, speed, model, pred, self.flags.reasons, self.model.loop_delay_steps)
         eig = self._eigen_fields(model, data)
-        mar = self._margin_fields(speed, model, pred, level)
+        delay = self.model.loop_delay_steps
+        mar = self._margin_fields(speed, model, pred, level, delay)
         values = {k: _fmt(v) for k, v in {**mar, **{k: eig[k] for k in ('data_pair_real', 'data_pair_damping',
                                                                           'model_pair_real', 'model_real_root',
                                                                           'data_real_root')}}.items()}
@@ -1027,6 +1073,7 @@ class Monitor:
                   'continuous_critical_speed_B', 'speed_margin', 'data_critical_speed'):
             values[k + '_kmh'] = _fmt(mar[k] * KMH)
         values['nearest_kind'] = str(model.nearest_kind) if model is not None else 'None'
+        values['loop_delay_steps'] = _fmt(delay)
         values['data_kind'] = str(pred.kind)
         crit = Status(CRITICAL_SPEED_STATUS, level, msg, values)
         return MonitorReport(stamp, crit, self.health.status(now), eig, mar, model, data, pred)
@@ -1051,7 +1098,8 @@ class Monitor:
         return out
 
     @staticmethod
-    def _margin_fields(speed: float, model: ModelEstimate | None, pred: Prediction, level: int) -> dict:
+    def _margin_fields(speed: float, model: ModelEstimate | None, pred: Prediction, level: int,
+                       loop_delay: float) -> dict:
         nan = math.nan
         out = dict.fromkeys(MONITOR_MARGIN_FIELDS, nan)
         out['speed'] = speed
@@ -1073,7 +1121,7 @@ class Monitor:
                        lift_coefficient=model.lift_coefficient)
         out.update(data_critical_speed=pred.speed, data_critical_speed_low=pred.low,
                    data_critical_speed_high=pred.high, data_critical_kind=KIND_CODES[pred.kind],
-                   level=float(level))
+                   level=float(level), loop_delay_steps=loop_delay)
         return out
 
 
@@ -1123,6 +1171,7 @@ class StampedMonitor:
         self._pending: deque[tuple[int, float, float, float, float]] = deque()
         self._last_ns: int | None = None
         self._next_tick_ns: int | None = None
+        self._timing: deque[tuple[int, float]] = deque()
 
     def reset(self) -> None:
         """Forget all estimates and pending data (keeps :attr:`config` and the input counts)."""
@@ -1131,6 +1180,7 @@ class StampedMonitor:
         self._aero_order.clear()
         self._latest_aero_ns = None
         self._pending.clear()
+        self._timing.clear()
 
     def _restart_estimates(self) -> None:
         # time went back: new estimators and update grid; the pairing keeps what has arrived
@@ -1172,6 +1222,19 @@ class StampedMonitor:
         """Controller command (health only)."""
         self.monitor.on_command(now, voltage)
 
+    def on_timing(self, stamp_ns: int, delay_steps: float) -> None:
+        """The plant's measured command delay over the period ending at ``stamp_ns`` (steps).
+
+        An update at stamp ``s`` models the loop with the mean delay of the timing messages
+        stamped in ``[s - DELAY_WINDOW, s)`` (:func:`loop_delay_at`); the one stamped ``s``
+        itself is left out, so that the result does not depend on whether it arrived before
+        the measurement that triggers the update.
+        """
+        if math.isfinite(delay_steps):
+            self._timing.append((int(stamp_ns), float(delay_steps)))
+            while len(self._timing) > 1000:
+                self._timing.popleft()
+
     def on_invalid(self, topic: str, now: float) -> None:
         """A message that could not be read (wrong layout): counted as invalid input of ``topic``."""
         self.monitor.health.seen(topic, now, valid=False)
@@ -1207,17 +1270,38 @@ class StampedMonitor:
         return out
 
     def _update(self, now: float, tick_ns: int) -> tuple[int, MonitorReport]:
+        if self._timing:
+            stamps = np.fromiter((t for t, _ in self._timing), np.int64, len(self._timing))
+            delays = np.fromiter((d for _, d in self._timing), float, len(self._timing))
+            d = loop_delay_at(tick_ns, stamps, delays)
+            if d is not None:
+                self.monitor.set_loop_delay(d)
         return tick_ns, self.monitor.update(now, tick_ns * 1e-9)
 
 
+DELAY_WINDOW = 1.0
+"""s of stamps over which the measured command delay is averaged for the model."""
+
+
+def loop_delay_at(tick_ns: int, stamps_ns: np.ndarray, delays: np.ndarray) -> float | None:
+    """Mean measured delay (steps) of the timing messages stamped in ``[tick - DELAY_WINDOW, tick)``.
+
+    None when there is none (the model keeps the delay it has).
+    """
+    lo = tick_ns - int(round(DELAY_WINDOW * 1e9))
+    sel = (stamps_ns >= lo) & (stamps_ns < tick_ns)
+    return float(np.mean(delays[sel])) if np.any(sel) else None
+
+
 def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift, voltage=None,
-                gap_acceleration=None, stride: int = 1) -> list[MonitorReport]:
+                gap_acceleration=None, stride: int = 1, timing=None) -> list[MonitorReport]:
     """Re-run the monitor on aligned per-step arrays (a log or synthetic data).
 
     Updates at the multiples of ``1/config.monitor_rate`` of the stamps ``t`` (s) after the
     first sample, each over the samples stamped up to that instant (as :class:`StampedMonitor`
     in the node); ``stride`` > 1 keeps only every stride-th report (the estimators still
-    update at the monitor rate).
+    update at the monitor rate). ``timing``: ``(stamps_s, command_delay_steps)`` of the plant's
+    timing messages (``/maglev/plant/timing``), used as the node uses them (:func:`loop_delay_at`).
 
     Returns
     -------
@@ -1232,12 +1316,20 @@ def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift,
     opt = {'voltage': voltage, 'gap_acceleration': gap_acceleration}
     arrays = [np.asarray(a, dtype=float) for a in (gap, current, speed, wind_speed, lift)]
     opt = {k: (None if v is None else np.asarray(v, dtype=float)) for k, v in opt.items()}
+    timing_ns = timing_d = None
+    if timing is not None and len(timing[0]):
+        timing_ns = np.round(np.asarray(timing[0], dtype=float) * 1e9).astype(np.int64)
+        timing_d = np.asarray(timing[1], dtype=float)
     reports = []
     start = 0
     for i, (edge, stop) in enumerate(zip(edges, cut)):
         mon.feed_arrays(edge, *(a[start:stop] for a in arrays),
                         **{k: (None if v is None else v[start:stop]) for k, v in opt.items()})
         start = stop
+        if timing_ns is not None:
+            d = loop_delay_at(int(round(edge * 1e9)), timing_ns, timing_d)
+            if d is not None:
+                mon.set_loop_delay(d)
         rep = mon.update(edge)
         if i % stride == 0:
             reports.append(rep)

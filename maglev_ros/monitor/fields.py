@@ -35,6 +35,8 @@ MONITOR_MARGIN_FIELDS = (
     'data_critical_speed', 'data_critical_speed_low', 'data_critical_speed_high',  # m/s, from data
     'data_critical_kind',                     # KIND_CODES
     'level',                                  # 0 OK, 1 WARN, 2 ERROR (the critical_speed status)
+    'loop_delay_steps',                       # sample -> command delay of the modelled loop, steps
+                                              # (measured by the plant: /maglev/plant/timing)
 )
 """Channels of ``/maglev/monitor/margins``."""
 

@@ -38,6 +38,17 @@ OBSERVER_NODES = ('monitor', 'recorder', 'rerun_bridge')
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
+MIDDLEWARE_BACKGROUND_THREADS = ('dds.ev.', 'dds.asyn.', 'dds.shm.wdog')
+"""Fast DDS threads kept out of the loop's priority and off its CPUs (by name prefix).
+
+The event thread (``dds.ev.*``) sends heartbeats and *repairs*: every 3 s (the reliable
+writers' heartbeat period) it resends what an observer missed while it was busy, a burst of up
+to a whole history (5000 samples per topic). At SCHED_FIFO on the loop's CPU that burst held
+the loop's tick for 25-46 ms, at 2, 5, 8, 11, 14 s of a 15 s run (measured: the stalls came
+exactly every 3 s). With the normal scheduler on the other CPUs it runs beside the loop. The
+receive threads (``dds.shm.<port>``), which deliver the loop's own messages, keep the priority.
+"""
+
 
 def parse_cpus(text: str, available: Iterable[int] | None = None) -> tuple[int, ...] | None:
     """CPU set of a ``loop_cpus`` value.
@@ -136,6 +147,7 @@ class AppliedPolicy:
     priority: int = 0
     threads: int = 0
     threads_fifo: int = 0
+    background_threads: int = 0
     cpus: tuple[int, ...] = ()
     nice: int = 0
     memory_locked: bool = False
@@ -143,8 +155,16 @@ class AppliedPolicy:
 
     def as_dict(self) -> dict[str, Any]:
         return {'scheduler': self.scheduler, 'priority': self.priority, 'threads': self.threads,
-                'threads_fifo': self.threads_fifo, 'cpus': list(self.cpus), 'nice': self.nice,
+                'threads_fifo': self.threads_fifo, 'background_threads': self.background_threads, 'cpus': list(self.cpus), 'nice': self.nice,
                 'memory_locked': self.memory_locked, 'warnings': list(self.warnings)}
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f'/proc/self/task/{tid}/comm') as f:
+            return f.read().strip()
+    except OSError:
+        return ''
 
 
 def _threads(pid: int | None = None) -> list[int]:
@@ -185,6 +205,17 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
                                 'running with the normal scheduler (give the user CAP_SYS_NICE or an '
                                 'rtprio limit in /etc/security/limits.conf)')
                 break
+    if policy.priority:
+        # the middleware's background threads: normal scheduler, and the CPUs the loop leaves free
+        others = tuple(sorted(set(os.sched_getaffinity(0)) - set(policy.cpus or ())))
+        for tid in _threads():
+            if _thread_name(tid).startswith(MIDDLEWARE_BACKGROUND_THREADS):
+                try:
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                    if policy.cpus is not None and others:
+                        os.sched_setaffinity(tid, others)
+                except OSError:
+                    pass
     locked = False
     if policy.lock_memory:
         libc = ctypes.CDLL(None, use_errno=True)

@@ -40,7 +40,8 @@ from ._common import run_main, set_stamp
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
 _LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter_cutoff', 'bias_mode', 'integral_gain',
                                'latency_compensation') if k in params.SCHEMA)
-KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS))
+# clock_mode: in realtime the loop's delay is at least one step before the plant has measured it
+KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS + ('clock_mode',)))
 _HEALTH_NAME = {T.SENSOR_MEASUREMENT: SENSOR, T.AERO_STATE: AERO, T.CONTROLLER_COMMAND: COMMAND}  # InputHealth's names
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
 
@@ -59,10 +60,12 @@ class MonitorNode(Node):
         self.feed = StampedMonitor(self.config)
         self._readers = {T.SENSOR_MEASUREMENT: cdr.JointStateReader(('gap', 'current', 'gap_acceleration')),
                          T.AERO_STATE: cdr.JointStateReader(('speed', 'wind_speed', 'lift')),
-                         T.CONTROLLER_COMMAND: cdr.JointStateReader(('voltage',))}
+                         T.CONTROLLER_COMMAND: cdr.JointStateReader(('voltage',)),
+                         T.PLANT_TIMING: cdr.JointStateReader(('command_delay_steps',))}
         self.malformed = dict.fromkeys(self._readers, 0)
+        # the plant's timing: the command delay of the loop as it runs, which the model uses
         for topic, callback in ((T.SENSOR_MEASUREMENT, self._on_sensor), (T.AERO_STATE, self._on_aero),
-                                (T.CONTROLLER_COMMAND, self._on_command)):
+                                (T.CONTROLLER_COMMAND, self._on_command), (T.PLANT_TIMING, self._on_timing)):
             self.create_subscription(JointState, topic, callback, qos.qos_for_topic(topic), raw=True)
         self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.qos_for_topic(T.DIAGNOSTICS))
         self.pub_eig = self.create_publisher(JointState, T.MONITOR_EIGENVALUES, qos.qos_for_topic(T.MONITOR_EIGENVALUES))
@@ -116,6 +119,14 @@ class MonitorNode(Node):
         if (msg := self._read(T.SENSOR_MEASUREMENT, data)) is not None:
             now, stamp, (gap, current, gap_acceleration) = msg
             self._publish(self.feed.on_measurement(now, stamp, gap, current, gap_acceleration))
+
+    def _on_timing(self, data: bytes) -> None:
+        try:
+            stamp, _names, (delay,) = self._readers[T.PLANT_TIMING].read(data)
+        except cdr.CdrError:
+            self.malformed[T.PLANT_TIMING] += 1
+            return
+        self.feed.on_timing(stamp, delay)
 
     def _on_command(self, data: bytes) -> None:
         if (msg := self._read(T.CONTROLLER_COMMAND, data)) is not None:
