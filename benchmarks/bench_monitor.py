@@ -30,6 +30,7 @@ sys.path.insert(0, str(REPO))
 from maglev_ros.monitor import estimation as E  # noqa: E402
 from maglev_ros.monitor.synthetic import ramp_profile, simulate  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
+from _ros_env import ros_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 def bench_logic(seconds: float = 40.0) -> dict:
@@ -71,7 +72,7 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def bench_node(seconds: float = 10.0, module: str = 'maglev_ros.ros.nodes.monitor_node') -> dict:
-    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='SHM', ROS_DOMAIN_ID=str(80 + os.getpid() % 9))
+    env = ros_env()   # SHM, a domain id claimed with an flock (not shared with a concurrent run)
     mon = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '-p',
                             'use_sim_time:=true'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

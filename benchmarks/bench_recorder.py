@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from _doc_section import update_section  # benchmarks/ is on sys.path when run as a script
+from _ros_env import ros_env
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
@@ -117,7 +118,8 @@ def main() -> int:
     mb = len(data) * args.messages / 1e6
     bare = min(bench_bare(args.messages, data) for _ in range(3))
     ours = min(bench_ours(args.messages, data) for _ in range(3))
-    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='SHM', ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID', '61'))
+    # SHM, a domain id claimed with an flock: a fixed default id let two runs share a graph
+    env = ros_env(int(os.environ['ROS_DOMAIN_ID']) if 'ROS_DOMAIN_ID' in os.environ else None)
     fast = bench_node(args.node_count, 20000.0, env)
     nominal = bench_node(args.node_count, 1000.0, env)
     rows = [
