@@ -120,9 +120,10 @@ def main(argv=None) -> int:
 
 `benchmarks/bench_transport.py`, all in one run: {stamp}, {platform.machine()}, {os.cpu_count()} \
 CPU(s) shared with other work, Python {platform.python_version()}, {elapsed:.0f} s. The loop \
-alone (`maglev run --no-monitor --no-record --set speed_kmh=300`) over shared memory and over UDPv4 on \
-loopback (in a network namespace holding only `lo`, discovery `ROS_AUTOMATIC_DISCOVERY_RANGE=\
-LOCALHOST`); lockstep in {len(ratios)} alternating pairs, median (min-max); realtime once each. \
+alone (`maglev run --no-monitor --no-record --set speed_kmh=300`) over shared memory and over \
+UDPv4 on loopback (in a network namespace holding only `lo`, discovery \
+`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`); lockstep in {len(ratios)} alternating pairs, median \
+(min-max); realtime once each. \
 Load average (`/proc/loadavg`, 1/5/15 min) after each pair: {'; '.join(loads)}.{sets_txt}
 
 | measurement | figure |
