@@ -47,6 +47,12 @@ def _hist(r: dict) -> str:
     return ', '.join(f'{k}: {c} ({c / total:.1%})' for k, c in h)
 
 
+def _late_share(r: dict) -> float:
+    """Share of the applied commands that came at least one tick late (d >= 2)."""
+    h = {int(k): c for k, c in r.get('delay_steps_histogram', {}).items()}
+    return sum(c for k, c in h.items() if k >= 2) / max(1, sum(h.values()))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--pairs', type=int, default=3, help='lockstep SHM/UDP pairs (default 3)')
@@ -114,6 +120,11 @@ def main(argv=None) -> int:
     if not args.no_doc:
         stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
         table = '\n'.join(f'| {a} | {b} |' for a, b in rows)
+        late = {tr: _late_share(r) for tr, r in rt.items()}
+        late_txt = (' Commands applied with d >= 2 in this run: '
+                    + ', '.join(f'{tr} {q:.1%}' for tr, q in late.items())
+                    + ' (one run each; on this shared machine these are mostly late ticks, see '
+                    'the deadline misses).') if late else ''
         sets_txt = (' Extra settings: ' + ', '.join(f'`--set {s}`' for s in args.sets) + '.'
                     if args.sets else '')
         text = f"""{SECTION}
@@ -130,15 +141,13 @@ Load average (`/proc/loadavg`, 1/5/15 min) after each pair: {'; '.join(loads)}.{
 |---|---|
 {table}
 
-Loopback UDP is the lower bound of what a second machine costs: no wire, no switch, no NIC
-interrupt moderation, but the whole UDP stack (a send and a receive system call per message and
-the kernel's copies) instead of a shared-memory handoff. A lockstep step has about ten deliveries
-(three on the critical path), so the per-message cost shows directly in steps/s; the values of a
-lockstep run do not change with the transport (`tests/test_transport_udp.py`: bit-identical
-plant log). In realtime mode the plant applies a command at the earliest at the tick after its
-sample (d >= 1 by construction); what the transport can add is commands that miss that tick
-(d >= 2 in the histogram), which lowers the critical speed the loop really has
-(`maglev analyze critical --set control_delay_steps=1`). Median UDP/SHM ratio of this run:
+Loopback UDP is the lower bound of what a second machine costs: no wire, no switch, no NIC,
+but the kernel's UDP stack (system calls and copies per message) instead of a shared-memory
+handoff. A lockstep step has about ten deliveries (three on the critical path), so a per-message
+cost shows directly in steps/s; the values of a lockstep run do not change with the transport
+(`tests/test_transport_udp.py`: bit-identical plant log). In realtime mode the plant applies a
+command at the earliest at the tick after its sample (d >= 1 by construction); what a transport
+can add is commands that miss that tick (d >= 2).{late_txt} Median UDP/SHM ratio of this run:
 {statistics.median(ratios):.2f}.
 """
         update_section(SECTION, text)
