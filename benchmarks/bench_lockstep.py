@@ -369,6 +369,12 @@ def main(argv=None) -> int:
     graphs = args.graphs or [('default', []), ('loop', [])]
     graphs = [(kind, args.sets + sets) for kind, sets in graphs]
     names = [graph_name(k, s) for k, s in graphs]
+    from maglev_ros.params import ConfigError, load_config
+    for kind, sets in graphs:   # a bad --set fails here, not after the first round's chain
+        try:
+            load_config(None, None, sets)
+        except ConfigError as exc:
+            ap.error(f'graph variant {kind} {" ".join(sets)}: {str(exc)[:300]}')
     env = ros_env(args.domain)
     n = max(1, args.repeat)
     chains: list[float] = []

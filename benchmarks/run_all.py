@@ -2,7 +2,9 @@
 """Run every ``benchmarks/bench_*.py`` in turn (``make bench``); each prints its figures and
 updates its own section of ``docs/benchmarks.md``.
 
-Every benchmark runs with ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` and one BLAS thread. Run it on an
+Every benchmark runs with ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` and one BLAS thread (the one
+exception, ``bench_transport.py``'s UDPv4 runs, happens inside a loopback-only network
+namespace, and only as root). Run it on an
 otherwise idle machine: the loop benchmarks compare against a ping-pong baseline measured in the
 same run, but absolute figures depend on load.
 """
