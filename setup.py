@@ -12,7 +12,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/msg_config', sorted(glob('msg_config/*.yaml') + glob('msg_config/*.csv'))),
+        (f'share/{PACKAGE}/msg_config', sorted(glob('msg_config/*.yaml') + glob('msg_config/*.csv') + glob('msg_config/*.xml'))),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.py'))),
     ],
     install_requires=['setuptools'],

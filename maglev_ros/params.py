@@ -147,8 +147,9 @@ _PARAMS: tuple[Param, ...] = (
        choices=('per_node', 'composed'), group='realtime'),
     _p('realtime_priority', 50, '', 'realtime mode: SCHED_FIFO priority of the loop processes (every thread); '
        '0: normal scheduler', 0, 98, group='realtime'),
-    _p('loop_cpus', 'auto', '', "realtime mode: CPUs of the loop processes ('auto': the last CPU when there "
-       "are two or more; '': no pinning; or a list such as '1' or '2-3'); observers get the other CPUs",
+    _p('loop_cpus', 'auto', '', "realtime mode: CPUs of the loop processes ('auto': composed, the last CPU "
+       "when there are two or more; per_node, no pinning; '': no pinning; or a list such as '1' or '2-3'); "
+       "observers get the other CPUs",
        group='realtime'),
     _p('lock_memory', True, '', 'realtime mode: mlockall the loop processes (no page faults in the tick)',
        group='realtime'),

@@ -220,6 +220,12 @@ def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) ->
     # process at SCHED_FIFO pinned to one CPU they spin against the thread they work for (the
     # plant's end-of-run analysis took > 10 s instead of 0.04 s); the nodes' matrices are 3x3-6x6.
     env.setdefault('OPENBLAS_NUM_THREADS', '1')
+    # the project's Fast DDS profile (msg_config/fastdds_profiles.xml: 50 ms heartbeats, without
+    # which acknowledgements come in 3 s bursts that stall the loop), unless the user has one
+    if not (env.get('FASTRTPS_DEFAULT_PROFILES_FILE') or env.get('FASTDDS_DEFAULT_PROFILES_FILE')):
+        profile = params.config_dir() / 'fastdds_profiles.xml'
+        if profile.is_file():
+            env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env.setdefault('PYTHONUNBUFFERED', '1')

@@ -128,7 +128,12 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     """
     if cfg.get('clock_mode') != 'realtime':
         return ProcessPolicy()
-    loop_cpus = parse_cpus(cfg.get('loop_cpus', ''))
+    cpus_text = cfg.get('loop_cpus', '')
+    if cpus_text == 'auto' and cfg.get('process_layout', 'per_node') != 'composed':
+        # four FIFO processes on one CPU queue behind each other's middleware threads (measured:
+        # half the commands a step late); per node, the loop spreads over the CPUs instead
+        cpus_text = ''
+    loop_cpus = parse_cpus(cpus_text)
     if role == 'loop':
         return ProcessPolicy(priority=int(cfg.get('realtime_priority', 0)), cpus=loop_cpus,
                              lock_memory=bool(cfg.get('lock_memory', False)))
@@ -182,6 +187,7 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
     default), so calling this once after the node and its middleware are up covers the run.
     """
     warnings: list[str] = []
+    allowed = set(os.sched_getaffinity(0))  # before pinning: the CPUs the loop leaves free are among these
     if policy.cpus is not None:
         for tid in _threads():
             try:
@@ -207,7 +213,7 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
                 break
     if policy.priority:
         # the middleware's background threads: normal scheduler, and the CPUs the loop leaves free
-        others = tuple(sorted(set(os.sched_getaffinity(0)) - set(policy.cpus or ())))
+        others = tuple(sorted(allowed - set(policy.cpus or ())))
         for tid in _threads():
             if _thread_name(tid).startswith(MIDDLEWARE_BACKGROUND_THREADS):
                 try:

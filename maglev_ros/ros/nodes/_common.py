@@ -243,7 +243,7 @@ def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: floa
         time.sleep(0.005)
 
 
-REALTIME_KEYS = ('clock_mode', 'realtime_priority', 'loop_cpus', 'lock_memory', 'observer_nice')
+REALTIME_KEYS = ('clock_mode', 'process_layout', 'realtime_priority', 'loop_cpus', 'lock_memory', 'observer_nice')
 """Parameters of the process policy (:mod:`maglev_ros.testbed.realtime`), read by every node."""
 
 
