@@ -142,7 +142,7 @@ _PARAMS: tuple[Param, ...] = (
     _p('wait_for_nodes', 'aero,sensor,controller', '', 'plant: comma-separated node names that must be up '
        'before step 0', group='loop'),
     # --- processes and real time (docs/testbed.md, "Real time") ------------------------------------
-    _p('process_layout', 'per_node', '', 'per_node: each loop node its own process (swap one for hardware); '
+    _p('process_layout', 'composed', '', 'per_node: each loop node its own process (swap one for hardware); '
        'composed: plant, aero, sensor and controller as separate nodes in one process on one dispatch loop',
        choices=('per_node', 'composed'), group='realtime'),
     _p('realtime_priority', 50, '', 'realtime mode: SCHED_FIFO priority of the loop processes (every thread); '

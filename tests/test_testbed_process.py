@@ -42,7 +42,7 @@ def env():
 def test_killed_controller_is_detected(env, tmp_path):
     summary = tmp_path / 's.json'
     proc = subprocess.Popen([*MAGLEV, 'run', '--duration', '120', '--no-monitor', '--no-record', '--summary-json', str(summary),
-                             '--set', 'handshake_timeout=1.0'], env=env, stdout=subprocess.PIPE,
+                             '--set', 'handshake_timeout=1.0', '--set', 'process_layout=per_node'], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         pids, lines = {}, []
