@@ -1,0 +1,376 @@
+"""The real-time process policy (maglev_ros/testbed/realtime.py) and its parameters, no ROS graph.
+
+* parse_cpus: '' / 'auto' (one and two CPUs available) / lists and ranges; bad strings and CPUs
+  this process may not use raise ValueError.
+* policy_for: lockstep gives the empty policy for every role; realtime gives the loop priority,
+  loop_cpus and lock_memory, the observers the complement of loop_cpus and observer_nice.
+* next_deadline: an absolute grid ``start + j * period``; a late ``now`` skips to the next
+  future tick; 1e6 periods of late wake-ups do not drift the grid (exact: the deadline is
+  recomputed from ``start`` each time; a relative timer drifts by every delay).
+* realtime_verdict: held / not held by deadline misses and by late commands, with the
+  thresholds REALTIME_MISS_LIMIT and REALTIME_LATE_LIMIT exactly at the boundary (``>``).
+* apply_policy in a child process (so that the test process never runs SCHED_FIFO): as root,
+  FIFO priority 10 + the last CPU + mlockall, read back from the kernel for every thread; and a
+  child that may not use SCHED_FIFO (RLIMIT_RTPRIO 0, uid 65534): one warning line naming
+  SCHED_FIFO, normal scheduler, no exception.
+* params: bad process_layout / realtime_priority / loop_cpus raise ConfigError naming the key,
+  the value and the allowed range.
+
+Wall time: about 2 s (1 s of it the 1e6-period loop, the rest the two child processes).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from maglev_ros import params
+from maglev_ros.params import ConfigError
+from maglev_ros.testbed import realtime
+from maglev_ros.testbed.realtime import ProcessPolicy, next_deadline, parse_cpus, policy_for
+from maglev_ros.testbed.run_summary import (REALTIME_LATE_LIMIT, REALTIME_MISS_LIMIT,
+                                            realtime_verdict)
+
+# --- parse_cpus --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('text,available,expected', [
+    ('', [0, 1], None),
+    ('  ', [0, 1], None),
+    ('auto', [0], None),            # one CPU: nothing to keep free for the observers
+    ('auto', [0, 1], (1,)),         # the last CPU
+    ('auto', [0, 2, 5], (5,)),
+    ('0-1', [0, 1], (0, 1)),
+    ('1,0', [0, 1], (0, 1)),        # sorted
+    ('1', [0, 1], (1,)),
+    (' 0 , 1 ', [0, 1], (0, 1)),
+    ('0-1,1', [0, 1], (0, 1)),      # overlapping parts, once each
+    ('2-3', [0, 1, 2, 3], (2, 3)),
+])
+def test_parse_cpus(text, available, expected):
+    assert parse_cpus(text, available) == expected
+
+
+def test_parse_cpus_default_is_this_process_affinity():
+    mine = sorted(os.sched_getaffinity(0))
+    assert parse_cpus(','.join(map(str, mine))) == tuple(mine)
+    assert parse_cpus('auto') == ((mine[-1],) if len(mine) >= 2 else None)
+
+
+@pytest.mark.parametrize('text', ['x', '1-', '-1', '1-x', '1,,0', '1.5', '0:1', 'auto,1', '1-0',
+                                  '0 - 1 - 2', 'none'])
+def test_parse_cpus_rejects_bad_strings(text):
+    with pytest.raises(ValueError):
+        parse_cpus(text, [0, 1])
+
+
+@pytest.mark.parametrize('text,missing', [('2', '[2]'), ('7-9', '[7, 8, 9]'), ('0,3', '[3]')])
+def test_parse_cpus_rejects_unavailable_cpus(text, missing):
+    with pytest.raises(ValueError, match=r'not available') as err:
+        parse_cpus(text, [0, 1])
+    assert missing in str(err.value)
+
+
+# --- policy_for --------------------------------------------------------------------------------
+
+RT = {'clock_mode': 'realtime', 'realtime_priority': 50, 'loop_cpus': '3',
+      'lock_memory': True, 'observer_nice': 5}
+
+
+@pytest.fixture
+def four_cpus(monkeypatch):
+    """This process may use CPUs 0-3 (policy_for reads os.sched_getaffinity)."""
+    monkeypatch.setattr(realtime.os, 'sched_getaffinity', lambda pid: {0, 1, 2, 3})
+
+
+@pytest.mark.parametrize('role', ['loop', 'observer'])
+def test_policy_lockstep_is_empty(four_cpus, role):
+    pol = policy_for(role, dict(RT, clock_mode='lockstep'))
+    assert pol == ProcessPolicy() and pol.empty
+
+
+@pytest.mark.parametrize('loop_cpus,loop,observers', [
+    ('3', (3,), (0, 1, 2)),
+    ('0-1', (0, 1), (2, 3)),
+    ('auto', (3,), (0, 1, 2)),
+    ('', None, None),               # no pinning: the observers are not pinned either
+    ('0-3', (0, 1, 2, 3), None),    # nothing left for the observers: they stay unpinned
+])
+def test_policy_realtime_roles(four_cpus, loop_cpus, loop, observers):
+    cfg = dict(RT, loop_cpus=loop_cpus)
+    lp = policy_for('loop', cfg)
+    assert lp == ProcessPolicy(priority=50, cpus=loop, nice=0, lock_memory=True)
+    ob = policy_for('observer', cfg)
+    assert ob == ProcessPolicy(priority=0, cpus=observers, nice=5, lock_memory=False)
+    if loop and observers:
+        assert not set(loop) & set(observers)
+        assert set(loop) | set(observers) == {0, 1, 2, 3}
+
+
+def test_policy_realtime_priority_zero_and_no_lock(four_cpus):
+    pol = policy_for('loop', dict(RT, realtime_priority=0, lock_memory=False, loop_cpus=''))
+    assert pol.empty
+
+
+# --- next_deadline -----------------------------------------------------------------------------
+
+P2 = 2.0 ** -10     # a period exact in binary: ticks are exact, so boundaries are testable
+
+
+@pytest.mark.parametrize('now_ticks,j', [
+    (0.0, 1),       # at the start: the first tick after it
+    (0.25, 1),
+    (0.999, 1),
+    (1.0, 2),       # exactly on a tick: strictly after it
+    (1.5, 2),
+    (7.01, 8),      # late by 6 periods: the next future tick, the missed ones are skipped
+    (1e6 + 0.5, 1_000_001),
+])
+def test_next_deadline_grid(now_ticks, j):
+    start = 1024.0
+    got_j, t = next_deadline(start, P2, start + now_ticks * P2)
+    assert got_j == j
+    assert t == start + j * P2      # on the absolute grid, bit for bit
+    assert t > start + now_ticks * P2
+
+
+def test_next_deadline_no_drift_over_1e6_periods():
+    """Wake up late (0..40 % of a period, random) at every tick for 1e6 ticks: the grid holds."""
+    start, period, n = 12345.678, 1e-3, 1_000_000
+    late = np.random.default_rng(3).uniform(0.0, 0.4 * period, n).tolist()
+    j, t = next_deadline(start, period, start)
+    relative = t                    # a timer re-armed one period after each wake-up
+    for i in range(n - 1):
+        now = t + late[i]
+        j_next, t = next_deadline(start, period, now)
+        assert j_next == j + 1, f'tick {j}: next {j_next}'
+        j = j_next
+        relative = relative + late[i] + period
+    assert j == n
+    assert t == start + n * period
+    # the float grid itself: within a few ulp of the exact value n * period after start
+    assert abs((t - start) - n * period) < 1e-8
+    # the relative timer has drifted by the sum of the delays (~200 s here); the grid has not
+    assert relative - t == pytest.approx(sum(late[:-1]), rel=1e-6)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'bug: next_deadline computes j from a float floor division; for a now exactly on a tick '
+    '(start + j * period in float) it returns that tick (not strictly after now) about half the '
+    'time, occasionally one in the past or one tick too far (see the report)'))
+def test_next_deadline_strictly_after_now_on_float_ticks():
+    rng = np.random.default_rng(11)
+    period = 1e-3
+    for start, j in zip(rng.uniform(0.0, 1e4, 2000), rng.integers(0, 10**6, 2000)):
+        now = float(start) + int(j) * period
+        got_j, t = next_deadline(float(start), period, now)
+        assert t > now, (start, j, got_j, t, now)
+        assert float(start) + (got_j - 1) * period <= now, (start, j, got_j, t, now)
+
+
+# --- realtime_verdict --------------------------------------------------------------------------
+
+def test_verdict_thresholds_are_what_the_docs_say():
+    assert REALTIME_MISS_LIMIT == 0.001 and REALTIME_LATE_LIMIT == 0.01
+
+
+@pytest.mark.parametrize('misses,held', [(0, True), (1, True), (2, False), (1000, False)])
+def test_verdict_by_misses_at_the_boundary(misses, held):
+    """1000 steps: 1 miss = 0.1 % = the limit (held); 2 misses are over it."""
+    d = np.ones(1000, dtype=int)
+    v = realtime_verdict(1000, misses, d, 1)
+    assert v['held'] is held
+    assert v['miss_fraction'] == misses / 1000
+    assert v['late_fraction'] == 0.0
+    if held:
+        assert v['reasons'] == []
+    else:
+        assert len(v['reasons']) == 1
+        assert v['reasons'][0].startswith(f'{misses} of 1000 steps missed their deadline')
+
+
+@pytest.mark.parametrize('late,held', [(0, True), (10, True), (11, False), (500, False)])
+def test_verdict_by_late_commands_at_the_boundary(late, held):
+    """1000 applied steps, design delay 1: 10 at delay 2 = 1 % = the limit (held); 11 are over."""
+    d = np.ones(1000, dtype=int)
+    d[:late] = 2
+    v = realtime_verdict(1000, 0, d, 1)
+    assert v['held'] is held
+    assert v['late_fraction'] == late / 1000
+    assert v['delay_histogram'] == ({'1': 1000 - late, '2': late} if late else {'1': 1000})
+    assert v['delay_steps_max'] == (2 if late else 1)
+    if not held:
+        assert len(v['reasons']) == 1
+        assert v['reasons'][0].startswith(f'{late} of 1000 steps ran on a command older than 1')
+
+
+def test_verdict_histogram_mean_and_bias_steps():
+    # 5 bias steps before the first command (-1) are no delay and count nowhere
+    d = np.array([-1] * 5 + [1] * 90 + [2] * 3 + [4] * 2)
+    v = realtime_verdict(100, 0, d, 1)
+    assert v['delay_histogram'] == {'1': 90, '2': 3, '4': 2}
+    assert v['delay_steps_mean'] == pytest.approx((90 + 6 + 8) / 95, rel=1e-12)
+    assert v['delay_steps_max'] == 4
+    assert v['late_fraction'] == pytest.approx(5 / 95, rel=1e-12)
+    assert v['held'] is False and 'max 4 steps' in v['reasons'][0]
+
+
+def test_verdict_design_delay_shifts_what_is_late():
+    d = np.full(1000, 2)
+    assert realtime_verdict(1000, 0, d, 1)['held'] is False   # designed d = 1, ran with 2
+    assert realtime_verdict(1000, 0, d, 2)['held'] is True    # control_delay_steps = 1
+
+
+def test_verdict_both_reasons_and_no_commands():
+    d = np.full(1000, 3)
+    v = realtime_verdict(1000, 50, d, 1)
+    assert v['held'] is False and len(v['reasons']) == 2
+    e = realtime_verdict(0, 0, np.zeros(0, dtype=int), 1)
+    assert e['held'] is True and e['delay_histogram'] == {}
+    assert e['delay_steps_mean'] is None and e['delay_steps_max'] is None
+
+
+# --- apply_policy in a child process -----------------------------------------------------------
+
+CHILD_APPLY = textwrap.dedent('''
+    import json, os, threading
+    from maglev_ros.testbed import realtime
+    stop = threading.Event()
+    before = [threading.Thread(target=stop.wait) for _ in range(2)]
+    for t in before:
+        t.start()
+    cpu = max(os.sched_getaffinity(0))
+    pol = realtime.ProcessPolicy(priority=10, cpus=(cpu,), lock_memory=True)
+    applied = realtime.apply_policy(pol)
+    after = threading.Thread(target=stop.wait)   # started later: inherits the policy
+    after.start()
+
+    def kernel():
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+        vmlck = [ln.split()[1] for ln in open('/proc/self/status') if ln.startswith('VmLck')]
+        return {'tids': len(tids),
+                'sched': sorted({os.sched_getscheduler(t) for t in tids}),
+                'prio': sorted({os.sched_getparam(t).sched_priority for t in tids}),
+                'cpus': sorted({tuple(sorted(os.sched_getaffinity(t))) for t in tids}),
+                'vmlck_kb': int(vmlck[0])}
+    out = {'cpu': cpu, 'applied': applied.as_dict(), 'kernel': kernel(), 'FIFO': os.SCHED_FIFO,
+           'OTHER': os.SCHED_OTHER}
+    realtime.drop_priority()
+    out['dropped'] = kernel()
+    stop.set()
+    print(json.dumps(out))
+''')
+
+
+def run_child(code: str) -> dict:
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE='1')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=60, env=env)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO and mlockall beyond the limit need root')
+def test_apply_policy_as_root_reads_back_from_the_kernel():
+    out = run_child(CHILD_APPLY)
+    k, a = out['kernel'], out['applied']
+    assert k['tids'] >= 4                        # main + 2 before + 1 after
+    assert k['sched'] == [out['FIFO']], 'every thread SCHED_FIFO'
+    assert k['prio'] == [10]
+    assert k['cpus'] == [[out['cpu']]]
+    assert k['vmlck_kb'] > 0, 'memory locked (VmLck in /proc/self/status)'
+    assert a['scheduler'] == 'fifo' and a['priority'] == 10
+    assert a['threads'] == a['threads_fifo'] == 3   # main + 2 (the later one did not exist yet)
+    assert a['cpus'] == [out['cpu']] and a['memory_locked'] is True and a['warnings'] == []
+    # drop_priority: every thread back to the normal scheduler
+    assert out['dropped']['sched'] == [out['OTHER']] and out['dropped']['prio'] == [0]
+
+
+CHILD_REFUSED = textwrap.dedent('''
+    import json, os, resource, sys
+    from maglev_ros.testbed import realtime
+    lock = sys.argv[1] == 'lock'
+    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+    if lock:
+        resource.setrlimit(resource.RLIMIT_MEMLOCK, (0, 0))
+    if os.geteuid() == 0:
+        try:
+            os.setgroups([])
+            os.setresgid(65534, 65534, 65534)
+            os.setresuid(65534, 65534, 65534)   # all uids non-zero: the capabilities go
+        except OSError as exc:
+            print(json.dumps({'skip': f'cannot drop to uid 65534: {exc}'}))
+            sys.exit(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        pass
+    else:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        print(json.dumps({'skip': 'SCHED_FIFO is still allowed after dropping privileges'}))
+        sys.exit(0)
+    pol = realtime.ProcessPolicy(priority=10, lock_memory=lock)
+    applied = realtime.apply_policy(pol)   # must not raise
+    print(json.dumps({'applied': applied.as_dict(), 'sched': os.sched_getscheduler(0),
+                      'OTHER': os.SCHED_OTHER, 'uid': os.getuid()}))
+''')
+
+
+@pytest.mark.parametrize('lock,expected', [('nolock', ['SCHED_FIFO']),
+                                           ('lock', ['SCHED_FIFO', 'mlockall'])])
+def test_apply_policy_refused_warns_and_goes_on(lock, expected):
+    proc = subprocess.run([sys.executable, '-c', CHILD_REFUSED, lock], capture_output=True,
+                          text=True, timeout=60,
+                          env=dict(os.environ, PYTHONDONTWRITEBYTECODE='1'))
+    assert proc.returncode == 0, proc.stderr       # no exception
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    if 'skip' in out:
+        pytest.skip(out['skip'])
+    a = out['applied']
+    print('refused:', a['warnings'])
+    assert len(a['warnings']) == len(expected)     # one line per refused setting
+    for line, word in zip(a['warnings'], expected):
+        assert word in line and '\n' not in line
+    assert 'priority 10' in a['warnings'][0]
+    assert a['scheduler'] == 'other' and a['threads_fifo'] == 0 and a['priority'] == 0
+    assert out['sched'] == out['OTHER']
+    assert a['memory_locked'] is False
+
+
+# --- parameters --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('key,value,allowed', [
+    ('process_layout', 'foo', ['per_node', 'composed']),
+    ('realtime_priority', '99', ['0', '98']),
+    ('realtime_priority', '-1', ['0', '98']),
+    ('realtime_priority', '1.5', ['0', '98']),
+    ('loop_cpus', '7-9', ['auto', str(sorted(os.sched_getaffinity(0)))]),
+    ('loop_cpus', 'x', ['auto', str(sorted(os.sched_getaffinity(0)))]),
+    ('observer_nice', '20', ['0', '19']),
+    ('spin_ahead', '0.5', ['0', '0.01']),
+])
+def test_bad_realtime_parameters(key, value, allowed):
+    for call in (lambda: params.parse_assignment(f'{key}={value}'),
+                 lambda: params.validate_value(key, value)):
+        with pytest.raises(ConfigError) as err:
+            call()
+        msg = str(err.value)
+        assert '\n' not in msg
+        assert f"'{key}'" in msg and repr(value) in msg and 'allowed' in msg
+        for word in allowed:
+            assert word in msg.split('allowed')[-1], (word, msg)
+
+
+@pytest.mark.parametrize('key,value,expected', [
+    ('process_layout', 'composed', 'composed'), ('realtime_priority', '98', 98),
+    ('realtime_priority', '0', 0), ('loop_cpus', '', ''), ('loop_cpus', 'auto', 'auto'),
+    ('loop_cpus', '0', '0'), ('lock_memory', 'false', False), ('observer_nice', '19', 19),
+])
+def test_good_realtime_parameters(key, value, expected):
+    assert params.validate_value(key, value) == expected
+    assert params.load_config(overrides=[f'{key}={value}'])[key] == expected
