@@ -291,6 +291,27 @@ def test_apply_policy_as_root_reads_back_from_the_kernel():
     assert out['dropped']['sched'] == [out['OTHER']] and out['dropped']['prio'] == [0]
 
 
+CHILD_READ_LOCKED = textwrap.dedent('''
+    import json, os
+    from maglev_ros.testbed import realtime
+    applied = realtime.apply_policy(realtime.ProcessPolicy(lock_memory=True))
+    vmlck = [int(ln.split()[1]) for ln in open('/proc/self/status') if ln.startswith('VmLck')]
+    print(json.dumps({'applied': applied.memory_locked, 'vmlck_kb': vmlck[0],
+                      'read': realtime.read_policy(os.getpid()).memory_locked}))
+''')
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='mlockall beyond the memlock limit needs root')
+@pytest.mark.xfail(strict=True, reason=(
+    'bug: read_policy never reads the memory lock (VmLck), so AppliedPolicy.memory_locked is '
+    'False for a locked process: the runner\'s summary process_policies say "memory_locked": '
+    'false for the loop process that did lock its memory (see the report)'))
+def test_read_policy_reports_locked_memory():
+    out = run_child(CHILD_READ_LOCKED)
+    assert out['applied'] is True and out['vmlck_kb'] > 0    # it is locked ...
+    assert out['read'] is True                               # ... and read_policy should say so
+
+
 CHILD_REFUSED = textwrap.dedent('''
     import json, os, resource, sys
     from maglev_ros.testbed import realtime
