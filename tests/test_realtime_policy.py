@@ -94,15 +94,17 @@ def test_policy_lockstep_is_empty(four_cpus, role):
     assert pol == ProcessPolicy() and pol.empty
 
 
-@pytest.mark.parametrize('loop_cpus,loop,observers', [
-    ('3', (3,), (0, 1, 2)),
-    ('0-1', (0, 1), (2, 3)),
-    ('auto', (3,), (0, 1, 2)),
-    ('', None, None),               # no pinning: the observers are not pinned either
-    ('0-3', (0, 1, 2, 3), None),    # nothing left for the observers: they stay unpinned
+@pytest.mark.parametrize('layout,loop_cpus,loop,observers', [
+    ('composed', '3', (3,), (0, 1, 2)),
+    ('composed', '0-1', (0, 1), (2, 3)),
+    ('composed', 'auto', (3,), (0, 1, 2)),
+    ('per_node', 'auto', None, None),   # four FIFO processes are not packed onto one CPU
+    ('per_node', '3', (3,), (0, 1, 2)),  # an explicit list holds for either layout
+    ('composed', '', None, None),       # no pinning: the observers are not pinned either
+    ('composed', '0-3', (0, 1, 2, 3), None),  # nothing left for the observers: unpinned
 ])
-def test_policy_realtime_roles(four_cpus, loop_cpus, loop, observers):
-    cfg = dict(RT, loop_cpus=loop_cpus)
+def test_policy_realtime_roles(four_cpus, layout, loop_cpus, loop, observers):
+    cfg = dict(RT, loop_cpus=loop_cpus, process_layout=layout)
     lp = policy_for('loop', cfg)
     assert lp == ProcessPolicy(priority=50, cpus=loop, nice=0, lock_memory=True)
     ob = policy_for('observer', cfg)
@@ -159,10 +161,6 @@ def test_next_deadline_no_drift_over_1e6_periods():
     assert relative - t == pytest.approx(sum(late[:-1]), rel=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'bug: next_deadline computes j from a float floor division; for a now exactly on a tick '
-    '(start + j * period in float) it returns that tick (not strictly after now) about half the '
-    'time, occasionally one in the past or one tick too far (see the report)'))
 def test_next_deadline_strictly_after_now_on_float_ticks():
     rng = np.random.default_rng(11)
     period = 1e-3
@@ -302,10 +300,6 @@ CHILD_READ_LOCKED = textwrap.dedent('''
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason='mlockall beyond the memlock limit needs root')
-@pytest.mark.xfail(strict=True, reason=(
-    'bug: read_policy never reads the memory lock (VmLck), so AppliedPolicy.memory_locked is '
-    'False for a locked process: the runner\'s summary process_policies say "memory_locked": '
-    'false for the loop process that did lock its memory (see the report)'))
 def test_read_policy_reports_locked_memory():
     out = run_child(CHILD_READ_LOCKED)
     assert out['applied'] is True and out['vmlck_kb'] > 0    # it is locked ...

@@ -232,7 +232,7 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
         else:
             locked = True
     applied = read_policy()
-    applied.memory_locked = locked
+    applied.memory_locked = applied.memory_locked or locked
     applied.warnings = warnings
     return applied
 
@@ -256,8 +256,16 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
     except OSError:
         return AppliedPolicy(threads=len(tids), threads_fifo=fifo)
     name = {os.SCHED_FIFO: 'fifo', os.SCHED_RR: 'rr'}.get(sched, 'other')
+    locked = False
+    try:
+        with open(f"/proc/{pid or 'self'}/status") as f:
+            for line in f:
+                if line.startswith('VmLck:'):
+                    locked = int(line.split()[1]) > 0
+    except (OSError, ValueError, IndexError):
+        pass
     return AppliedPolicy(scheduler=name, priority=prio, threads=len(tids), threads_fifo=fifo, cpus=cpus,
-                         nice=nice)
+                         nice=nice, memory_locked=locked)
 
 
 def drop_priority() -> None:
@@ -288,4 +296,9 @@ def next_deadline(start: float, period: float, now: float) -> tuple[int, float]:
     that re-arms after each callback drifts by every delay it meets).
     """
     j = int((now - start) // period) + 1
+    # the float division can land one tick off either way when now is (almost) on a tick
+    while start + j * period <= now:
+        j += 1
+    while j > 0 and start + (j - 1) * period > now:
+        j -= 1
     return j, start + j * period
