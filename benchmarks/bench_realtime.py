@@ -1,0 +1,178 @@
+#!/usr/bin/env python3
+"""Realtime 1 kHz with the default graph (monitor + recorder): does the loop hold real time?
+
+Each variant is one ``maglev run --mode realtime`` of ``--duration`` s (default 60) at 300 km/h,
+C_L = -0.03, with the recorder and the monitor (the default graph), every process over SHM with a
+claimed private domain:
+
+1. ``composed`` (the default layout), idle machine;
+2. the same with one busy-loop process beside it (a SCHED_OTHER ``while True: pass``, unpinned);
+3. ``per_node`` (one process per loop node), idle;
+4. ``composed`` with Fast DDS's own writer settings (no project profile: 3 s heartbeats), to
+   show what the project profile (``msg_config/fastdds_profiles.xml``) is for;
+5. the monitor check: constant 600 km/h (past the realtime loop's v_A = 548.1 km/h), 15 s:
+   the critical speed A the monitor publishes at the end against the loop's (from its measured
+   delay) and the lockstep model's 668.7 km/h, and the level it reaches.
+
+Printed and written to the '## Realtime HIL' section of docs/benchmarks.md: deadline misses,
+end-to-end delay (state published -> its command applied) p50/p99, the latest tick, whether the
+run held real time (``run_summary.realtime_verdict``), the loop's measured delay and its critical
+speed, stability and limits, and the load average after each run.
+Usage: ``python benchmarks/bench_realtime.py [--duration S] [--only N,...] [--no-doc]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _doc_section import update_section  # benchmarks/ is on sys.path when run as a script
+from _ros_env import ros_env
+
+SECTION = '## Realtime HIL'
+BUSY = 'while True: pass'
+EMPTY_PROFILE = ('<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
+                 '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n')
+
+
+def load_avg() -> str:
+    return ' '.join(f'{x:.2f}' for x in os.getloadavg())
+
+
+def run(duration: float, sets: list[str], env: dict[str, str], tmp: Path, name: str) -> dict:
+    """One realtime `maglev run` with the default graph; its summary."""
+    summary, record = tmp / f'{name}.json', tmp / f'{name}.mcap'
+    cmd = [sys.executable, '-m', 'maglev_ros.cli', 'run', '--mode', 'realtime', '--duration',
+           str(duration), '--quiet', '--record', str(record), '--summary-json', str(summary)]
+    for s in sets:
+        cmd += ['--set', s]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=duration + 300)
+    if not summary.exists():
+        raise RuntimeError(f'{name}: maglev run exited {proc.returncode}: {proc.stderr[-1500:]}')
+    s = json.loads(summary.read_text())
+    s['_record'] = str(record)
+    s['_exit'] = proc.returncode
+    return s
+
+
+def monitor_at_end(record: str) -> dict:
+    """Last monitor margins and the highest critical_speed level in a recording."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from maglev_ros.io import mcap_io, topics as T
+    from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    msgs, _ = mcap_io.read_messages(record, [T.MONITOR_MARGINS, T.DIAGNOSTICS])
+    last, level, first_error = None, 0, None
+    for m in msgs:
+        if m.topic == T.MONITOR_MARGINS:
+            js = ts.deserialize_cdr(m.data, 'sensor_msgs/msg/JointState')
+            last = dict(zip(js.name, js.position))
+        else:
+            arr = ts.deserialize_cdr(m.data, 'diagnostic_msgs/msg/DiagnosticArray')
+            for st in arr.status:
+                if st.name == CRITICAL_SPEED_STATUS:
+                    level = max(level, int(st.level))
+                    if int(st.level) == 2 and first_error is None:
+                        first_error = arr.header.stamp.sec + 1e-9 * arr.header.stamp.nanosec
+    return {'margins': last or {}, 'max_level': level, 'first_error_s': first_error}
+
+
+def describe(s: dict) -> tuple[str, str]:
+    r = s.get('realtime', {})
+    misses, ticks = r.get('deadline_misses', 0), max(1, s.get('steps', 1))
+    held = 'held' if r.get('held') else 'NOT held'
+    latest = max((t['lateness_s'] for t in r.get('latest_ticks', [])), default=math.nan)
+    hits = {k: v for k, v in s.get('limits', {}).items() if v}
+    timing = (f"{misses} of {s.get('steps')} steps missed ({100 * misses / ticks:.3f} %); "
+              f"delay p50 {r.get('end_to_end_delay_p50_s', math.nan) * 1e3:.2f} ms, p99 "
+              f"{r.get('end_to_end_delay_p99_s', math.nan) * 1e3:.2f} ms; latest tick "
+              f"{latest * 1e3:.1f} ms late")
+    loop = (f"real time {held}; command delay mean {r.get('delay_steps_mean', math.nan):.3f} "
+            f"steps, max {r.get('delay_steps_max')}; loop v_A "
+            f"{r.get('critical_speed_A_kmh', math.nan):.1f} km/h; stable "
+            f"{'yes' if s.get('stable') else 'NO'}, max deviation "
+            f"{s.get('max_gap_deviation', math.nan) * 1e3:.3f} mm, limits "
+            f"{', '.join(hits) if hits else 'none'}")
+    return timing, loop
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=60.0, help='s per run (default 60)')
+    ap.add_argument('--monitor-duration', type=float, default=15.0)
+    ap.add_argument('--only', default='', help='comma-separated variant numbers (default: all)')
+    ap.add_argument('--no-doc', action='store_true')
+    args = ap.parse_args(argv)
+    only = {int(x) for x in args.only.split(',') if x.strip()} or {1, 2, 3, 4, 5}
+    env = ros_env()
+    rows, t0 = [], time.monotonic()
+    with tempfile.TemporaryDirectory() as tmp_:
+        tmp = Path(tmp_)
+        empty = tmp / 'fastdds_default.xml'
+        empty.write_text(EMPTY_PROFILE)
+        variants = [
+            (1, 'composed (default layout), idle', ['speed_kmh=300'], env, False),
+            (2, 'composed, one busy-loop process beside', ['speed_kmh=300'], env, True),
+            (3, 'per_node, idle', ['speed_kmh=300', 'process_layout=per_node'], env, False),
+            (4, 'composed, Fast DDS default writer settings (3 s heartbeats)', ['speed_kmh=300'],
+             dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=str(empty)), False),
+        ]
+        for number, label, sets, env_, busy in variants:
+            if number not in only:
+                continue
+            hog = subprocess.Popen([sys.executable, '-c', BUSY]) if busy else None
+            try:
+                s = run(args.duration, sets, env_, tmp, f'v{number}')
+            finally:
+                if hog is not None:
+                    hog.kill()
+                    hog.wait()
+            load = load_avg()
+            timing, loop = describe(s)
+            print(f'[{number}] {label} (load {load}): {timing}; {loop}', flush=True)
+            rows.append((f'{number}. {label}, {args.duration:g} s (load after: {load})',
+                         f'{timing}; {loop}'))
+        if 5 in only:
+            s = run(args.monitor_duration, ['speed_kmh=600'], env, tmp, 'v5')
+            load = load_avg()
+            mon = monitor_at_end(s['_record'])
+            r = s.get('realtime', {})
+            a_pub = mon['margins'].get('critical_speed_A', math.nan) * 3.6
+            a_loop = r.get('critical_speed_A_kmh', math.nan)
+            d_mon = mon['margins'].get('loop_delay_steps', math.nan)
+            level = {0: 'OK', 1: 'WARN', 2: 'ERROR'}[mon['max_level']]
+            text = (f'monitor publishes critical speed A {a_pub:.1f} km/h with loop delay '
+                    f'{d_mon:.2f} steps (the run: delay mean {r.get("delay_steps_mean", math.nan):.3f}'
+                    f' steps, v_A {a_loop:.1f} km/h; 1 step: 548.1 km/h; lockstep model: 668.7); '
+                    f'{100 * (a_pub / 548.14 - 1):+.2f} % from 548.1; status reached {level}'
+                    + (f' at {mon["first_error_s"]:.1f} s' if mon['first_error_s'] is not None
+                       else '') + f"; real time {'held' if r.get('held') else 'NOT held'}")
+            print(f'[5] 600 km/h, C_L = -0.03, ka = 50 (load {load}): {text}', flush=True)
+            rows.append((f'5. monitor at 600 km/h, composed, {args.monitor_duration:g} s '
+                         f'(load after: {load})', text))
+    elapsed = time.monotonic() - t0
+    if not args.no_doc and rows:
+        stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
+        table = '\n'.join(f'| {a} | {b} |' for a, b in rows)
+        text = (f'{SECTION}\n\n`benchmarks/bench_realtime.py`: {stamp}, {platform.machine()}, '
+                f'{os.cpu_count()} CPU(s) shared with other work, Python '
+                f'{platform.python_version()}, SHM, {elapsed:.0f} s in all; one run per variant, '
+                'realtime 1 kHz, 300 km/h, C_L = -0.03, ka = 50, default graph (monitor + '
+                'recorder), SCHED_FIFO 50 for the loop, `loop_cpus=auto`. Held = at most 0.1 % '
+                'of the steps missed their tick and at most 1 % ran on a command older than '
+                'designed (docs/testbed.md, "Real time").\n\n'
+                f'| run | figures |\n|---|---|\n{table}\n')
+        update_section(SECTION, text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
