@@ -141,6 +141,8 @@ _PARAMS: tuple[Param, ...] = (
        '(empty: none)', group='loop'),
     _p('wait_for_nodes', 'aero,sensor,controller', '', 'plant: comma-separated node names that must be up '
        'before step 0', group='loop'),
+    _p('observer_max_lag', 2.0, 's', 'lockstep: the plant holds a step while the monitor is further behind '
+       'than this (stamps; its inputs queue 5 s deep); 0: never wait', 0.0, 4.5, group='loop'),
     # --- processes and real time (docs/testbed.md, "Real time") ------------------------------------
     _p('process_layout', 'composed', '', 'per_node: each loop node its own process (swap one for hardware); '
        'composed: plant, aero, sensor and controller as separate nodes in one process on one dispatch loop',

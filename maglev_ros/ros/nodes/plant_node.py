@@ -60,7 +60,7 @@ from ._common import ERROR, OK, WARN, LeanLoop, diagnostic, run_main, wait_match
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
     'stop_gap', 'voltage_limit', 'unipolar_current', 'summary_path', 'state_log_path', 'wait_for_nodes',
-    'spin_ahead', 'process_layout')
+    'spin_ahead', 'process_layout', 'observer_max_lag')
 
 EXIT_STALE = 3
 CHAIN = (T.CLOCK, T.AERO_STATE, T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND)
@@ -123,6 +123,23 @@ class PlantNode(Node):
             qos.LOCKSTEP, raw=True)
         if self.mode == 'lockstep':  # the lift is taken with the command; waited for only when missing
             self.lazy_subscriptions = [(self.sub_aero, lambda: self.published < self.k)]
+        # Lockstep: the monitor (an observer) must not fall further behind than observer_max_lag
+        # of stamps. Its inputs queue in KEEP_LAST 5000 histories (5 s at 1 kHz); a loop that runs
+        # faster than the monitor can follow (the composed loop on a loaded machine) would
+        # overwrite what the monitor has not taken yet, and its estimates would silently differ
+        # from the recording's. So the plant holds a step until the monitor's latest update is
+        # recent enough (its outputs are stamped). Realtime: never (observers never delay the loop).
+        self.max_lag_ns = int(round(float(cfg['observer_max_lag']) * 1e9))
+        self.watch_monitor = (self.mode == 'lockstep' and self.max_lag_ns > 0
+                              and 'monitor' in str(cfg['wait_for_nodes']).split(','))
+        self.monitor_ns = 0          # stamp of the monitor's latest update
+        self.held_since = None       # wall time a step has been held for the monitor
+        self.held_total = 0.0
+        self.holds = 0
+        if self.watch_monitor:
+            self.sub_monitor = self.create_subscription(JointState, T.MONITOR_MARGINS, self.on_monitor,
+                                                        qos.qos_for_topic(T.MONITOR_MARGINS), raw=True)
+            self.monitor_in = cdr.JointStateReader(('speed',))
         self.state_out = cdr.JointStateLayout(T.PLANT_STATE_FIELDS)
         self.aero_in = cdr.JointStateReader(T.AERO_STATE_FIELDS)
         self.cmd_in = cdr.JointStateReader(('voltage',))
@@ -152,7 +169,8 @@ class PlantNode(Node):
         k = int(round(ns * self.rate * 1e-9))
         self.lift[k] = values
         self.last_progress = time.monotonic()
-        if self.mode == 'lockstep' and k == self.k and self.published < k and not self.done:
+        if self.mode == 'lockstep' and k == self.k and self.published < k and not self.done \
+                and self.held_since is None:
             self.publish_state()
 
     def on_command(self, data: bytes) -> None:
@@ -169,9 +187,45 @@ class PlantNode(Node):
         if self.k >= self.n_steps:
             self.finish()
             return
+        if self.watch_monitor and self.stamps[self.k] - self.monitor_ns > self.max_lag_ns:
+            self.held_since = time.monotonic()  # on_monitor goes on when the monitor has caught up
+            self.holds += 1
+            return
+        self.next_step()
+
+    def next_step(self) -> None:
+        """Lockstep: publish state k (if its lift is there) and the clock of step k."""
         if self.k in self.lift:  # the state first: it is on the critical path, /clock (5+ readers) is not
             self.publish_state()
         self.publish_clock()
+
+    def on_monitor(self, data: bytes) -> None:
+        try:
+            ns, _, _ = self.monitor_in.read(data)
+        except cdr.CdrError:
+            return
+        self.monitor_ns = max(self.monitor_ns, ns)
+        if self.held_since is not None and not self.done:
+            now = time.monotonic()
+            if self.stamps[self.k] - self.monitor_ns <= self.max_lag_ns:
+                self.held_total += now - self.held_since
+                self.held_since = None
+                self.last_progress = now
+                self.next_step()
+
+    def release_monitor_hold(self) -> None:
+        """The monitor has not caught up within handshake_timeout: stop waiting for it (WARN)."""
+        lag = (self.stamps[self.k] - self.monitor_ns) * 1e-9
+        msg = (f'monitor {lag:.1f} s of stamps behind and not catching up within {self.timeout:g} s: '
+               'no longer waiting for it (its estimates may miss samples)')
+        self.get_logger().warning(msg)
+        self.pub_diag.publish(diagnostic(self.stamps[self.k], 'maglev/plant/peers', WARN, msg,
+                                         {'step': self.k, 'monitor_lag_s': f'{lag:.3f}'}))
+        self.watch_monitor = False
+        self.held_total += time.monotonic() - self.held_since
+        self.held_since = None
+        self.last_progress = time.monotonic()
+        self.next_step()
 
     def on_command_rt(self, data: bytes) -> None:
         ns, _, (voltage,) = self.cmd_in.read(data)
@@ -442,6 +496,9 @@ class PlantNode(Node):
             self.last_diag = now
             self.publish_diagnostics()
             return False
+        if self.held_since is not None and now - self.held_since > self.timeout:
+            self.release_monitor_hold()
+            return False
         # step 0 gets extra time: each node waits for its first publisher's matches then
         limit = self.timeout if self.k > 0 else self.timeout + 10.0
         if not self.done and now - self.last_progress > limit:
@@ -496,6 +553,7 @@ class PlantNode(Node):
              'completed': self.k >= self.n_steps and not self.aborted,
              'aborted': self.aborted or None, 'interrupted': self.interrupted,
              'limits': dict(self.counts), 'limits_first_step': dict(self.first_hit),
+             'held_for_monitor': {'steps': self.holds, 'wall_time': self.held_total},
              'nominal_gap': self.nominal}
         if n >= 2:
             s.update(run_summary.verdict(log[:, 0], log[:, 1], self.nominal, self.counts))
