@@ -26,7 +26,7 @@ import yaml
 __all__ = [
     'ConfigError', 'Param', 'SCHEMA', 'PHYSICS_KEYS', 'names', 'defaults', 'validate_value',
     'validate', 'parse_assignment', 'load_yaml', 'load_config', 'config_dir', 'dump_ros_yaml',
-    'KMH', 'kmh_to_ms', 'ms_to_kmh',
+    'KMH', 'kmh_to_ms', 'ms_to_kmh', 'DISPATCH_ENV', 'DISPATCH_MODES', 'dispatch_mode',
 ]
 
 KMH = 1.0 / 3.6  # m/s per km/h
@@ -457,3 +457,22 @@ def load_config(config: str | os.PathLike | None = None, scenario: str | os.Path
 def dump_ros_yaml(values: Mapping[str, Any], node: str = '/**') -> str:
     """Render parameters as a ROS parameter file (for ``--params-file``)."""
     return yaml.safe_dump({node: {'ros__parameters': dict(values)}}, sort_keys=False)
+
+
+DISPATCH_ENV = 'MAGLEV_DISPATCH'
+"""Environment variable of the node processes' dispatch loop (``_common.make_dispatch_loop``):
+``auto`` (or unset: LeanLoop where the installed rclpy has what it needs, else the standard
+executor) or ``executor`` (the standard executor, always). Not a parameter: it is the same for
+every node process of a run, which inherit it from ``maglev run``."""
+
+DISPATCH_MODES = ('auto', 'executor')
+
+
+def dispatch_mode(environ: Mapping[str, str] | None = None) -> str:
+    """``MAGLEV_DISPATCH`` of this process (``auto`` when unset); ConfigError for another value."""
+    raw = (os.environ if environ is None else environ).get(DISPATCH_ENV, '')
+    mode = raw.strip().lower() or 'auto'
+    if mode not in DISPATCH_MODES:
+        raise ConfigError(f'invalid value for {DISPATCH_ENV!r} (environment): {raw!r}; '
+                          f"allowed: {', '.join(DISPATCH_MODES)}")
+    return mode

@@ -122,6 +122,7 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
     if mode is not None:
         overrides.append(f'clock_mode={mode}')
     cfg = params.load_config(config, scenario, overrides)
+    params.dispatch_mode()  # MAGLEV_DISPATCH, inherited by every node process
     if domain_id is not None and not (0 <= int(domain_id) <= 232):
         raise ConfigError(f"invalid value for '--domain-id': {domain_id!r}; allowed: an integer 0..232")
     if cfg['speed_profile'] == 'csv':

@@ -1,6 +1,7 @@
 """Helpers shared by the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import Callable, Sequence
@@ -11,16 +12,21 @@ from rclpy.clock import ClockType
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+try:
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+except ImportError:  # moved in another rclpy: make_dispatch_loop falls back to the executor
+    _rclpy = None
 from sensor_msgs.msg import JointState
 
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
-from maglev_ros.params import ConfigError
+from maglev_ros.params import DISPATCH_ENV, ConfigError, dispatch_mode
 from maglev_ros.ros import ros_params
 from maglev_ros.testbed import realtime
 
-__all__ = ['LeanLoop', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic', 'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = ['LeanLoop', 'ExecutorLoop', 'make_dispatch_loop', 'lean_loop_missing', 'dispatch_mode',
+           'DISPATCH_ENV', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic',
+           'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
@@ -79,6 +85,10 @@ class LeanLoop:
 
     Limitations: subscriptions with ``MessageOnly`` callbacks and timers only (what the testbed
     nodes use); entities created later are picked up (the wait set is rebuilt when the counts change).
+
+    It relies on rclpy internals (private attributes, the ``rcl`` wait set binding): build it with
+    :func:`make_dispatch_loop`, which checks them first (:func:`lean_loop_missing`) and falls back
+    to :class:`ExecutorLoop` when an rclpy release has changed any of them.
     """
 
     MAX_ROUNDS = 256
@@ -95,6 +105,11 @@ class LeanLoop:
         self._next_service = 0.0
         self._ws = None
         self._counts = None
+
+    @property
+    def service_due(self) -> bool:
+        """True when :meth:`serve` is due (``service_period`` has passed since the last one)."""
+        return time.monotonic() >= self._next_service
 
     def _entity_counts(self) -> tuple:
         return tuple((len(n._subscriptions), len(n._timers)) for n in self.nodes)
@@ -217,6 +232,154 @@ class LeanLoop:
                     cb()
 
 
+class ExecutorLoop:
+    """The public-API stand-in for :class:`LeanLoop`: a stock ``SingleThreadedExecutor``.
+
+    The same interface (``spin_once(timeout_sec, service=True)``, :meth:`serve`,
+    :attr:`service_due`), used by :func:`make_dispatch_loop` when an rclpy release lacks an
+    internal :class:`LeanLoop` needs, or when ``MAGLEV_DISPATCH=executor`` asks for it. The
+    executor holds every node and dispatches everything (subscriptions, /clock through the
+    TimeSource's own callback, timers, services), one callback per ``executor.spin_once``: none of
+    LeanLoop's optimisations (no lazy subscriptions, no polled /clock). Lockstep results are the
+    same, only slower (every step costs more wake-ups and wait-set rebuilds).
+    """
+
+    def __init__(self, nodes, executor=None, service_period: float = 0.25):
+        self.nodes = list(nodes) if isinstance(nodes, (list, tuple)) else [nodes]
+        self.node = self.nodes[0]
+        if executor is None:
+            executor = SingleThreadedExecutor(context=self.node.context)
+        for node in self.nodes:
+            executor.add_node(node)  # False (and nothing done) for a node it holds already
+        self.executor = executor
+        self.service_period = service_period
+        self._next_service = 0.0
+
+    @property
+    def service_due(self) -> bool:
+        """True when :meth:`serve` is due (``service_period`` has passed since the last one)."""
+        return time.monotonic() >= self._next_service
+
+    def serve(self) -> None:
+        """Run one ready callback without waiting (services and everything else: one executor)."""
+        self._next_service = time.monotonic() + self.service_period
+        self.executor.spin_once(timeout_sec=0)
+
+    def spin_once(self, timeout_sec: float = 0.1, service: bool = True) -> None:
+        """Wait up to ``timeout_sec`` and run one ready callback (before it, with ``service`` and
+        :attr:`service_due`, :meth:`serve`, as LeanLoop does: the executor has only one queue)."""
+        if service and self.service_due:
+            self.serve()
+        self.executor.spin_once(timeout_sec=timeout_sec)
+        if not self.node.context.ok():
+            raise ExternalShutdownException()
+
+
+_ABSENT = object()
+
+# what LeanLoop reads (attributes) and calls (methods), per object
+_NODE_ATTRS = ('_subscriptions', '_timers', 'subscriptions', 'timers', 'context', '_time_source')
+_SUB_ATTRS = ('handle', 'msg_type', 'raw', 'callback')
+_SUB_HANDLE_METHODS = ('take_message',)
+_TIMER_ATTRS = ('handle', 'callback', 'clock')
+_TIMER_HANDLE_METHODS = ('call_timer', 'is_timer_ready')
+_TIME_SOURCE_ATTRS = ('_clock_sub', '_last_time_set', '_associated_clocks')
+_WAITSET_METHODS = ('add_subscription', 'add_timer', 'clear_entities', 'wait',
+                    'get_ready_entities')
+
+
+def lean_loop_missing(nodes) -> list[str]:
+    """What of the rclpy internals :class:`LeanLoop` relies on is missing here; ``[]``: none.
+
+    Checked on the nodes as built (every subscription and timer they have, their TimeSource and
+    its clocks) and on the ``rcl`` binding (a WaitSet is built and destroyed). Presence is checked
+    (attributes, and that methods are callable), not call signatures. The items are named as
+    ``Class.attribute`` (``Subscription.handle.take_message()``: a method), each once.
+    """
+    nodes = list(nodes) if isinstance(nodes, (list, tuple)) else [nodes]
+    missing: list[str] = []
+
+    def need(obj, what: str, attrs=(), methods=()) -> bool:
+        ok = True
+        for name in attrs:
+            if getattr(obj, name, _ABSENT) is _ABSENT:
+                ok = False
+                if f'{what}.{name}' not in missing:
+                    missing.append(f'{what}.{name}')
+        for name in methods:
+            if not callable(getattr(obj, name, None)):
+                ok = False
+                if f'{what}.{name}()' not in missing:
+                    missing.append(f'{what}.{name}()')
+        return ok
+
+    for node in nodes:
+        if not need(node, 'Node', _NODE_ATTRS):
+            continue
+        try:
+            len(node._subscriptions), len(node._timers)
+            subs, timers = list(node.subscriptions), list(node.timers)
+        except TypeError:
+            missing.append('Node._subscriptions/_timers as lists')
+            continue
+        need(node.context, 'Context', ('handle',), ('ok',))
+        for sub in subs:
+            if need(sub, 'Subscription', _SUB_ATTRS):
+                need(sub.handle, 'Subscription.handle', ('pointer',), _SUB_HANDLE_METHODS)
+        for timer in timers:
+            if need(timer, 'Timer', _TIMER_ATTRS):
+                need(timer.handle, 'Timer.handle', ('pointer',), _TIMER_HANDLE_METHODS)
+                need(timer.clock, 'Timer.clock', ('clock_type',))
+        ts = node._time_source
+        if ts is not None and need(ts, 'TimeSource', _TIME_SOURCE_ATTRS):
+            for clock in list(ts._associated_clocks):
+                if need(clock, 'Clock', ('handle',)):
+                    need(clock.handle, 'Clock.handle', ('__enter__', '__exit__'),
+                         ('set_ros_time_override',))
+    need(Time(nanoseconds=0, clock_type=ClockType.ROS_TIME), 'Time', ('_time_handle',))
+    if _rclpy is None:
+        missing.append('rclpy.impl.implementation_singleton.rclpy_implementation')
+    elif need(_rclpy, 'rclpy_implementation', methods=('WaitSet',)) and nodes and \
+            getattr(getattr(nodes[0], 'context', None), 'handle', None) is not None:
+        try:
+            ws = _rclpy.WaitSet(1, 0, 1, 0, 0, 0, nodes[0].context.handle)
+        except Exception as exc:  # another constructor signature: the fallback is used
+            missing.append(f'rclpy_implementation.WaitSet(1, 0, 1, 0, 0, 0, context) '
+                           f'({type(exc).__name__}: {exc})')
+        else:
+            need(ws, 'WaitSet', methods=_WAITSET_METHODS)
+            destroy = getattr(ws, 'destroy', None)
+            if callable(destroy):
+                destroy()
+    return missing
+
+
+def make_dispatch_loop(nodes, executor, service_period: float = 0.25):
+    """The dispatch loop of this process's node(s): :class:`LeanLoop`, or :class:`ExecutorLoop`.
+
+    ``nodes``: one node or a list (``process_layout = composed``); ``executor``: the process's
+    regular ``SingleThreadedExecutor`` (LeanLoop serves services with it; the fallback adds every
+    node to it and dispatches everything with it). The fallback is used when
+    :func:`lean_loop_missing` names anything, or when ``MAGLEV_DISPATCH=executor``; then one WARN
+    line (on the first node's logger; with the pid and the node names) says why and that the
+    slower standard executor is used.
+    Call it once per process (each call that falls back logs its line).
+    """
+    nodes = list(nodes) if isinstance(nodes, (list, tuple)) else [nodes]
+    if dispatch_mode() == 'executor':
+        why = f'{DISPATCH_ENV}=executor'
+    else:
+        missing = lean_loop_missing(nodes)
+        if not missing:
+            return LeanLoop(nodes, executor, service_period)
+        why = f"rclpy internals LeanLoop needs are missing: {', '.join(missing)}"
+    names = ', '.join(n.get_name() for n in nodes)
+    nodes[0].get_logger().warning(
+        f'dispatch (process {os.getpid()}: {names}): {why}; falling back to the slower standard '
+        'rclpy SingleThreadedExecutor')
+    return ExecutorLoop(nodes, executor, service_period)
+
+
 def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: float = 10.0) -> int:
     """Block until ``publisher`` is matched with every subscriber its first message must reach.
 
@@ -286,6 +449,7 @@ def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object,
     status = 0
     try:
         try:
+            dispatch_mode()  # a bad MAGLEV_DISPATCH: one line and status 2, before any node
             built = make_node()
             nodes = list(built) if isinstance(built, (list, tuple)) else [built]
             applied = apply_process_policy(nodes)
@@ -301,7 +465,7 @@ def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object,
         # reach from now on: a collection in the run walks only what the run allocates
         realtime.freeze_garbage()
         if spin is None:
-            loop = LeanLoop(nodes, executor)
+            loop = make_dispatch_loop(nodes, executor)
             while nodes[0].context.ok():
                 loop.spin_once(0.1)
         else:

@@ -3,8 +3,9 @@
 ROS 2's composition idea, for rclpy: each node keeps its name, its parameters and its topics,
 and still talks over real DDS (a recorder, a monitor or ``ros2 topic echo`` in another process
 sees the same graph as with one process per node), but the four share one process and one
-dispatch loop (:class:`maglev_ros.ros.nodes._common.LeanLoop` over all four), so a message from
-one to the next is handled by the same thread without a context switch between processes.
+dispatch loop (:class:`maglev_ros.ros.nodes._common.LeanLoop` over all four, or the standard
+executor holding all four: ``make_dispatch_loop``), so a message from one to the next is
+handled by the same thread without a context switch between processes.
 That is ``process_layout = composed`` of ``maglev run``; ``per_node`` (one process per node)
 stays the way to swap one node for hardware or another implementation.
 

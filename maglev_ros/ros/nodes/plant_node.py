@@ -55,7 +55,8 @@ from maglev_ros.model import physics, sampled
 from maglev_ros.ros import qos, ros_params
 from maglev_ros.testbed import control, realtime, run_summary
 from maglev_ros.io import topics as T
-from ._common import ERROR, OK, WARN, LeanLoop, diagnostic, run_main, wait_matched
+from ._common import (ERROR, OK, WARN, diagnostic, make_dispatch_loop, run_main,
+                      wait_matched)
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
@@ -408,8 +409,8 @@ class PlantNode(Node):
 
     def spin(self, executor, nodes=None) -> int:
         """The plant's own loop; ``nodes``: every node of this process (``process_layout = composed``),
-        dispatched by the same loop."""
-        loop = LeanLoop(nodes if nodes is not None else self, executor)
+        dispatched by the same loop (LeanLoop, or the standard executor: make_dispatch_loop)."""
+        loop = make_dispatch_loop(nodes if nodes is not None else self, executor)
         if not self.wait_for_peers(loop):
             return self.abort(loop)
         self.started_wall = time.perf_counter()
@@ -447,7 +448,7 @@ class PlantNode(Node):
         if not self.done and now - self.last_progress > limit:
             self.aborted = self.missing_peer()
             return None
-        return now >= loop._next_service
+        return loop.service_due
 
     def abort(self, executor) -> int:
         msg = f'plant: stopping the run: {self.aborted}'

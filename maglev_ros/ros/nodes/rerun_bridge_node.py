@@ -6,7 +6,8 @@ Parameters: ``sink`` (``spawn`` | ``connect`` | ``rrd``), ``url`` (viewer addres
 ``connect``; empty = rerun's default local address), ``rrd_path`` (for ``rrd``),
 ``flush_period`` (s between sends of buffered samples). JointState topics are taken as CDR bytes
 and read with :mod:`maglev_ros.io.cdr` (five topics at the control rate); the dispatch is
-:class:`maglev_ros.ros.nodes._common.LeanLoop`.
+:class:`maglev_ros.ros.nodes._common.LeanLoop` (or the standard executor where rclpy lacks what
+it needs, or with ``MAGLEV_DISPATCH=executor``: ``make_dispatch_loop``).
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from maglev_ros.io import cdr
 from maglev_ros.ros import qos as named_qos
 from maglev_ros.io import rerun_view
 from maglev_ros.io import topics as T
-from ._common import LeanLoop
+from ._common import make_dispatch_loop
 
 JOINT_STATE_TOPICS = [t for t, ty in T.TOPIC_TYPES.items() if ty == 'sensor_msgs/msg/JointState']
 
@@ -83,7 +84,7 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
         node = RerunBridgeNode(**(node_kwargs or {}))
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        loop = LeanLoop(node, executor)
+        loop = make_dispatch_loop(node, executor)
         if duration is not None:
             import time
             end = time.monotonic() + duration
