@@ -259,6 +259,9 @@ def test_env_forces_fallback(node, executor, monkeypatch):
 @pytest.mark.parametrize('kind', ['lean', 'executor'])
 def test_both_loops_dispatch_messages_and_timers(node, executor, monkeypatch, kind):
     monkeypatch.setenv(DISPATCH_ENV, 'executor' if kind == 'executor' else 'auto')
+    if kind == 'executor':  # an executor without the node: the fallback adds it
+        executor.remove_node(node)
+        assert node not in executor.get_nodes()
     loop = make_dispatch_loop(node, executor)
     assert type(loop) is (ExecutorLoop if kind == 'executor' else LeanLoop)
     pub_a = node.create_publisher(String, 'dispatch_probe/a', 10)
