@@ -27,6 +27,7 @@ import pytest
 
 from maglev_ros import runner
 from maglev_ros.model import sampled
+from maglev_ros.testbed.control import LoopModel
 from maglev_ros.model.physics import MaglevParams
 
 from _testbed import MAGLEV, private_env, run_graph
@@ -89,10 +90,15 @@ def test_realtime_mode_reports_delay_and_jitter(env, tmp_path):
         assert rt[key] is not None and rt[key] >= 0
     d = rt['delay_steps_median']
     assert d >= 1  # a command computed from sample k can act at the earliest during step k+1
-    crit = sampled.sampled_critical_speeds(MaglevParams(), 1000.0, d)
-    assert rt['predicted_critical_speed_A_kmh'] == pytest.approx(crit.A.speed_kmh)
-    assert rt['predicted_critical_speed_A_kmh'] < 668.66  # any delay lowers v_A below the d = 0 value
-    assert 'end-to-end delay' in run.stdout and 'predicted v_A' in run.stdout
+    # the designed loop: one step (548.14 km/h); the loop that ran: its measured mean delay
+    designed = sampled.sampled_critical_speeds(MaglevParams(), 1000.0, 1)
+    assert rt['designed_critical_speed_A_kmh'] == pytest.approx(designed.A.speed_kmh)
+    assert rt['delay_steps_mean'] >= 1.0
+    ran = LoopModel.with_delay(rt['delay_steps_mean'] / 1000.0, 1000.0).critical_speeds(MaglevParams())
+    assert rt['critical_speed_A_kmh'] == pytest.approx(ran.A.speed_kmh, rel=1e-9)
+    assert rt['critical_speed_A_kmh'] <= designed.A.speed_kmh + 0.01 < 668.66  # delay lowers v_A
+    assert 'end-to-end delay' in run.stdout
+    assert ('real time          held' in run.stdout) != ('REAL TIME NOT HELD' in run.stdout)
 
 
 BAD = [

@@ -164,9 +164,9 @@ class AppliedPolicy:
                 'memory_locked': self.memory_locked, 'warnings': list(self.warnings)}
 
 
-def _thread_name(tid: int) -> str:
+def _thread_name(tid: int, pid: int | None = None) -> str:
     try:
-        with open(f'/proc/self/task/{tid}/comm') as f:
+        with open(f"/proc/{pid or 'self'}/task/{tid}/comm") as f:
             return f.read().strip()
     except OSError:
         return ''
@@ -241,13 +241,15 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
     """Scheduler, priority and affinity of a process's threads as the kernel reports them."""
     target = pid or 0
     tids = _threads(pid)
-    fifo = 0
+    fifo = background = 0
     for tid in tids:
         try:
             if os.sched_getscheduler(tid) == os.SCHED_FIFO:
                 fifo += 1
         except OSError:  # a thread that ended meanwhile
             pass
+        if _thread_name(tid, pid).startswith(MIDDLEWARE_BACKGROUND_THREADS):
+            background += 1
     try:
         sched = os.sched_getscheduler(target)
         prio = os.sched_getparam(target).sched_priority
@@ -264,8 +266,8 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
                     locked = int(line.split()[1]) > 0
     except (OSError, ValueError, IndexError):
         pass
-    return AppliedPolicy(scheduler=name, priority=prio, threads=len(tids), threads_fifo=fifo, cpus=cpus,
-                         nice=nice, memory_locked=locked)
+    return AppliedPolicy(scheduler=name, priority=prio, threads=len(tids), threads_fifo=fifo,
+                         background_threads=background, cpus=cpus, nice=nice, memory_locked=locked)
 
 
 def drop_priority() -> None:
