@@ -41,7 +41,9 @@ from ._common import run_main, set_stamp
 _LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter_cutoff', 'bias_mode', 'integral_gain',
                                'latency_compensation') if k in params.SCHEMA)
 # clock_mode: in realtime the loop's delay is at least one step before the plant has measured it
-KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS + ('clock_mode',)))
+# wait_for_nodes: with a recorder in the run, its subscriptions to the outputs are awaited (below)
+KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS
+                           + ('clock_mode', 'wait_for_nodes')))
 _HEALTH_NAME = {T.SENSOR_MEASUREMENT: SENSOR, T.AERO_STATE: AERO, T.CONTROLLER_COMMAND: COMMAND}  # InputHealth's names
 _LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
 
@@ -63,13 +65,19 @@ class MonitorNode(Node):
                          T.CONTROLLER_COMMAND: cdr.JointStateReader(('voltage',)),
                          T.PLANT_TIMING: cdr.JointStateReader(('command_delay_steps',))}
         self.malformed = dict.fromkeys(self._readers, 0)
+        self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.qos_for_topic(T.DIAGNOSTICS))
+        self.pub_eig = self.create_publisher(JointState, T.MONITOR_EIGENVALUES, qos.qos_for_topic(T.MONITOR_EIGENVALUES))
+        self.pub_mar = self.create_publisher(JointState, T.MONITOR_MARGINS, qos.qos_for_topic(T.MONITOR_MARGINS))
+        # The loop starts once it has matched this node's input subscriptions, and nothing else
+        # waits for the recorder to match these outputs: seen, a recording of a 2 s lockstep run
+        # without a single margins message, one of a realtime run without the first 2.1 s. So the
+        # outputs are matched with the recorder (if the run has one) before the inputs exist.
+        if 'recorder' in [n.strip() for n in str(self.values.get('wait_for_nodes', '')).split(',')]:
+            self._wait_for_recorder()
         # the plant's timing: the command delay of the loop as it runs, which the model uses
         for topic, callback in ((T.SENSOR_MEASUREMENT, self._on_sensor), (T.AERO_STATE, self._on_aero),
                                 (T.CONTROLLER_COMMAND, self._on_command), (T.PLANT_TIMING, self._on_timing)):
             self.create_subscription(JointState, topic, callback, qos.qos_for_topic(topic), raw=True)
-        self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.qos_for_topic(T.DIAGNOSTICS))
-        self.pub_eig = self.create_publisher(JointState, T.MONITOR_EIGENVALUES, qos.qos_for_topic(T.MONITOR_EIGENVALUES))
-        self.pub_mar = self.create_publisher(JointState, T.MONITOR_MARGINS, qos.qos_for_topic(T.MONITOR_MARGINS))
         self._eig = JointState(name=list(MONITOR_EIGENVALUE_FIELDS))
         self._mar = JointState(name=list(MONITOR_MARGIN_FIELDS))
         self._last_publish_wall = time.monotonic()
@@ -79,6 +87,23 @@ class MonitorNode(Node):
             + (f'sampled loop {self.config.control_rate:g} Hz d={self.config.control_delay_steps}'
                if self.config.loop_model is None else f'full loop {self.config.loop_model}')
             + f', window {self.config.identification_window:g} s')
+
+    def _wait_for_recorder(self, timeout: float = 10.0) -> None:
+        """Block until the recorder's subscriptions to the outputs are matched (or ``timeout`` s)."""
+        pubs = ((T.DIAGNOSTICS, self.pub_diag), (T.MONITOR_EIGENVALUES, self.pub_eig),
+                (T.MONITOR_MARGINS, self.pub_mar))
+        end = time.monotonic() + timeout
+        while True:
+            waiting = [topic for topic, pub in pubs
+                       if not (any(i.node_name == 'recorder' for i in self.get_subscriptions_info_by_topic(topic))
+                               and pub.get_subscription_count() >= len(self.get_subscriptions_info_by_topic(topic)))]
+            if not waiting:
+                return
+            if time.monotonic() > end:
+                self.get_logger().warning(f"recorder not matched on {', '.join(waiting)} after {timeout:g} s; "
+                                          'starting anyway')
+                return
+            time.sleep(0.005)
 
     # --- parameters ------------------------------------------------------------------------------
     def _on_change(self, changed: dict) -> None:
