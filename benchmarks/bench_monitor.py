@@ -1,8 +1,8 @@
 """CPU cost of the monitor at its default rate; writes the '## Monitor' section of docs/benchmarks.md.
 
-1. The estimation code alone (:class:`maglev_ros.monitor.estimation.Monitor`): per update at the default
-   10 Hz (model-based + ARMAX identification over the 8 s window + trend prediction + flags),
-   per input message (the node's callbacks' share), and the one-off sampled critical-speed scan.
+1. The estimation code alone (:class:`maglev_ros.monitor.monitor.Monitor`): per update at the
+   default 10 Hz (model-based + ARMAX identification over the 8 s window + trend prediction +
+   flags), per input message (the node's callbacks' share), and the one-off sampled critical-speed scan.
 2. The monitor node process: CPU time (user + system from /proc) while a feeder publishes the
    three input topics at 1 kHz simulated = 1 kHz wall (lockstep-like), over SHM.
 
@@ -27,7 +27,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from maglev_ros.monitor import estimation as E  # noqa: E402
+from maglev_ros.monitor import model_estimate  # noqa: E402
+from maglev_ros.monitor import monitor as E  # noqa: E402
 from maglev_ros.monitor.synthetic import ramp_profile, simulate  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
 from _ros_env import ros_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
@@ -38,7 +39,7 @@ def bench_logic(seconds: float = 40.0) -> dict:
     log = simulate(p, seconds, ramp_profile(450 / 3.6, 5 / 3.6), seed=1)
     cfg = E.MonitorConfig(params=p)
     t0 = time.perf_counter()
-    E._critical_speeds_key.cache_clear()
+    model_estimate._critical_speeds_key.cache_clear()
     E.critical_speeds_cached(p, cfg.control_rate, cfg.control_delay_steps)
     t_crit = time.perf_counter() - t0
     mon = E.Monitor(cfg)

@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 
 from maglev_ros.model import sampled  # noqa: E402
 from maglev_ros.commands.analyze_log import plot  # noqa: E402
-from maglev_ros.monitor.estimation import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
+from maglev_ros.monitor.monitor import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
 from maglev_ros.monitor.synthetic import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
 

@@ -6,6 +6,7 @@ analytic eigenvalues are :mod:`maglev_ros.model.sampled`'s.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,9 +14,11 @@ import pytest
 from scipy import signal
 
 from maglev_ros.model import sampled
-from maglev_ros.monitor.estimation import (ERROR, OK, WARN, DataEstimate, FlagLogic, Monitor, MonitorConfig,
-                                   ModelEstimate, Prediction, critical_message, critical_speeds_cached,
-                                   identify_armax, run_offline)
+from maglev_ros.monitor.health import InputHealth
+from maglev_ros.monitor.monitor import (ERROR, OK, WARN, DataEstimate, FlagLogic, Monitor,
+                                        MonitorConfig, ModelEstimate, Prediction, StampedMonitor,
+                                        critical_message, critical_speeds_cached, identify_armax,
+                                        run_offline)
 from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS, INPUTS_STATUS, MONITOR_EIGENVALUE_FIELDS, \
     MONITOR_MARGIN_FIELDS
 from maglev_ros.monitor.synthetic import constant_profile, ramp_profile, realistic_loop_eigenvalues, simulate
@@ -308,12 +311,75 @@ def test_monitor_inputs_nan_inf_missing_and_stale():
     assert set(rep.margins) == set(MONITOR_MARGIN_FIELDS)
 
 
+def test_input_status_is_a_read_and_the_report_clears_the_invalid_count():
+    """InputHealth.status reads only (the node's watchdog may ask any time); the monitor's update
+    reports once (InputHealth.report), and only that clears the invalid-since-report count."""
+    health = InputHealth(('sensor', 'aero'), stale_timeout=0.5)
+    health.seen('sensor', 0.0)
+    health.seen('aero', 0.0)
+    health.seen('sensor', 0.1, valid=False)
+    health.seen_many('aero', 0.2, received=10, invalid=2)
+    first, again = health.status(0.3), health.status(0.3)
+    assert first == again and first.level == ERROR
+    assert '1 invalid (NaN/inf) messages on sensor' in first.message
+    assert '2 invalid (NaN/inf) messages on aero' in first.message
+    assert health.invalid_since_report == {'sensor': 1, 'aero': 2}
+    assert health.received == {'sensor': 2, 'aero': 11} and health.last['aero'] == 0.2
+    assert health.report(0.3) == first
+    assert health.status(0.3).level == OK
+    assert health.invalid_since_report == {'sensor': 0, 'aero': 0}
+    health.seen_many('aero', 0.4, received=3, invalid=3)    # all invalid: the age does not restart
+    assert health.last['aero'] == 0.2 and health.invalid['aero'] == 5
+
+
+def test_extra_status_reads_do_not_change_the_monitor_reports():
+    """Two monitors fed the same messages (invalid ones among them), one also asked for its inputs
+    status between updates (as the node's watchdog does): the same reports."""
+    plain = StampedMonitor(MonitorConfig(params=P_A))
+    asked = StampedMonitor(MonitorConfig(params=P_A))
+    out = {id(plain): [], id(asked): []}
+    for k in range(1500):
+        now, ns = k * 1e-3, k * 1_000_000
+        for feed in (plain, asked):
+            feed.on_aero(now, ns, 100.0, 10.7, -4000.0)
+            if k % 300 == 5:
+                feed.on_invalid('sensor', now)
+            gap = math.nan if k % 400 == 9 else 0.01
+            out[id(feed)] += feed.on_measurement(now, ns, gap, 17.7, 0.0)
+        asked.input_status(now)
+    reports_plain, reports_asked = out[id(plain)], out[id(asked)]
+    assert len(reports_plain) == 14
+    assert [(s, r.inputs, r.critical) for s, r in reports_plain] == \
+        [(s, r.inputs, r.critical) for s, r in reports_asked]
+    assert any('invalid' in r.inputs.message for _, r in reports_plain)
+
+
+def test_reconfigure_takes_the_thresholds_and_keeps_the_estimates():
+    config = MonitorConfig(params=P_A)
+    feed = StampedMonitor(config)
+    for k in range(300):
+        feed.on_aero(k * 1e-3, k * 1_000_000, 100.0, 10.7, -4000.0)
+        feed.on_measurement(k * 1e-3, k * 1_000_000, 0.01, 17.7, 0.0)
+    monitor = feed.monitor
+    new = dataclasses.replace(config, warn_margin=0.2, warn_real_part=-0.1, persistence=0,
+                              stale_timeout=2.0)
+    feed.reconfigure(new)
+    assert feed.monitor is monitor and feed.config == new and monitor.config == new
+    assert (monitor.flags.warn_margin, monitor.flags.warn_real_part) == (0.2, -0.1)
+    assert monitor.flags.persistence == 1 and monitor.health.stale_timeout == 2.0
+    assert monitor.health.received['sensor'] == 300 and monitor.updates == 2
+    with pytest.raises(ValueError, match='cannot change control_rate'):
+        feed.reconfigure(dataclasses.replace(new, control_rate=500.0))
+    feed.reset()                                  # a restart keeps the new thresholds
+    assert feed.monitor.flags.warn_margin == 0.2 and feed.monitor.health.stale_timeout == 2.0
+
+
 def test_monitor_model_loop_uses_the_full_loop():
     """monitor_model=loop: the model-based estimate uses control.LoopModel (sensor latency and
     gap-rate estimator of the realistic loop): v_A 548.1 km/h instead of 668.7."""
     from maglev_ros.testbed import control
     from maglev_ros import params
-    from maglev_ros.monitor.estimation import ModelBasedEstimator
+    from maglev_ros.monitor.model_estimate import ModelBasedEstimator
     from maglev_ros.model.physics import equilibrium
     values = params.load_config(overrides=['sensor_mode=realistic', 'monitor_model=loop', 'lift_coefficient=-0.03'])
     cfg = MonitorConfig.from_mapping(values)

@@ -6,8 +6,8 @@ times the recorded pace (the live lockstep run went at about half real time, so 
 real time and 4x is twice as fast as the live graph fed the monitor), with the run's own
 parameters (the ``maglev_run`` metadata record). The monitor updates on the multiples of
 0.1 s of the message stamps, pairing each measurement with the aero state of its stamp
-(:class:`maglev_ros.monitor.estimation.StampedMonitor`), so its reports depend on the data only, not on
-the transport or on how far it lags: the replayed flags must equal the live ones at *every*
+(:class:`maglev_ros.monitor.monitor.StampedMonitor`), so its reports depend on the data only, not
+on the transport or on how far it lags: the replayed flags must equal the live ones at *every*
 stamp, level and message (189 updates; WARN first at 7.4 s, ERROR at 14.1 s). The inputs status
 of the last update shows the monitor got all 19,000 measurements. (With the earlier timer on
 the node clock, a loaded CI machine saw WARN 0.63 s late in replay.) Wall time: ~25 s per rate.

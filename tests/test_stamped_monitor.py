@@ -1,6 +1,6 @@
-"""The monitor driven by message stamps (:class:`maglev_ros.monitor.estimation.StampedMonitor`, what the
-monitor node runs) against :func:`maglev_ros.monitor.estimation.run_offline` (what ``maglev analyze log``
-runs), on a synthetic ramp through v_A,eff. No ROS. Wall time ~15 s.
+"""The monitor driven by message stamps (:class:`maglev_ros.monitor.monitor.StampedMonitor`, what
+the monitor node runs) against :func:`maglev_ros.monitor.monitor.run_offline` (what ``maglev
+analyze log`` runs), on a synthetic ramp through v_A,eff. No ROS. Wall time ~15 s.
 
 The messages of each step are delivered in several orders a live graph or a replay can produce
 (aero first, sensor first, aero lagging 15 steps, aero 2-3 steps ahead): the reports must be
@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from maglev_ros.monitor.estimation import ERROR, OK, WARN, MonitorConfig, StampedMonitor, run_offline
+from maglev_ros.monitor.monitor import ERROR, OK, WARN, MonitorConfig, StampedMonitor, run_offline
 from maglev_ros.monitor.synthetic import ramp_profile, simulate
 from maglev_ros.model.physics import MaglevParams
 

@@ -3,7 +3,7 @@
 Reads a ROS 2 MCAP log (:mod:`maglev_ros.io.mcap_io`) -- or an ``.npz`` of aligned arrays ``t, gap,
 current, speed, wind_speed, lift`` (optional ``voltage, gap_acceleration``), e.g. synthetic data
 -- takes the parameters from the log's ``maglev_run`` metadata (overridable with ``--set``),
-runs :func:`maglev_ros.monitor.estimation.run_offline` (the same code as the live monitor node), and
+runs :func:`maglev_ros.monitor.monitor.run_offline` (the same code as the live monitor node), and
 reports the first WARN and ERROR of the ``critical_speed`` flag (stamp and speed), the
 model-based and data-only critical speeds, and the flags the live monitor recorded (if any).
 Writes ``<out>/<name>_eigenvalues.png``: real parts of the pair and of the real root vs speed,
@@ -27,7 +27,7 @@ import numpy as np
 
 from maglev_ros import params
 from maglev_ros.io import topics as T
-from maglev_ros.monitor.estimation import LEVEL_NAMES, MonitorConfig, run_offline
+from maglev_ros.monitor.monitor import LEVEL_NAMES, MonitorConfig, run_offline
 from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
 
 KMH = 3.6

@@ -2,8 +2,8 @@
 
 Subscribes ``SENSOR_MEASUREMENT`` (gap, current, gap acceleration), ``CONTROLLER_COMMAND``
 (voltage; input health only) and ``AERO_STATE`` (speed, wind speed, lift); the estimates never use
-the true plant state. :class:`maglev_ros.monitor.estimation.StampedMonitor` pairs each measurement with
-the aero state of the same stamp and updates at every multiple of ``1/monitor_rate`` of the
+the true plant state. :class:`maglev_ros.monitor.monitor.StampedMonitor` pairs each measurement
+with the aero state of the same stamp and updates at every multiple of ``1/monitor_rate`` of the
 *message stamps* (simulated time in lockstep), so what it publishes depends on the data alone:
 a live run, its replay at any rate and ``maglev analyze log`` agree stamp for stamp, and a
 monitor that falls behind catches up instead of skipping updates. Each update publishes
@@ -31,8 +31,11 @@ from maglev_ros.io import cdr
 from maglev_ros import params
 from maglev_ros.ros import qos, ros_params
 from maglev_ros.io import topics as T
-from maglev_ros.monitor.estimation import AERO, COMMAND, SENSOR, MonitorConfig, MonitorReport, StampedMonitor, Status, \
-    critical_speeds_cached
+from maglev_ros.monitor.config import MonitorConfig
+from maglev_ros.monitor.flags import Status
+from maglev_ros.monitor.health import AERO, COMMAND, SENSOR
+from maglev_ros.monitor.model_estimate import critical_speeds_cached
+from maglev_ros.monitor.monitor import MonitorReport, StampedMonitor
 from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 from maglev_ros.model.physics import MaglevParams
 from ._common import run_main, set_stamp
@@ -110,15 +113,13 @@ class MonitorNode(Node):
         self.values.update(changed)
         renamed = {'warn_margin': 'warn_margin', 'warn_real_part': 'warn_real_part',
                    'monitor_persistence': 'persistence', 'monitor_stale_timeout': 'stale_timeout'}
-        kw = {field: type(getattr(self.config, field))(changed[key]) for key, field in renamed.items() if key in changed}
+        kw = {field: type(getattr(self.config, field))(changed[key])
+              for key, field in renamed.items() if key in changed}
         if not kw:
             return
-        # the config for a reset (StampedMonitor.reset) and the running monitor alike
-        self.config = self.feed.config = dataclasses.replace(self.config, **kw)
-        mon = self.feed.monitor
-        mon.flags.warn_margin, mon.flags.warn_real_part = self.config.warn_margin, self.config.warn_real_part
-        mon.flags.persistence = max(1, self.config.persistence)
-        mon.health.stale_timeout = self.config.stale_timeout
+        # the running monitor and any restart of it (StampedMonitor.reset) take the new thresholds
+        self.config = dataclasses.replace(self.config, **kw)
+        self.feed.reconfigure(self.config)
 
     # --- inputs ----------------------------------------------------------------------------------
     # Inputs are taken serialized and read with maglev_ros.io.cdr (fixed layouts at known offsets,
@@ -186,7 +187,7 @@ class MonitorNode(Node):
         wall = time.monotonic()
         if wall - self._last_publish_wall < 1.0:
             return
-        st = self.feed.monitor.health.status(wall)
+        st = self.feed.input_status(wall)   # a read: the next update's report is unchanged
         arr = DiagnosticArray()
         set_stamp(arr, self.get_clock().now().nanoseconds)
         st = st._replace(message=st.message + ('; ' if st.level else '') + 'no monitor update for '
