@@ -26,7 +26,7 @@ __all__ = [
     'closed_loop_eigenvalues', 'routh_hurwitz_margins', 'is_stable', 'split_eigenvalues',
     'critical_load_A', 'critical_load_B', 'critical_speed_A', 'critical_speed_B', 'critical_speeds',
     'speed_for_load', 'max_holdable_speed', 'scan_first_instability', 'magnet_force',
-    'gap_acceleration', 'dynamics', 'PlantLimits', 'StepFlags', 'rk4_step',
+    'gap_acceleration', 'dynamics', 'PlantLimits', 'StepFlags', 'plant_start', 'rk4_step',
 ]
 
 ArrayLike = Any
@@ -499,6 +499,12 @@ class _PlantConstants(NamedTuple):
     def of(cls, p: MaglevParams) -> '_PlantConstants':
         return cls(float(p.force_constant), float(p.mass), float(p.gravity), float(p.resistance))
 
+    def gap_acceleration(self, gap: float, current: float, lift: float) -> float:
+        """``Z''`` (m/s^2) in plain floats, the same operations as the integrator's right-hand side
+        (the plant publishes it with each state)."""
+        return (self.gravity - self.force_constant * current * current / (gap * gap * self.mass)
+                + lift / self.mass)
+
 
 def _rhs(c: _PlantConstants, gap: float, rate: float, current: float, voltage: float, lift: float
          ) -> tuple[float, float, float]:
@@ -529,6 +535,42 @@ class StepFlags(NamedTuple):
     gap_stop: bool
     voltage_saturated: bool
     current_clamped: bool
+
+
+def plant_start(p: MaglevParams, lift: float, gap_offset: float = 0.0
+                ) -> tuple[tuple[float, float, float], float, bool]:
+    """Where the plant starts: at rest at ``delta0 + gap_offset``, carrying the load there.
+
+    The magnet displaced statically, with the current that carries the load at that gap
+    (``F ~ (I/Z)^2``, so ``I = I0*(delta0 + offset)/delta0``): a clean excitation of the
+    suspension pair whose peak deviation is the offset itself (starting with ``I0`` instead would
+    let the magnet fall ~40x the offset before the loop catches it, into the stop at 0.5 mm).
+
+    Parameters
+    ----------
+    p : MaglevParams
+    lift : float, N
+        Lift of the first step (positive down).
+    gap_offset : float, m
+
+    Returns
+    -------
+    state : tuple
+        ``(Z, dZ/dt, I)``.
+    bias_voltage : float, V
+        ``V0`` of the equilibrium for that lift (0 when there is none).
+    exists : bool
+        Whether an equilibrium exists (lift below the weight); if not, ``I = V0 = 0``.
+    """
+    eq = equilibrium(p, lift=lift)
+    exists = bool(eq.exists)
+    if exists:
+        i0, v0 = float(eq.current), float(eq.voltage)
+    else:
+        i0, v0 = 0.0, 0.0
+    nominal = float(p.nominal_gap)
+    gap0 = nominal + float(gap_offset)
+    return (gap0, 0.0, i0 * gap0 / nominal), v0, exists
 
 
 def rk4_step(p: MaglevParams, limits: PlantLimits, state: tuple[float, float, float], voltage: float,

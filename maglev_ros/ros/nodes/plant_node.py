@@ -243,18 +243,11 @@ class PlantNode(Node):
 
     # -- the step ------------------------------------------------------------------------------
     def start_state(self, lift: float) -> None:
-        eq = physics.equilibrium(self.p, lift=lift)
-        if bool(eq.exists):
-            i0, self.v0 = float(eq.current), float(eq.voltage)
-        else:
-            i0, self.v0 = 0.0, 0.0
+        # at rest at delta0 + offset with the current that carries the load there
+        self.state, self.v0, exists = physics.plant_start(self.p, lift,
+                                                          float(self.cfg['initial_gap_offset']))
+        if not exists:
             self.hit('lift_exceeds_weight')
-        # the magnet displaced statically: at rest at delta0 + offset, with the current that carries the
-        # load there (F ~ (I/Z)^2, so I = I0 (delta0 + offset)/delta0) -- a clean excitation of the
-        # suspension pair whose peak deviation is the offset itself (starting with I0 instead would let
-        # the magnet fall ~40x the offset before the loop catches it, into the stop at 0.5 mm)
-        gap0 = self.nominal + float(self.cfg['initial_gap_offset'])
-        self.state = (gap0, 0.0, i0 * gap0 / self.nominal)
 
     def publish_clock(self) -> None:
         self.pub_clock.publish(cdr.encode_clock(self.stamps[self.k]))
@@ -266,7 +259,7 @@ class PlantNode(Node):
             self.start_state(lift)
         gap, rate, current = self.state
         c = self.c
-        acc = c.gravity - c.force_constant * current * current / (gap * gap * c.mass) + lift / c.mass
+        acc = c.gap_acceleration(gap, current, lift)
         if c.mass * c.gravity + lift <= 0.0:
             self.hit('lift_exceeds_weight')
         v = self.v_applied if k > 0 else self.v0
