@@ -26,11 +26,12 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'tests'))   # the synthetic loop is a test helper
 
 from maglev_ros.monitor import model_estimate  # noqa: E402
 from maglev_ros.monitor import monitor as E  # noqa: E402
-from maglev_ros.monitor.synthetic import ramp_profile, simulate  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
+from helpers.synthetic_loop import ramp_profile, simulate  # noqa: E402
 from _ros_env import ros_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 

@@ -1,11 +1,11 @@
 """Accuracy figures and plots of the monitor's estimators on synthetic runs (docs/monitor.md).
 
-Runs the synthetic closed loop (:mod:`maglev_ros.monitor.synthetic`: nonlinear plant, sampled control
-law at 1 kHz, Dryden gusts 1 m/s rms) along ramps through v_A,eff and v_B for several seeds,
-re-runs the monitor offline, and prints the errors against the analytic sampled-loop values:
-model-based pair, data-driven pair (real part, frequency), real root, data-only critical-speed
-prediction at 0.9 of the critical speed, first WARN / ERROR; the same with realistic sensors
-against that loop's own analytic eigenvalues. Writes PNGs to ``--out`` (default out/monitor).
+Runs the synthetic closed loop (``tests/helpers/synthetic_loop.py``: the testbed's lockstep
+loop -- nonlinear plant, sampled control law at 1 kHz, Dryden gusts 1 m/s rms) along ramps
+through v_A,eff and v_B for several seeds, re-runs the monitor offline, and prints the errors
+against the analytic sampled-loop values: model-based pair, data-driven pair (real part,
+frequency), real root, data-only critical-speed prediction at 0.9 of the critical speed, first
+WARN / ERROR; the same with realistic sensors against that loop's own analytic eigenvalues. Writes PNGs to ``--out`` (default out/monitor).
 
 Usage: ``python benchmarks/monitor_figures.py [--out DIR] [--seeds N]``.
 """
@@ -20,12 +20,14 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'tests'))   # the synthetic loop is a test helper
 
 from maglev_ros.model import sampled  # noqa: E402
 from maglev_ros.commands.analyze_log import plot  # noqa: E402
 from maglev_ros.monitor.monitor import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
-from maglev_ros.monitor.synthetic import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
+from helpers.synthetic_loop import (ramp_profile, realistic_loop_eigenvalues,  # noqa: E402
+                                    simulate)
 
 KMH = 3.6
 
@@ -103,7 +105,8 @@ def main(argv=None) -> int:
         acc['warn_r'].append(first(reps, WARN) * KMH)
         if seed == 0:
             print('wrote', plot(reps, out / 'synthetic_ramp_A_realistic.png',
-                                'synthetic ramp, realistic sensors (loop v_A ~525 km/h; model 668.7)'))
+                                'synthetic ramp, realistic sensors '
+                                '(loop v_A 548.1 km/h; model 668.7)'))
     print(f'{a.seeds} seeds; ramp A 0.70-1.05 v_A,eff at 10 km/h/s, ramp B 0.70-1.05 v_B at 20 km/h/s')
     print(f"model-based pair real part along ramp A (1/s): {q(acc['m_re'])}")
     print(f"data-driven pair real part, ramp A (1/s): {q(acc['d_re'])}")
@@ -116,7 +119,7 @@ def main(argv=None) -> int:
     print(f"first WARN / ERROR (fraction of v_B): {np.round(acc['warn_b'], 3)} / {np.round(acc['err_b'], 3)}")
     print(f"realistic sensors, data-driven pair real part vs that loop (1/s): {q(acc['r_re'])}; "
           f"frequency {q(acc['r_f'])}")
-    print(f"realistic sensors, first WARN (km/h; loop v_A ~525): {np.round(acc['warn_r'], 1)}")
+    print(f"realistic sensors, first WARN (km/h; loop v_A 548.1): {np.round(acc['warn_r'], 1)}")
     return 0
 
 

@@ -1,4 +1,4 @@
-"""Publish a synthetic run (maglev_ros.monitor.synthetic) on the testbed topics, with /clock.
+"""Publish a synthetic run (tests/helpers/synthetic_loop.py) on the testbed topics, with /clock.
 
 Test helper for the monitor node without the rest of the graph: ``python tests/monitor_feeder.py
 OUT.json [--duration S] [--start-kmh V] [--rate-kmh-s R] [--cl C] [--bad nan|inf|layout|none]
@@ -24,8 +24,9 @@ from sensor_msgs.msg import JointState
 
 from maglev_ros.ros import qos
 from maglev_ros.io import topics as T
-from maglev_ros.monitor.synthetic import ramp_profile, simulate
 from maglev_ros.model.physics import MaglevParams
+
+from helpers.synthetic_loop import ramp_profile, simulate
 
 
 def _js(names, values, ns):

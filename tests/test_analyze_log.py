@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maglev_ros.monitor.synthetic import ramp_profile, simulate
 from maglev_ros.model.physics import MaglevParams
+
+from helpers.synthetic_loop import ramp_profile, simulate
 
 REPO = Path(__file__).resolve().parent.parent
 

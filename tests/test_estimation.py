@@ -1,8 +1,10 @@
 """Unit tests of the monitor's estimation code on synthetic data (no ROS). Wall time ~15-30 s.
 
-The synthetic loop (:mod:`maglev_ros.monitor.synthetic`) is the nonlinear plant under the sampled
-control law at 1 kHz with seeded Dryden gusts -- the loop of docs/model.md section 7 -- so its
-analytic eigenvalues are :mod:`maglev_ros.model.sampled`'s.
+The synthetic runs (``tests/helpers/synthetic_loop.py``) are the testbed's lockstep loop in one
+process -- the nodes' own aero, plant, sensor and controller code, equal to a graph run bit for
+bit (``tests/test_synthetic_loop.py``). With ideal sensors it is the nonlinear plant under the
+sampled control law at 1 kHz with seeded Dryden gusts -- the loop of docs/model.md section 7 --
+so its analytic eigenvalues are :mod:`maglev_ros.model.sampled`'s.
 """
 from __future__ import annotations
 
@@ -21,8 +23,10 @@ from maglev_ros.monitor.monitor import (ERROR, OK, WARN, DataEstimate, FlagLogic
                                         run_offline)
 from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS, INPUTS_STATUS, MONITOR_EIGENVALUE_FIELDS, \
     MONITOR_MARGIN_FIELDS
-from maglev_ros.monitor.synthetic import constant_profile, ramp_profile, realistic_loop_eigenvalues, simulate
 from maglev_ros.model.physics import MaglevParams
+
+from helpers.synthetic_loop import constant_profile, ramp_profile, realistic_loop_eigenvalues, \
+    simulate
 
 KMH = 3.6
 P_A = MaglevParams(lift_coefficient=-0.03)   # upward lift: critical state A
@@ -224,9 +228,10 @@ def test_flags_along_ramp_b(ramp_b):
 
 
 def test_realistic_sensors_warn_before_the_loop_goes_unstable():
-    """Realistic sensors (noise, 1-step latency, filtered-difference gap rate): the loop's true
-    v_A drops to ~525 km/h, which the monitor's sampled model (668.7 km/h) does not know; the
-    data-driven trend must raise WARN before the loop's critical speed."""
+    """Realistic sensors (noise, quantisation, 1-step latency, the controller's estimated gap
+    rate): the loop's true v_A drops to 548.1 km/h (control.LoopModel), which the monitor's
+    sampled model (668.7 km/h) does not know; the data-driven trend must raise WARN before the
+    loop's critical speed (measured: at 0.879 of it, 482 km/h, seed 3)."""
     from scipy.optimize import brentq
     v_real = brentq(lambda v: realistic_loop_eigenvalues(P_A, v)[0].real, 300 / KMH, 650 / KMH)
     assert 500 < v_real * KMH < 550
