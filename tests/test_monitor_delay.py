@@ -18,12 +18,12 @@ import pytest
 
 from maglev_ros import params
 from maglev_ros.model.physics import MaglevParams
-from maglev_ros.monitor.estimation import (DELAY_WINDOW, ERROR, OK, ModelBasedEstimator, Monitor,
-                                           MonitorConfig, StampedMonitor, loop_delay_at,
-                                           run_offline)
-from maglev_ros.monitor.synthetic import constant_profile, simulate
+from maglev_ros.monitor.monitor import (DELAY_WINDOW, ERROR, OK, ModelBasedEstimator, Monitor,
+                                        MonitorConfig, StampedMonitor, loop_delay_at, run_offline)
 from maglev_ros.testbed import control
 from maglev_ros.testbed.control import LoopModel
+
+from helpers.synthetic_loop import constant_profile, simulate
 
 KMH = 3.6
 P = MaglevParams(lift_coefficient=-0.03)        # ka = 50, the README's table

@@ -22,7 +22,7 @@ from maglev_ros import params
 from maglev_ros.commands.analyze_log import read_mcap
 from maglev_ros.io import mcap_io, topics as T
 from maglev_ros.model.physics import MaglevParams
-from maglev_ros.monitor.estimation import DELAY_WINDOW, ERROR
+from maglev_ros.monitor.monitor import DELAY_WINDOW, ERROR
 from maglev_ros.testbed.control import LoopModel
 
 KMH = 3.6
