@@ -1,4 +1,5 @@
 """ament_python package definition; also installs the same package with plain pip."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -12,7 +13,12 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/msg_config', sorted(glob('msg_config/*.yaml') + glob('msg_config/*.csv') + glob('msg_config/*.xml'))),
+        (
+            f'share/{PACKAGE}/msg_config',
+            sorted(
+                glob('msg_config/*.yaml') + glob('msg_config/*.csv') + glob('msg_config/*.xml')
+            ),
+        ),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.py'))),
     ],
     install_requires=['setuptools'],

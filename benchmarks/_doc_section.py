@@ -1,4 +1,5 @@
 """Replace one '## ' section of docs/benchmarks.md (each benchmark script owns one section)."""
+
 from __future__ import annotations
 
 import re

@@ -9,6 +9,7 @@ two runs meet on one id.
 UDP is only ever used inside a network namespace that holds nothing but loopback
 (:func:`loopback_netns`): the processes there cannot reach, or be reached from, any network.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -20,15 +21,15 @@ from pathlib import Path
 
 __all__ = ['claim_domain_id', 'ros_env', 'loopback_netns', 'netns_available']
 
-_DOMAINS = 200                       # ids 1..200, as tests/conftest.py
+_DOMAINS = 200  # ids 1..200, as tests/conftest.py
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'maglev_ros_test_domains'
-_held: dict[int, int] = {}           # domain id -> fd of its lock, kept open until exit
+_held: dict[int, int] = {}  # domain id -> fd of its lock, kept open until exit
 
 
 def claim_domain_id() -> int:
     """A domain id no other test or benchmark process of this machine holds (until exit)."""
     _LOCK_DIR.mkdir(exist_ok=True)
-    start = (os.getpid() * 37 + 101) % _DOMAINS   # spread the start; the lock decides
+    start = (os.getpid() * 37 + 101) % _DOMAINS  # spread the start; the lock decides
     for i in range(_DOMAINS):
         domain = 1 + (start + i) % _DOMAINS
         if domain in _held:
@@ -59,12 +60,14 @@ def ros_env(domain: int | None = None) -> dict[str, str]:
 
 # Run as root by `unshare -n`: bring up lo, refuse to go on unless lo is the only link, and only
 # then switch the transport to UDPv4 with localhost-only discovery.
-_NETNS_SCRIPT = ('ip link set lo up || exit 97; '
-                 '[ "$(ip -o link | wc -l)" -eq 1 ] '
-                 '|| { echo "netns: not loopback only" >&2; exit 97; }; '
-                 'export FASTDDS_BUILTIN_TRANSPORTS=UDPv4 '
-                 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; '
-                 'exec "$@"')
+_NETNS_SCRIPT = (
+    'ip link set lo up || exit 97; '
+    '[ "$(ip -o link | wc -l)" -eq 1 ] '
+    '|| { echo "netns: not loopback only" >&2; exit 97; }; '
+    'export FASTDDS_BUILTIN_TRANSPORTS=UDPv4 '
+    'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; '
+    'exec "$@"'
+)
 
 
 def loopback_netns(cmd: list[str]) -> list[str]:

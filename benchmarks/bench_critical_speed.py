@@ -16,6 +16,7 @@ Prints the figures and writes them into the ``## Critical-speed computation`` se
 
 Usage: ``.venv/bin/python benchmarks/bench_critical_speed.py [--sets N] [--no-docs]``
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,22 +43,49 @@ HEADING = '## Critical-speed computation'
 
 def random_sets(n: int, seed: int = 0) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
-    return {'kp': rng.uniform(1.2e4, 3.0e4, n), 'kd': rng.uniform(300.0, 1000.0, n),
-            'ka': rng.uniform(30.0, 100.0, n),
-            'lift_coefficient': rng.choice([-1.0, 1.0], n) * rng.uniform(0.005, 0.08, n),
-            'mass': rng.uniform(1.5e4, 3.0e4, n), 'wind_speed': rng.uniform(0.0, 20.0, n)}
+    return {
+        'kp': rng.uniform(1.2e4, 3.0e4, n),
+        'kd': rng.uniform(300.0, 1000.0, n),
+        'ka': rng.uniform(30.0, 100.0, n),
+        'lift_coefficient': rng.choice([-1.0, 1.0], n) * rng.uniform(0.005, 0.08, n),
+        'mass': rng.uniform(1.5e4, 3.0e4, n),
+        'wind_speed': rng.uniform(0.0, 20.0, n),
+    }
 
 
-def scalar_critical_speeds(kp, kd, ka, cl, m, u, g=9.8, n_turns=320.0, area=2.0, r=10.0, gap=0.01,
-                           mu0=4e-7 * math.pi, rho=1.225, av=10.0):
+def scalar_critical_speeds(
+    kp,
+    kd,
+    ka,
+    cl,
+    m,
+    u,
+    g=9.8,
+    n_turns=320.0,
+    area=2.0,
+    r=10.0,
+    gap=0.01,
+    mu0=4e-7 * math.pi,
+    rho=1.225,
+    av=10.0,
+):
     """Plain-Python closed form (docs/model.md section 4), None where never reached."""
-    l0 = mu0 * area * n_turns ** 2 / (2.0 * gap)
+    l0 = mu0 * area * n_turns**2 / (2.0 * gap)
     gain = 0.5 * cl * rho * av
     weight = m * g
     out = []
-    for load, ok in ((mu0 * area * n_turns ** 2 * m ** 2 * (kp - r * kd / l0) ** 2 / (4.0 * (m * r + ka * kd) ** 2),
-                      kp - r * kd / l0 > 0 and cl < 0),
-                     (mu0 * area * n_turns ** 2 * kp ** 2 / (4.0 * r ** 2), kp > 0 and cl > 0)):
+    for load, ok in (
+        (
+            mu0
+            * area
+            * n_turns**2
+            * m**2
+            * (kp - r * kd / l0) ** 2
+            / (4.0 * (m * r + ka * kd) ** 2),
+            kp - r * kd / l0 > 0 and cl < 0,
+        ),
+        (mu0 * area * n_turns**2 * kp**2 / (4.0 * r**2), kp > 0 and cl > 0),
+    ):
         v = None
         if ok and gain != 0.0:
             radicand = (load - weight) / gain
@@ -80,8 +108,12 @@ def best_of(repeats: int, fn) -> tuple[float, object]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--sets', type=int, default=1_000_000, help='parameter sets of the vectorised runs')
-    ap.add_argument('--scalar-sets', type=int, default=100_000, help='parameter sets of the scalar baseline')
+    ap.add_argument(
+        '--sets', type=int, default=1_000_000, help='parameter sets of the vectorised runs'
+    )
+    ap.add_argument(
+        '--scalar-sets', type=int, default=100_000, help='parameter sets of the scalar baseline'
+    )
     ap.add_argument('--repeats', type=int, default=3, help='best of this many runs')
     ap.add_argument('--no-docs', action='store_true', help='do not update docs/benchmarks.md')
     args = ap.parse_args(argv)
@@ -91,19 +123,26 @@ def main(argv=None) -> int:
 
     def vectorised():
         return ph.critical_speed_A(p), ph.critical_speed_B(p)
+
     t_vec, ((va, ra), (vb, rb)) = best_of(args.repeats, vectorised)
 
     ns = min(args.scalar_sets, args.sets)
-    cols = [arrays[k][:ns].tolist() for k in ('kp', 'kd', 'ka', 'lift_coefficient', 'mass', 'wind_speed')]
+    cols = [
+        arrays[k][:ns].tolist()
+        for k in ('kp', 'kd', 'ka', 'lift_coefficient', 'mass', 'wind_speed')
+    ]
 
     def scalar():
         return [scalar_critical_speeds(*row) for row in zip(*cols)]
+
     t_sca, sca = best_of(args.repeats, scalar)
     # same numbers, same "never reached"
     for j in range(0, ns, max(1, ns // 5000)):
         a, b = sca[j]
         assert (a is None) == (not ra[j]) and (b is None) == (not rb[j]), j
-        assert a is None or abs(a - va[j]) <= 1e-9 * a and (b is None or abs(b - vb[j]) <= 1e-9 * b), j
+        assert (
+            a is None or abs(a - va[j]) <= 1e-9 * a and (b is None or abs(b - vb[j]) <= 1e-9 * b)
+        ), j
 
     ne = min(200_000, args.sets)
     pe = ph.MaglevParams(**{k: v[:ne] for k, v in arrays.items()})
@@ -121,29 +160,42 @@ def main(argv=None) -> int:
         ('continuous closed-loop eigenvalues, vectorised', ne, t_eig, rate_eig),
         ('sampled-loop multipliers (1 kHz, d = 1, batched expm)', nsmp, t_smp, rate_smp),
     ]
-    machine = f'{platform.machine()}, {os.cpu_count()} CPU(s) shared, Python {platform.python_version()}, ' \
-              f'NumPy {np.__version__}'
-    lines = [f'| computation | parameter sets | best of {args.repeats}, s | sets/s |', '|---|---|---|---|']
+    machine = (
+        f'{platform.machine()}, {os.cpu_count()} CPU(s) shared, Python {platform.python_version()}, '
+        f'NumPy {np.__version__}'
+    )
+    lines = [
+        f'| computation | parameter sets | best of {args.repeats}, s | sets/s |',
+        '|---|---|---|---|',
+    ]
     lines += [f'| {name} | {n:,} | {t:.4f} | {r:,.0f} |' for name, n, t, r in rows]
-    verdict = (f'Vectorised speed-up over the scalar loop: {rate_vec / rate_sca:.0f}x; target >= 1e6 sets/s '
-               f"{'met' if rate_vec >= 1e6 else 'NOT met'} ({rate_vec:.3g}/s).")
+    verdict = (
+        f'Vectorised speed-up over the scalar loop: {rate_vec / rate_sca:.0f}x; target >= 1e6 sets/s '
+        f"{'met' if rate_vec >= 1e6 else 'NOT met'} ({rate_vec:.3g}/s)."
+    )
     print(f'machine: {machine}')
     for name, n, t, r in rows:
         print(f'{name:<56} {n:>9,} sets  {t:8.4f} s  {r:>14,.0f} sets/s')
     print(verdict)
 
     if not args.no_docs:
-        section = '\n'.join([HEADING, '',
-                             '`benchmarks/bench_critical_speed.py` (random gains, lift coefficient, mass and head wind '
-                             'around the study\'s values; the scalar loop is checked to give the same numbers). '
-                             f'Last run {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} on {machine}:', '',
-                             *lines, '', verdict, ''])
+        section = '\n'.join(
+            [
+                HEADING,
+                '',
+                '`benchmarks/bench_critical_speed.py` (random gains, lift coefficient, mass and head wind '
+                'around the study\'s values; the scalar loop is checked to give the same numbers). '
+                f'Last run {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} on {machine}:',
+                '',
+                *lines,
+                '',
+                verdict,
+                '',
+            ]
+        )
         update_section(HEADING, section)
         print(f'updated {REPO / "docs" / "benchmarks.md"}')
     return 0
-
-
-
 
 
 if __name__ == '__main__':

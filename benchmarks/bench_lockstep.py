@@ -28,6 +28,7 @@ Usage: ``python benchmarks/bench_lockstep.py [--repeat N] [--duration S] [--set 
 [--graph VARIANT ...] [--no-doc]``, where VARIANT is ``default`` or ``loop``, optionally with its
 own settings: ``--graph loop --graph loop:process_layout=composed``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -190,12 +191,23 @@ def chain(n: int, env: dict[str, str]) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / 'chain.py'
         script.write_text(CHAIN)
-        procs = [subprocess.Popen([sys.executable, str(script), role, '0'], env=env,
-                                  stdout=subprocess.DEVNULL, start_new_session=True)
-                 for role in ('sensor', 'controller')]
+        procs = [
+            subprocess.Popen(
+                [sys.executable, str(script), role, '0'],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+            for role in ('sensor', 'controller')
+        ]
         try:
-            out = subprocess.run([sys.executable, str(script), 'plant', str(n)], env=env,
-                                 capture_output=True, text=True, timeout=180)
+            out = subprocess.run(
+                [sys.executable, str(script), 'plant', str(n)],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=180,
+            )
         finally:
             for proc in procs:
                 _stop(proc)
@@ -273,27 +285,35 @@ def pingpong(kind: str, n: int, env: dict[str, str]) -> float:
         script.write_text(PINGPONG)
         pong = subprocess.Popen([sys.executable, str(script), 'pong', kind, '0'], env=env)
         try:
-            out = subprocess.run([sys.executable, str(script), 'ping', kind, str(n)], env=env,
-                                 capture_output=True, text=True, timeout=180)
+            out = subprocess.run(
+                [sys.executable, str(script), 'ping', kind, str(n)],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=180,
+            )
         finally:
             _stop(pong)
     return float(json.loads(out.stdout.strip().splitlines()[-1])['round_trips_per_s'])
 
 
 GRAPHS = {
-    'default': [],                            # what `maglev run` starts: + monitor + recorder
+    'default': [],  # what `maglev run` starts: + monitor + recorder
     'loop': ['--no-monitor', '--no-record'],  # plant, aero, sensor, controller only
 }
-GRAPH_TEXT = {'default': 'default graph (loop + monitor + recorder)',
-              'loop': 'loop alone (plant, aero, sensor, controller)'}
+GRAPH_TEXT = {
+    'default': 'default graph (loop + monitor + recorder)',
+    'loop': 'loop alone (plant, aero, sensor, controller)',
+}
 
 
 def parse_graph(spec: str) -> tuple[str, list[str]]:
     """``'loop'`` or ``'default:process_layout=composed,NAME=VALUE'`` -> (kind, ['N=V', ...])."""
     kind, _, sets = spec.partition(':')
     if kind not in GRAPHS:
-        raise argparse.ArgumentTypeError(f'graph variant {spec!r}: the part before ":" must '
-                                         f'be one of {", ".join(GRAPHS)}')
+        raise argparse.ArgumentTypeError(
+            f'graph variant {spec!r}: the part before ":" must ' f'be one of {", ".join(GRAPHS)}'
+        )
     sets_ = [s for s in sets.split(',') if s]
     bad = [s for s in sets_ if '=' not in s]
     if bad:
@@ -305,8 +325,14 @@ def graph_name(kind: str, sets: list[str]) -> str:
     return GRAPH_TEXT[kind] + (f", {', '.join(sets)}" if sets else '')
 
 
-def maglev_run(mode: str, duration: float, env: dict[str, str], kind: str = 'loop',
-               sets: list[str] = (), wrap=lambda cmd: cmd) -> dict:
+def maglev_run(
+    mode: str,
+    duration: float,
+    env: dict[str, str],
+    kind: str = 'loop',
+    sets: list[str] = (),
+    wrap=lambda cmd: cmd,
+) -> dict:
     """One `maglev run` of graph ``kind``; its summary (the plant's, with the runner's).
 
     ``wrap`` turns the command into the one to start, e.g. ``_ros_env.loopback_netns``.
@@ -314,18 +340,34 @@ def maglev_run(mode: str, duration: float, env: dict[str, str], kind: str = 'loo
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / 's.json'
         extra = list(GRAPHS[kind])
-        if kind == 'default':       # recorded as by default, but into the temporary directory
+        if kind == 'default':  # recorded as by default, but into the temporary directory
             extra += ['--record', str(Path(tmp) / 'r.mcap')]
-        cmd = [sys.executable, '-m', 'maglev_ros.cli', 'run', '--mode', mode, '--duration',
-               str(duration), '--quiet', *extra, '--summary-json', str(path),
-               '--set', 'speed_kmh=300']
+        cmd = [
+            sys.executable,
+            '-m',
+            'maglev_ros.cli',
+            'run',
+            '--mode',
+            mode,
+            '--duration',
+            str(duration),
+            '--quiet',
+            *extra,
+            '--summary-json',
+            str(path),
+            '--set',
+            'speed_kmh=300',
+        ]
         for s in sets:
             cmd += ['--set', s]
-        proc = subprocess.run(wrap(cmd), env=env, capture_output=True, text=True, timeout=600,
-                              cwd=tmp)
+        proc = subprocess.run(
+            wrap(cmd), env=env, capture_output=True, text=True, timeout=600, cwd=tmp
+        )
         if proc.returncode or not path.exists():
-            raise RuntimeError(f'maglev run ({kind} {" ".join(sets)}) exited {proc.returncode}: '
-                               f'{proc.stderr[-1500:]}')
+            raise RuntimeError(
+                f'maglev run ({kind} {" ".join(sets)}) exited {proc.returncode}: '
+                f'{proc.stderr[-1500:]}'
+            )
         return json.loads(path.read_text())
 
 
@@ -345,32 +387,60 @@ def load_avg() -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=5.0,
-                    help='simulated s of each lockstep graph run (default 5)')
+    ap.add_argument(
+        '--duration',
+        type=float,
+        default=5.0,
+        help='simulated s of each lockstep graph run (default 5)',
+    )
     ap.add_argument('--realtime-duration', type=float, default=5.0)
-    ap.add_argument('--chain-steps', type=int, default=5000,
-                    help='steps of the raw chain, the first 300 warm-up (default 5000)')
+    ap.add_argument(
+        '--chain-steps',
+        type=int,
+        default=5000,
+        help='steps of the raw chain, the first 300 warm-up (default 5000)',
+    )
     ap.add_argument('--round-trips', type=int, default=3000)
-    ap.add_argument('--repeat', type=int, default=3,
-                    help='rounds of (chain, graph variants, ping-pongs), interleaved (default 3)')
-    ap.add_argument('--graph', dest='graphs', action='append', type=parse_graph, default=None,
-                    metavar='VARIANT',
-                    help='graph variant to measure each round, repeatable: default or loop, '
-                         'optionally :NAME=VALUE[,NAME=VALUE] (default: default, loop)')
-    ap.add_argument('--set', dest='sets', action='append', default=[], metavar='NAME=VALUE',
-                    help='passed as --set to every graph run (repeatable), e.g. '
-                         'process_layout=composed')
+    ap.add_argument(
+        '--repeat',
+        type=int,
+        default=3,
+        help='rounds of (chain, graph variants, ping-pongs), interleaved (default 3)',
+    )
+    ap.add_argument(
+        '--graph',
+        dest='graphs',
+        action='append',
+        type=parse_graph,
+        default=None,
+        metavar='VARIANT',
+        help='graph variant to measure each round, repeatable: default or loop, '
+        'optionally :NAME=VALUE[,NAME=VALUE] (default: default, loop)',
+    )
+    ap.add_argument(
+        '--set',
+        dest='sets',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='passed as --set to every graph run (repeatable), e.g. ' 'process_layout=composed',
+    )
     ap.add_argument('--no-pingpong', action='store_true', help='skip the ping-pong baseline')
     ap.add_argument('--no-realtime', action='store_true', help='skip the realtime run')
     ap.add_argument('--no-doc', action='store_true')
-    ap.add_argument('--domain', type=int, default=None,
-                    help='ROS_DOMAIN_ID of every process (default: one claimed with an flock)')
+    ap.add_argument(
+        '--domain',
+        type=int,
+        default=None,
+        help='ROS_DOMAIN_ID of every process (default: one claimed with an flock)',
+    )
     args = ap.parse_args(argv)
     graphs = args.graphs or [('default', []), ('loop', [])]
     graphs = [(kind, args.sets + sets) for kind, sets in graphs]
     names = [graph_name(k, s) for k, s in graphs]
     from maglev_ros.params import ConfigError, load_config
-    for kind, sets in graphs:   # a bad --set fails here, not after the first round's chain
+
+    for kind, sets in graphs:  # a bad --set fails here, not after the first round's chain
         try:
             load_config(None, None, sets)
         except ConfigError as exc:
@@ -391,73 +461,121 @@ def main(argv=None) -> int:
             s = maglev_run('lockstep', args.duration, env, kind, sets)
             sps[j].append(s['steps_per_second'])
             rtf[j].append(s['real_time_factor'])
-            line.append(f'{kind}{"+" + ",".join(sets) if sets else ""} {sps[j][-1]:,.0f} '
-                        f'({sps[j][-1] / chains[-1]:.2f})')
+            line.append(
+                f'{kind}{"+" + ",".join(sets) if sets else ""} {sps[j][-1]:,.0f} '
+                f'({sps[j][-1] / chains[-1]:.2f})'
+            )
         if not args.no_pingpong:
             raws.append(pingpong('executor', args.round_trips, env))
             leans.append(pingpong('lean', args.round_trips, env))
             line.append(f'ping-pong {raws[-1]:,.0f} / LeanLoop {leans[-1]:,.0f} round trips/s')
         loads.append(load_avg())
         print('; '.join(line) + f' (load {loads[-1]})', flush=True)
-    rt = None if args.no_realtime else maglev_run('realtime', args.realtime_duration, env, 'loop',
-                                                   args.sets)
+    rt = (
+        None
+        if args.no_realtime
+        else maglev_run('realtime', args.realtime_duration, env, 'loop', args.sets)
+    )
     rt_load = load_avg()
     elapsed = time.monotonic() - t_start
     ratios = [[s_ / c_ for s_, c_ in zip(v, chains)] for v in sps]
 
-    rows = [('raw rclpy 3-process chain plant -> sensor -> controller -> plant, `Float64`, '
-             f'`rclpy.spin`, {args.chain_steps - 300} steps after 300 warm-up',
-             f'{_spread(chains)} steps/s')]
+    rows = [
+        (
+            'raw rclpy 3-process chain plant -> sensor -> controller -> plant, `Float64`, '
+            f'`rclpy.spin`, {args.chain_steps - 300} steps after 300 warm-up',
+            f'{_spread(chains)} steps/s',
+        )
+    ]
     for name, v, r_, q in zip(names, sps, rtf, ratios):
-        rows.append((f'lockstep 1 kHz, {args.duration:g} s simulated: {name}',
-                     f'{_spread(v)} steps/s (real-time factor {_spread(r_, "{:.2f}")})'))
-        rows.append((f'... ratio to the chain, same round: {name}',
-                     f'**{_spread(q, "{:.2f}")}**; rounds: '
-                     + '; '.join(f'{s_:,.0f} / {c_:,.0f} = {x:.2f}'
-                                 for s_, c_, x in zip(v, chains, q))))
+        rows.append(
+            (
+                f'lockstep 1 kHz, {args.duration:g} s simulated: {name}',
+                f'{_spread(v)} steps/s (real-time factor {_spread(r_, "{:.2f}")})',
+            )
+        )
+        rows.append(
+            (
+                f'... ratio to the chain, same round: {name}',
+                f'**{_spread(q, "{:.2f}")}**; rounds: '
+                + '; '.join(f'{s_:,.0f} / {c_:,.0f} = {x:.2f}' for s_, c_, x in zip(v, chains, q)),
+            )
+        )
     if raws:
         loop_j = next((j for j, (k, s) in enumerate(graphs) if k == 'loop'), 0)
         pp = [s_ / r_ for s_, r_ in zip(sps[loop_j], raws)]
-        rows += [('raw rclpy ping-pong, 2 processes, `JointState`, `rclpy` executor',
-                  f'{_spread(raws)} round trips/s'),
-                 ('same ping-pong, testbed `LeanLoop` dispatch',
-                  f'{_spread(leans)} round trips/s'),
-                 (f'ratio {graphs[loop_j][0]} steps/s : raw ping-pong round trips/s, same round '
-                  '(the earlier baseline; goal >= 0.5)', _spread(pp, '{:.2f}'))]
+        rows += [
+            (
+                'raw rclpy ping-pong, 2 processes, `JointState`, `rclpy` executor',
+                f'{_spread(raws)} round trips/s',
+            ),
+            ('same ping-pong, testbed `LeanLoop` dispatch', f'{_spread(leans)} round trips/s'),
+            (
+                f'ratio {graphs[loop_j][0]} steps/s : raw ping-pong round trips/s, same round '
+                '(the earlier baseline; goal >= 0.5)',
+                _spread(pp, '{:.2f}'),
+            ),
+        ]
     if rt is not None:
         r = rt['realtime']
-        hist = ', '.join(f'{k}: {v}' for k, v in sorted(r.get('delay_steps_histogram', {}).items(),
-                                                        key=lambda kv: int(kv[0])))
+        hist = ', '.join(
+            f'{k}: {v}'
+            for k, v in sorted(
+                r.get('delay_steps_histogram', {}).items(), key=lambda kv: int(kv[0])
+            )
+        )
         va = r.get('predicted_critical_speed_A_kmh')
-        rows += [(f'realtime 1 kHz, loop alone, {args.realtime_duration:g} s, once (load '
-                  f'{rt_load}): deadline misses (steps caught up late)',
-                  f"{r['deadline_misses']} of {r['ticks']} ticks"),
-                 ('realtime tick jitter abs(interval - 1 ms) p50 / p99',
-                  f"{r['jitter_p50_s'] * 1e6:.0f} us / {r['jitter_p99_s'] * 1e6:.0f} us"),
-                 ('realtime end-to-end delay, sample published -> its command applied, p50 / p99',
-                  f"{r['end_to_end_delay_p50_s'] * 1e6:.0f} us / "
-                  f"{r['end_to_end_delay_p99_s'] * 1e6:.0f} us"),
-                 ('realtime delay in steps: histogram (steps: count), median -> v_A sampled.py '
-                  'predicts', f"{hist}; {r['delay_steps_median']} -> "
-                  + (f'{va:.1f} km/h' if va is not None else 'never') + ' (d = 0: 668.7 km/h)')]
+        rows += [
+            (
+                f'realtime 1 kHz, loop alone, {args.realtime_duration:g} s, once (load '
+                f'{rt_load}): deadline misses (steps caught up late)',
+                f"{r['deadline_misses']} of {r['ticks']} ticks",
+            ),
+            (
+                'realtime tick jitter abs(interval - 1 ms) p50 / p99',
+                f"{r['jitter_p50_s'] * 1e6:.0f} us / {r['jitter_p99_s'] * 1e6:.0f} us",
+            ),
+            (
+                'realtime end-to-end delay, sample published -> its command applied, p50 / p99',
+                f"{r['end_to_end_delay_p50_s'] * 1e6:.0f} us / "
+                f"{r['end_to_end_delay_p99_s'] * 1e6:.0f} us",
+            ),
+            (
+                'realtime delay in steps: histogram (steps: count), median -> v_A sampled.py '
+                'predicts',
+                f"{hist}; {r['delay_steps_median']} -> "
+                + (f'{va:.1f} km/h' if va is not None else 'never')
+                + ' (d = 0: 668.7 km/h)',
+            ),
+        ]
     width = max(len(a) for a, _ in rows)
-    print(f'{n} round(s) in {elapsed:.0f} s, median (min-max); load per round: '
-          + ' | '.join(loads))
+    print(
+        f'{n} round(s) in {elapsed:.0f} s, median (min-max); load per round: ' + ' | '.join(loads)
+    )
     for a, b in rows:
         print(f'{a.replace("`", ""):<{width}}  {b.replace("*", "")}')
     if not args.no_doc:
         stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
         table = '\n'.join(f'| {a} | {b} |' for a, b in rows)
-        sets_txt = (' Extra settings of every graph run: '
-                    + ', '.join(f'`--set {s}`' for s in args.sets) + '.') if args.sets else ''
-        text = (f"{SECTION}\n\n`benchmarks/bench_lockstep.py`, all in one run: {stamp}, "
-                f"{platform.machine()}, {os.cpu_count()} CPU(s) shared with other work, Python "
-                f"{platform.python_version()}, SHM transport, {elapsed:.0f} s. The chain, the "
-                f"graph runs{' and the ping-pongs' if raws else ''} are repeated {n} times, "
-                "interleaved; figures are median (min-max) over the rounds, each ratio taken "
-                "within its round. Load average (`/proc/loadavg`, 1/5/15 min) after each round: "
-                f"{'; '.join(loads)}.{sets_txt}\n\n"
-                f"| measurement | figure |\n|---|---|\n{table}\n\n{NOTES}\n")
+        sets_txt = (
+            (
+                ' Extra settings of every graph run: '
+                + ', '.join(f'`--set {s}`' for s in args.sets)
+                + '.'
+            )
+            if args.sets
+            else ''
+        )
+        text = (
+            f"{SECTION}\n\n`benchmarks/bench_lockstep.py`, all in one run: {stamp}, "
+            f"{platform.machine()}, {os.cpu_count()} CPU(s) shared with other work, Python "
+            f"{platform.python_version()}, SHM transport, {elapsed:.0f} s. The chain, the "
+            f"graph runs{' and the ping-pongs' if raws else ''} are repeated {n} times, "
+            "interleaved; figures are median (min-max) over the rounds, each ratio taken "
+            "within its round. Load average (`/proc/loadavg`, 1/5/15 min) after each round: "
+            f"{'; '.join(loads)}.{sets_txt}\n\n"
+            f"| measurement | figure |\n|---|---|\n{table}\n\n{NOTES}\n"
+        )
         update_section(SECTION, text)
     return 0
 

@@ -20,6 +20,7 @@ run held real time (``run_summary.realtime_verdict``), the loop's measured delay
 speed, stability and limits, and the load average after each run.
 Usage: ``python benchmarks/bench_realtime.py [--duration S] [--only N,...] [--no-doc]``
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,8 +39,10 @@ from _ros_env import ros_env
 
 SECTION = '## Realtime HIL'
 BUSY = 'while True: pass'
-EMPTY_PROFILE = ('<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
-                 '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n')
+EMPTY_PROFILE = (
+    '<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
+    '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
+)
 
 
 def load_avg() -> str:
@@ -49,8 +52,21 @@ def load_avg() -> str:
 def run(duration: float, sets: list[str], env: dict[str, str], tmp: Path, name: str) -> dict:
     """One realtime `maglev run` with the default graph; its summary."""
     summary, record = tmp / f'{name}.json', tmp / f'{name}.mcap'
-    cmd = [sys.executable, '-m', 'maglev_ros.cli', 'run', '--mode', 'realtime', '--duration',
-           str(duration), '--quiet', '--record', str(record), '--summary-json', str(summary)]
+    cmd = [
+        sys.executable,
+        '-m',
+        'maglev_ros.cli',
+        'run',
+        '--mode',
+        'realtime',
+        '--duration',
+        str(duration),
+        '--quiet',
+        '--record',
+        str(record),
+        '--summary-json',
+        str(summary),
+    ]
     for s in sets:
         cmd += ['--set', s]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=duration + 300)
@@ -68,6 +84,7 @@ def monitor_at_end(record: str) -> dict:
 
     from maglev_ros.io import mcap_io, topics as T
     from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
+
     ts = get_typestore(Stores.ROS2_JAZZY)
     msgs, _ = mcap_io.read_messages(record, [T.MONITOR_MARGINS, T.DIAGNOSTICS])
     last, level, first_error = None, 0, None
@@ -91,16 +108,20 @@ def describe(s: dict) -> tuple[str, str]:
     held = 'held' if r.get('held') else 'NOT held'
     latest = max((t['lateness_s'] for t in r.get('latest_ticks', [])), default=math.nan)
     hits = {k: v for k, v in s.get('limits', {}).items() if v}
-    timing = (f"{misses} of {s.get('steps')} steps missed ({100 * misses / ticks:.3f} %); "
-              f"delay p50 {r.get('end_to_end_delay_p50_s', math.nan) * 1e3:.2f} ms, p99 "
-              f"{r.get('end_to_end_delay_p99_s', math.nan) * 1e3:.2f} ms; latest tick "
-              f"{latest * 1e3:.1f} ms late")
-    loop = (f"real time {held}; command delay mean {r.get('delay_steps_mean', math.nan):.3f} "
-            f"steps, max {r.get('delay_steps_max')}; loop v_A "
-            f"{r.get('critical_speed_A_kmh', math.nan):.1f} km/h; stable "
-            f"{'yes' if s.get('stable') else 'NO'}, max deviation "
-            f"{s.get('max_gap_deviation', math.nan) * 1e3:.3f} mm, limits "
-            f"{', '.join(hits) if hits else 'none'}")
+    timing = (
+        f"{misses} of {s.get('steps')} steps missed ({100 * misses / ticks:.3f} %); "
+        f"delay p50 {r.get('end_to_end_delay_p50_s', math.nan) * 1e3:.2f} ms, p99 "
+        f"{r.get('end_to_end_delay_p99_s', math.nan) * 1e3:.2f} ms; latest tick "
+        f"{latest * 1e3:.1f} ms late"
+    )
+    loop = (
+        f"real time {held}; command delay mean {r.get('delay_steps_mean', math.nan):.3f} "
+        f"steps, max {r.get('delay_steps_max')}; loop v_A "
+        f"{r.get('critical_speed_A_kmh', math.nan):.1f} km/h; stable "
+        f"{'yes' if s.get('stable') else 'NO'}, max deviation "
+        f"{s.get('max_gap_deviation', math.nan) * 1e3:.3f} mm, limits "
+        f"{', '.join(hits) if hits else 'none'}"
+    )
     return timing, loop
 
 
@@ -122,8 +143,13 @@ def main(argv=None) -> int:
             (1, 'composed (default layout), idle', ['speed_kmh=300'], env, False),
             (2, 'composed, one busy-loop process beside', ['speed_kmh=300'], env, True),
             (3, 'per_node, idle', ['speed_kmh=300', 'process_layout=per_node'], env, False),
-            (4, 'composed, Fast DDS default writer settings (3 s heartbeats)', ['speed_kmh=300'],
-             dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=str(empty)), False),
+            (
+                4,
+                'composed, Fast DDS default writer settings (3 s heartbeats)',
+                ['speed_kmh=300'],
+                dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=str(empty)),
+                False,
+            ),
         ]
         for number, label, sets, env_, busy in variants:
             if number not in only:
@@ -138,8 +164,12 @@ def main(argv=None) -> int:
             load = load_avg()
             timing, loop = describe(s)
             print(f'[{number}] {label} (load {load}): {timing}; {loop}', flush=True)
-            rows.append((f'{number}. {label}, {args.duration:g} s (load after: {load})',
-                         f'{timing}; {loop}'))
+            rows.append(
+                (
+                    f'{number}. {label}, {args.duration:g} s (load after: {load})',
+                    f'{timing}; {loop}',
+                )
+            )
         if 5 in only:
             s = run(args.monitor_duration, ['speed_kmh=600'], env, tmp, 'v5')
             load = load_avg()
@@ -149,27 +179,36 @@ def main(argv=None) -> int:
             a_loop = r.get('critical_speed_A_kmh', math.nan)
             d_mon = mon['margins'].get('loop_delay_steps', math.nan)
             level = {0: 'OK', 1: 'WARN', 2: 'ERROR'}[mon['max_level']]
-            text = (f'monitor publishes critical speed A {a_pub:.1f} km/h with loop delay '
-                    f'{d_mon:.2f} steps (the run: delay mean {r.get("delay_steps_mean", math.nan):.3f}'
-                    f' steps, v_A {a_loop:.1f} km/h; 1 step: 548.1 km/h; lockstep model: 668.7); '
-                    f'{100 * (a_pub / 548.14 - 1):+.2f} % from 548.1; status reached {level}'
-                    + (f' at {mon["first_error_s"]:.1f} s' if mon['first_error_s'] is not None
-                       else '') + f"; real time {'held' if r.get('held') else 'NOT held'}")
+            text = (
+                f'monitor publishes critical speed A {a_pub:.1f} km/h with loop delay '
+                f'{d_mon:.2f} steps (the run: delay mean {r.get("delay_steps_mean", math.nan):.3f}'
+                f' steps, v_A {a_loop:.1f} km/h; 1 step: 548.1 km/h; lockstep model: 668.7); '
+                f'{100 * (a_pub / 548.14 - 1):+.2f} % from 548.1; status reached {level}'
+                + (f' at {mon["first_error_s"]:.1f} s' if mon['first_error_s'] is not None else '')
+                + f"; real time {'held' if r.get('held') else 'NOT held'}"
+            )
             print(f'[5] 600 km/h, C_L = -0.03, ka = 50 (load {load}): {text}', flush=True)
-            rows.append((f'5. monitor at 600 km/h, composed, {args.monitor_duration:g} s '
-                         f'(load after: {load})', text))
+            rows.append(
+                (
+                    f'5. monitor at 600 km/h, composed, {args.monitor_duration:g} s '
+                    f'(load after: {load})',
+                    text,
+                )
+            )
     elapsed = time.monotonic() - t0
     if not args.no_doc and rows:
         stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
         table = '\n'.join(f'| {a} | {b} |' for a, b in rows)
-        text = (f'{SECTION}\n\n`benchmarks/bench_realtime.py`: {stamp}, {platform.machine()}, '
-                f'{os.cpu_count()} CPU(s) shared with other work, Python '
-                f'{platform.python_version()}, SHM, {elapsed:.0f} s in all; one run per variant, '
-                'realtime 1 kHz, 300 km/h, C_L = -0.03, ka = 50, default graph (monitor + '
-                'recorder), SCHED_FIFO 50 for the loop, `loop_cpus=auto`. Held = at most 0.1 % '
-                'of the steps missed their tick and at most 1 % ran on a command older than '
-                'designed (docs/testbed.md, "Real time").\n\n'
-                f'| run | figures |\n|---|---|\n{table}\n')
+        text = (
+            f'{SECTION}\n\n`benchmarks/bench_realtime.py`: {stamp}, {platform.machine()}, '
+            f'{os.cpu_count()} CPU(s) shared with other work, Python '
+            f'{platform.python_version()}, SHM, {elapsed:.0f} s in all; one run per variant, '
+            'realtime 1 kHz, 300 km/h, C_L = -0.03, ka = 50, default graph (monitor + '
+            'recorder), SCHED_FIFO 50 for the loop, `loop_cpus=auto`. Held = at most 0.1 % '
+            'of the steps missed their tick and at most 1 % ran on a command older than '
+            'designed (docs/testbed.md, "Real time").\n\n'
+            f'| run | figures |\n|---|---|\n{table}\n'
+        )
         update_section(SECTION, text)
     return 0
 

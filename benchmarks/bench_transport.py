@@ -19,6 +19,7 @@ Prints the figures and rewrites the '## Transport: SHM vs UDPv4 on loopback' sec
 docs/benchmarks.md. Usage: ``python benchmarks/bench_transport.py [--pairs N] [--duration S]
 [--realtime-duration S] [--set NAME=VALUE ...] [--no-doc]``
 """
+
 from __future__ import annotations
 
 import argparse
@@ -56,18 +57,31 @@ def _late_share(r: dict) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--pairs', type=int, default=3, help='lockstep SHM/UDP pairs (default 3)')
-    ap.add_argument('--duration', type=float, default=5.0,
-                    help='simulated s of each lockstep run (default 5)')
-    ap.add_argument('--realtime-duration', type=float, default=10.0,
-                    help='s of each realtime run (default 10; 0: none)')
-    ap.add_argument('--set', dest='sets', action='append', default=[], metavar='NAME=VALUE',
-                    help='passed as --set to every run (repeatable)')
+    ap.add_argument(
+        '--duration', type=float, default=5.0, help='simulated s of each lockstep run (default 5)'
+    )
+    ap.add_argument(
+        '--realtime-duration',
+        type=float,
+        default=10.0,
+        help='s of each realtime run (default 10; 0: none)',
+    )
+    ap.add_argument(
+        '--set',
+        dest='sets',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='passed as --set to every run (repeatable)',
+    )
     ap.add_argument('--no-doc', action='store_true')
     args = ap.parse_args(argv)
     why = netns_available()
     if why:
-        print(f'bench_transport: skipped, a loopback-only network namespace is needed for UDP: '
-              f'{why}')
+        print(
+            f'bench_transport: skipped, a loopback-only network namespace is needed for UDP: '
+            f'{why}'
+        )
         return 0
     env = ros_env()
     t_start = time.monotonic()
@@ -79,40 +93,68 @@ def main(argv=None) -> int:
             s = maglev_run('lockstep', args.duration, env, 'loop', args.sets, TRANSPORTS[tr])
             sps[tr].append(s['steps_per_second'])
         loads.append(load_avg())
-        print(f'pair {i + 1} ({order[0]} first): SHM {sps["SHM"][-1]:,.0f}, UDPv4 '
-              f'{sps["UDPv4"][-1]:,.0f} steps/s, UDP/SHM {sps["UDPv4"][-1] / sps["SHM"][-1]:.2f} '
-              f'(load {loads[-1]})', flush=True)
+        print(
+            f'pair {i + 1} ({order[0]} first): SHM {sps["SHM"][-1]:,.0f}, UDPv4 '
+            f'{sps["UDPv4"][-1]:,.0f} steps/s, UDP/SHM {sps["UDPv4"][-1] / sps["SHM"][-1]:.2f} '
+            f'(load {loads[-1]})',
+            flush=True,
+        )
     ratios = [u / s for u, s in zip(sps['UDPv4'], sps['SHM'])]
     rt: dict[str, dict] = {}
     rt_load: dict[str, str] = {}
     if args.realtime_duration > 0:
         for tr in ('SHM', 'UDPv4'):
-            rt[tr] = maglev_run('realtime', args.realtime_duration, env, 'loop', args.sets,
-                                TRANSPORTS[tr])['realtime']
+            rt[tr] = maglev_run(
+                'realtime', args.realtime_duration, env, 'loop', args.sets, TRANSPORTS[tr]
+            )['realtime']
             rt_load[tr] = load_avg()
             r = rt[tr]
-            print(f'realtime {tr}: {r["deadline_misses"]} misses of {r["ticks"]} ticks, delay p50 '
-                  f'{_us(r["end_to_end_delay_p50_s"])}, p99 {_us(r["end_to_end_delay_p99_s"])}; '
-                  f'steps {_hist(r)} (load {rt_load[tr]})', flush=True)
+            print(
+                f'realtime {tr}: {r["deadline_misses"]} misses of {r["ticks"]} ticks, delay p50 '
+                f'{_us(r["end_to_end_delay_p50_s"])}, p99 {_us(r["end_to_end_delay_p99_s"])}; '
+                f'steps {_hist(r)} (load {rt_load[tr]})',
+                flush=True,
+            )
     elapsed = time.monotonic() - t_start
 
-    rows = [(f'lockstep 1 kHz, loop alone, {args.duration:g} s simulated, {tr}',
-             f'{_spread(v)} steps/s') for tr, v in sps.items()]
-    rows.append(('... UDPv4 / SHM, per pair',
-                 f"**{_spread(ratios, '{:.2f}')}**; pairs: "
-                 + '; '.join(f'{u:,.0f} / {s:,.0f} = {q:.2f}'
-                             for u, s, q in zip(sps['UDPv4'], sps['SHM'], ratios))))
+    rows = [
+        (
+            f'lockstep 1 kHz, loop alone, {args.duration:g} s simulated, {tr}',
+            f'{_spread(v)} steps/s',
+        )
+        for tr, v in sps.items()
+    ]
+    rows.append(
+        (
+            '... UDPv4 / SHM, per pair',
+            f"**{_spread(ratios, '{:.2f}')}**; pairs: "
+            + '; '.join(
+                f'{u:,.0f} / {s:,.0f} = {q:.2f}'
+                for u, s, q in zip(sps['UDPv4'], sps['SHM'], ratios)
+            ),
+        )
+    )
     for tr, r in rt.items():
-        name = (f'realtime 1 kHz, loop alone, {args.realtime_duration:g} s, {tr} '
-                f'(load {rt_load[tr]})')
-        rows += [(f'{name}: deadline misses', f"{r['deadline_misses']} of {r['ticks']} ticks"),
-                 (f'... {tr}: end-to-end delay sample -> command applied, p50 / p99',
-                  f"{_us(r['end_to_end_delay_p50_s'])} / {_us(r['end_to_end_delay_p99_s'])}"),
-                 (f'... {tr}: command arrival after its sample, p50 / p99',
-                  f"{_us(r.get('command_arrival_p50_s'))} / "
-                  f"{_us(r.get('command_arrival_p99_s'))}"),
-                 (f'... {tr}: delay in steps (steps: count), median',
-                  f"{_hist(r)}; {r.get('delay_steps_median')}")]
+        name = (
+            f'realtime 1 kHz, loop alone, {args.realtime_duration:g} s, {tr} '
+            f'(load {rt_load[tr]})'
+        )
+        rows += [
+            (f'{name}: deadline misses', f"{r['deadline_misses']} of {r['ticks']} ticks"),
+            (
+                f'... {tr}: end-to-end delay sample -> command applied, p50 / p99',
+                f"{_us(r['end_to_end_delay_p50_s'])} / {_us(r['end_to_end_delay_p99_s'])}",
+            ),
+            (
+                f'... {tr}: command arrival after its sample, p50 / p99',
+                f"{_us(r.get('command_arrival_p50_s'))} / "
+                f"{_us(r.get('command_arrival_p99_s'))}",
+            ),
+            (
+                f'... {tr}: delay in steps (steps: count), median',
+                f"{_hist(r)}; {r.get('delay_steps_median')}",
+            ),
+        ]
     width = max(len(a) for a, _ in rows)
     print(f'{len(ratios)} pair(s) in {elapsed:.0f} s; load after each pair: ' + ' | '.join(loads))
     for a, b in rows:
@@ -121,12 +163,21 @@ def main(argv=None) -> int:
         stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
         table = '\n'.join(f'| {a} | {b} |' for a, b in rows)
         late = {tr: _late_share(r) for tr, r in rt.items()}
-        late_txt = (' Commands applied with d >= 2 in this run: '
-                    + ', '.join(f'{tr} {q:.1%}' for tr, q in late.items())
-                    + ' (one run each; on this shared machine these are mostly late ticks, see '
-                    'the deadline misses).') if late else ''
-        sets_txt = (' Extra settings: ' + ', '.join(f'`--set {s}`' for s in args.sets) + '.'
-                    if args.sets else '')
+        late_txt = (
+            (
+                ' Commands applied with d >= 2 in this run: '
+                + ', '.join(f'{tr} {q:.1%}' for tr, q in late.items())
+                + ' (one run each; on this shared machine these are mostly late ticks, see '
+                'the deadline misses).'
+            )
+            if late
+            else ''
+        )
+        sets_txt = (
+            ' Extra settings: ' + ', '.join(f'`--set {s}`' for s in args.sets) + '.'
+            if args.sets
+            else ''
+        )
         text = f"""{SECTION}
 
 `benchmarks/bench_transport.py`, all in one run: {stamp}, {platform.machine()}, {os.cpu_count()} \

@@ -9,6 +9,7 @@ WARN / ERROR; the same with realistic sensors against that loop's own analytic e
 
 Usage: ``python benchmarks/monitor_figures.py [--out DIR] [--seeds N]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,14 +21,13 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / 'tests'))   # the synthetic loop is a test helper
+sys.path.insert(0, str(REPO / 'tests'))  # the synthetic loop is a test helper
 
 from maglev_ros.model import sampled  # noqa: E402
 from maglev_ros.commands.analyze_log import plot  # noqa: E402
 from maglev_ros.monitor.monitor import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
-from helpers.synthetic_loop import (ramp_profile, realistic_loop_eigenvalues,  # noqa: E402
-                                    simulate)
+from helpers.synthetic_loop import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
 
 KMH = 3.6
 
@@ -39,9 +39,20 @@ def analytic(p, v):
 
 def run(p, v_crit, rate_kmh_s, seed, mode='ideal'):
     dur = 0.35 * v_crit / (rate_kmh_s / KMH)
-    log = simulate(p, dur, ramp_profile(0.70 * v_crit, rate_kmh_s / KMH), seed=seed, sensor_mode=mode)
-    reps = run_offline(MonitorConfig(params=p), log.t, log.gap_meas, log.current_meas, log.speed, log.wind_speed,
-                       log.lift, log.voltage, log.accel_meas)
+    log = simulate(
+        p, dur, ramp_profile(0.70 * v_crit, rate_kmh_s / KMH), seed=seed, sensor_mode=mode
+    )
+    reps = run_offline(
+        MonitorConfig(params=p),
+        log.t,
+        log.gap_meas,
+        log.current_meas,
+        log.speed,
+        log.wind_speed,
+        log.lift,
+        log.voltage,
+        log.accel_meas,
+    )
     return log, reps
 
 
@@ -64,13 +75,32 @@ def main(argv=None) -> int:
     va = sampled.sampled_critical_speeds(pa, 1000.0).A.speed
     vb = sampled.sampled_critical_speeds(pb, 1000.0).B.speed
     print(f'v_A,eff = {va * KMH:.2f} km/h, v_B = {vb * KMH:.2f} km/h')
-    acc = {k: [] for k in ('m_re', 'd_re', 'd_f', 'pred_a', 'warn_a', 'err_a', 'b_root', 'pred_b', 'warn_b',
-                           'err_b', 'r_re', 'r_f', 'warn_r', 'cover_a')}
+    acc = {
+        k: []
+        for k in (
+            'm_re',
+            'd_re',
+            'd_f',
+            'pred_a',
+            'warn_a',
+            'err_a',
+            'b_root',
+            'pred_b',
+            'warn_b',
+            'err_b',
+            'r_re',
+            'r_f',
+            'warn_r',
+            'cover_a',
+        )
+    }
     for seed in range(a.seeds):
         log, reps = run(pa, va, 10.0, seed)
         for r in reps[20:]:
             if r.margins['speed'] < va:
-                acc['m_re'].append(r.eigenvalues['model_pair_real'] - analytic(pa, r.margins['speed'])[0].real)
+                acc['m_re'].append(
+                    r.eigenvalues['model_pair_real'] - analytic(pa, r.margins['speed'])[0].real
+                )
             if r.data.valid and r.data.speed < va:
                 pair = analytic(pa, r.data.speed)[0]
                 acc['d_re'].append(r.data.pair.real - pair.real)
@@ -81,7 +111,14 @@ def main(argv=None) -> int:
         acc['warn_a'].append(first(reps, WARN) / va)
         acc['err_a'].append(first(reps, ERROR) / va)
         if seed == 0:
-            print('wrote', plot(reps, out / 'synthetic_ramp_A.png', 'synthetic ramp through A, ideal sensors, gusts'))
+            print(
+                'wrote',
+                plot(
+                    reps,
+                    out / 'synthetic_ramp_A.png',
+                    'synthetic ramp through A, ideal sensors, gusts',
+                ),
+            )
         log, reps = run(pb, vb, 20.0, seed)
         for r in reps:
             if r.data.valid and 0.75 * vb < r.data.speed < 0.97 * vb:
@@ -91,11 +128,29 @@ def main(argv=None) -> int:
         acc['warn_b'].append(first(reps, WARN) / vb)
         acc['err_b'].append(first(reps, ERROR) / vb)
         if seed == 0:
-            print('wrote', plot(reps, out / 'synthetic_ramp_B.png', 'synthetic ramp through B, ideal sensors, gusts'))
+            print(
+                'wrote',
+                plot(
+                    reps,
+                    out / 'synthetic_ramp_B.png',
+                    'synthetic ramp through B, ideal sensors, gusts',
+                ),
+            )
         # realistic sensors: compare with that loop's own eigenvalues
-        log = simulate(pa, 24.0, ramp_profile(330 / KMH, 10 / KMH), seed=seed, sensor_mode='realistic')
-        reps = run_offline(MonitorConfig(params=pa), log.t, log.gap_meas, log.current_meas, log.speed,
-                           log.wind_speed, log.lift, log.voltage, log.accel_meas)
+        log = simulate(
+            pa, 24.0, ramp_profile(330 / KMH, 10 / KMH), seed=seed, sensor_mode='realistic'
+        )
+        reps = run_offline(
+            MonitorConfig(params=pa),
+            log.t,
+            log.gap_meas,
+            log.current_meas,
+            log.speed,
+            log.wind_speed,
+            log.lift,
+            log.voltage,
+            log.accel_meas,
+        )
         for r in reps:
             if r.data.valid:
                 s = realistic_loop_eigenvalues(pa, r.data.speed)
@@ -104,21 +159,38 @@ def main(argv=None) -> int:
                 acc['r_f'].append(r.data.pair.imag / pair.imag - 1)
         acc['warn_r'].append(first(reps, WARN) * KMH)
         if seed == 0:
-            print('wrote', plot(reps, out / 'synthetic_ramp_A_realistic.png',
-                                'synthetic ramp, realistic sensors '
-                                '(loop v_A 548.1 km/h; model 668.7)'))
-    print(f'{a.seeds} seeds; ramp A 0.70-1.05 v_A,eff at 10 km/h/s, ramp B 0.70-1.05 v_B at 20 km/h/s')
+            print(
+                'wrote',
+                plot(
+                    reps,
+                    out / 'synthetic_ramp_A_realistic.png',
+                    'synthetic ramp, realistic sensors ' '(loop v_A 548.1 km/h; model 668.7)',
+                ),
+            )
+    print(
+        f'{a.seeds} seeds; ramp A 0.70-1.05 v_A,eff at 10 km/h/s, ramp B 0.70-1.05 v_B at 20 km/h/s'
+    )
     print(f"model-based pair real part along ramp A (1/s): {q(acc['m_re'])}")
     print(f"data-driven pair real part, ramp A (1/s): {q(acc['d_re'])}")
     print(f"data-driven pair frequency, ramp A (relative): {q(acc['d_f'])}")
-    print(f"data-only prediction of v_A,eff at 0.9 v_A,eff: errors {[f'{100 * x:+.2f} %' for x in acc['pred_a']]},"
-          f" 90 % interval covers the true value in {sum(acc['cover_a'])} of {a.seeds}")
-    print(f"first WARN / ERROR (fraction of v_A,eff): {np.round(acc['warn_a'], 3)} / {np.round(acc['err_a'], 3)}")
+    print(
+        f"data-only prediction of v_A,eff at 0.9 v_A,eff: errors {[f'{100 * x:+.2f} %' for x in acc['pred_a']]},"
+        f" 90 % interval covers the true value in {sum(acc['cover_a'])} of {a.seeds}"
+    )
+    print(
+        f"first WARN / ERROR (fraction of v_A,eff): {np.round(acc['warn_a'], 3)} / {np.round(acc['err_a'], 3)}"
+    )
     print(f"data-driven real root, ramp B 0.75-0.97 v_B (1/s): {q(acc['b_root'])}")
-    print(f"data-only prediction of v_B at 0.9 v_B: {[f'{100 * x:+.2f} %' for x in acc['pred_b']]}")
-    print(f"first WARN / ERROR (fraction of v_B): {np.round(acc['warn_b'], 3)} / {np.round(acc['err_b'], 3)}")
-    print(f"realistic sensors, data-driven pair real part vs that loop (1/s): {q(acc['r_re'])}; "
-          f"frequency {q(acc['r_f'])}")
+    print(
+        f"data-only prediction of v_B at 0.9 v_B: {[f'{100 * x:+.2f} %' for x in acc['pred_b']]}"
+    )
+    print(
+        f"first WARN / ERROR (fraction of v_B): {np.round(acc['warn_b'], 3)} / {np.round(acc['err_b'], 3)}"
+    )
+    print(
+        f"realistic sensors, data-driven pair real part vs that loop (1/s): {q(acc['r_re'])}; "
+        f"frequency {q(acc['r_f'])}"
+    )
     print(f"realistic sensors, first WARN (km/h; loop v_A 548.1): {np.round(acc['warn_r'], 1)}")
     return 0
 

@@ -8,6 +8,7 @@ namespace, and only as root). Run it on an
 otherwise idle machine: the loop benchmarks compare against a ping-pong baseline measured in the
 same run, but absolute figures depend on load.
 """
+
 from __future__ import annotations
 
 import os
@@ -20,8 +21,11 @@ HERE = Path(__file__).resolve().parent
 
 
 def main() -> int:
-    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS=os.environ.get('FASTDDS_BUILTIN_TRANSPORTS', 'SHM'),
-               OPENBLAS_NUM_THREADS='1')
+    env = dict(
+        os.environ,
+        FASTDDS_BUILTIN_TRANSPORTS=os.environ.get('FASTDDS_BUILTIN_TRANSPORTS', 'SHM'),
+        OPENBLAS_NUM_THREADS='1',
+    )
     failed = []
     scripts = sorted(HERE.glob('bench_*.py'))
     for i, script in enumerate(scripts, 1):

@@ -21,11 +21,17 @@ Examples (after colcon build and sourcing install/setup.bash):
 Note: ``maglev run`` validates every parameter before starting nodes and merges the files into
 one; here each node validates its own parameters at start-up and exits with status 2 on bad input.
 """
+
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler, SetEnvironmentVariable
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    RegisterEventHandler,
+    SetEnvironmentVariable,
+)
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
@@ -49,39 +55,94 @@ def generate_launch_description():
     per_node = UnlessCondition(PythonExpression(["'", layout, "' == 'composed'"]))
     files = [params_file, scenario]
     actions = [
-        DeclareLaunchArgument('params_file', default_value=default_params, description='ROS parameter file'),
-        DeclareLaunchArgument('scenario', default_value=default_params,
-                              description='scenario parameter file applied after params_file'),
-        DeclareLaunchArgument('use_sim_time', default_value='true', description='true in lockstep mode'),
-        DeclareLaunchArgument('record', default_value='', description='MCAP output path (empty: no recorder)'),
-        DeclareLaunchArgument('monitor', default_value='true', description='start the monitor node'),
-        DeclareLaunchArgument('process_layout', default_value='composed', description='per_node or composed'),
+        DeclareLaunchArgument(
+            'params_file', default_value=default_params, description='ROS parameter file'
+        ),
+        DeclareLaunchArgument(
+            'scenario',
+            default_value=default_params,
+            description='scenario parameter file applied after params_file',
+        ),
+        DeclareLaunchArgument(
+            'use_sim_time', default_value='true', description='true in lockstep mode'
+        ),
+        DeclareLaunchArgument(
+            'record', default_value='', description='MCAP output path (empty: no recorder)'
+        ),
+        DeclareLaunchArgument(
+            'monitor', default_value='true', description='start the monitor node'
+        ),
+        DeclareLaunchArgument(
+            'process_layout', default_value='composed', description='per_node or composed'
+        ),
         # as maglev run: the project's Fast DDS profile (50 ms heartbeats) and one BLAS thread per node
-        SetEnvironmentVariable('FASTRTPS_DEFAULT_PROFILES_FILE',
-                               os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
-                               or os.path.join(share, 'msg_config', 'fastdds_profiles.xml')),
-        SetEnvironmentVariable('OPENBLAS_NUM_THREADS', os.environ.get('OPENBLAS_NUM_THREADS', '1')),
-        Node(package=PACKAGE, executable='monitor', name='monitor', output='screen',
-             parameters=[*files, {'use_sim_time': use_sim_time}], condition=IfCondition(monitor)),
-        Node(package=PACKAGE, executable='recorder', name='recorder', output='screen',
-             parameters=[*files, {'use_sim_time': use_sim_time, 'output_path': record, 'params_file': params_file}],
-             condition=IfCondition(PythonExpression(["'", record, "' != ''"]))),
+        SetEnvironmentVariable(
+            'FASTRTPS_DEFAULT_PROFILES_FILE',
+            os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+            or os.path.join(share, 'msg_config', 'fastdds_profiles.xml'),
+        ),
+        SetEnvironmentVariable(
+            'OPENBLAS_NUM_THREADS', os.environ.get('OPENBLAS_NUM_THREADS', '1')
+        ),
+        Node(
+            package=PACKAGE,
+            executable='monitor',
+            name='monitor',
+            output='screen',
+            parameters=[*files, {'use_sim_time': use_sim_time}],
+            condition=IfCondition(monitor),
+        ),
+        Node(
+            package=PACKAGE,
+            executable='recorder',
+            name='recorder',
+            output='screen',
+            parameters=[
+                *files,
+                {'use_sim_time': use_sim_time, 'output_path': record, 'params_file': params_file},
+            ],
+            condition=IfCondition(PythonExpression(["'", record, "' != ''"])),
+        ),
     ]
     # the plant waits for these nodes before step 0; with a recorder every publisher also waits
     # for the recorder's subscription before its first message (as maglev run does)
-    wait_for = PythonExpression(["'controller,sensor,aero' + (',recorder' if '", record, "' else '')"
-                                 " + (',monitor' if '", monitor, "'.lower() == 'true' else '')"])
+    wait_for = PythonExpression(
+        [
+            "'controller,sensor,aero' + (',recorder' if '",
+            record,
+            "' else '')" " + (',monitor' if '",
+            monitor,
+            "'.lower() == 'true' else '')",
+        ]
+    )
     loop_params = [*files, {'use_sim_time': use_sim_time, 'wait_for_nodes': wait_for}]
     nodes = {}
     for name in NODES:
-        nodes[name] = Node(package=PACKAGE, executable=name, name=name, output='screen',
-                           parameters=loop_params, condition=per_node)
+        nodes[name] = Node(
+            package=PACKAGE,
+            executable=name,
+            name=name,
+            output='screen',
+            parameters=loop_params,
+            condition=per_node,
+        )
         actions.append(nodes[name])
     # composed: one process, four nodes with their own names (no name= here: it would rename all)
-    nodes['composed_loop'] = Node(package=PACKAGE, executable='composed_loop', output='screen',
-                                  parameters=loop_params, condition=composed)
+    nodes['composed_loop'] = Node(
+        package=PACKAGE,
+        executable='composed_loop',
+        output='screen',
+        parameters=loop_params,
+        condition=composed,
+    )
     actions.append(nodes['composed_loop'])
     for owner in ('plant', 'composed_loop'):  # the process that owns the plant ends the launch
-        actions.append(RegisterEventHandler(OnProcessExit(
-            target_action=nodes[owner], on_exit=[EmitEvent(event=Shutdown(reason='run finished'))])))
+        actions.append(
+            RegisterEventHandler(
+                OnProcessExit(
+                    target_action=nodes[owner],
+                    on_exit=[EmitEvent(event=Shutdown(reason='run finished'))],
+                )
+            )
+        )
     return LaunchDescription(actions)

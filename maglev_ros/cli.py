@@ -3,6 +3,7 @@
 User errors (:class:`maglev_ros.params.ConfigError`) are printed as one line and exit with
 status 2; no traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -14,7 +15,10 @@ from maglev_ros.params import ConfigError
 # sub-command -> (module, one-line help); modules are imported lazily so that `maglev analyze`
 # does not pay for rclpy or rerun imports
 COMMANDS = {
-    'analyze': ('maglev_ros.commands.analyze', 'critical speeds, the study\'s tables, figures, log analysis'),
+    'analyze': (
+        'maglev_ros.commands.analyze',
+        'critical speeds, the study\'s tables, figures, log analysis',
+    ),
     'run': ('maglev_ros.commands.run', 'run the testbed graph (every node its own process)'),
     'replay': ('maglev_ros.commands.replay', 'publish a recorded MCAP log on its topics'),
     'view': ('maglev_ros.commands.view', 'live rerun view, or convert an MCAP log to .rrd'),
@@ -33,7 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         parser.print_usage(sys.stderr)
-        print(f"maglev: error: unknown command '{name}' (choose from {', '.join(COMMANDS)})", file=sys.stderr)
+        print(
+            f"maglev: error: unknown command '{name}' (choose from {', '.join(COMMANDS)})",
+            file=sys.stderr,
+        )
         return 2
     module = importlib.import_module(COMMANDS[name][0])
     try:

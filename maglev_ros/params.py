@@ -12,6 +12,7 @@ Defaults of the physical parameters are those of docs/model.md section 5 (the st
 Speeds appear in km/h only in scenario keys that say so in their name (``speed_kmh`` ...): they
 are user-facing and converted to m/s before any computation.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,9 +25,25 @@ from typing import Any, Iterable, Mapping
 import yaml
 
 __all__ = [
-    'ConfigError', 'Param', 'SCHEMA', 'PHYSICS_KEYS', 'names', 'defaults', 'validate_value',
-    'validate', 'parse_assignment', 'load_yaml', 'load_config', 'config_dir', 'dump_ros_yaml',
-    'KMH', 'kmh_to_ms', 'ms_to_kmh', 'DISPATCH_ENV', 'DISPATCH_MODES', 'dispatch_mode',
+    'ConfigError',
+    'Param',
+    'SCHEMA',
+    'PHYSICS_KEYS',
+    'names',
+    'defaults',
+    'validate_value',
+    'validate',
+    'parse_assignment',
+    'load_yaml',
+    'load_config',
+    'config_dir',
+    'dump_ros_yaml',
+    'KMH',
+    'kmh_to_ms',
+    'ms_to_kmh',
+    'DISPATCH_ENV',
+    'DISPATCH_MODES',
+    'dispatch_mode',
 ]
 
 KMH = 1.0 / 3.6  # m/s per km/h
@@ -99,151 +116,595 @@ class Param:
         if self.high is not None:
             parts.append(f"{'<' if self.high_open else '<='} {self.high:g}")
         what = 'an integer' if self.kind is int else 'a number'
-        return what + (' ' + ' and '.join(parts) if parts else '') + (f' ({self.unit})' if self.unit else '')
+        return (
+            what
+            + (' ' + ' and '.join(parts) if parts else '')
+            + (f' ({self.unit})' if self.unit else '')
+        )
 
 
-def _p(name, default, unit, description, low=None, high=None, *, low_open=False, high_open=False,
-       choices=(), group='physics') -> Param:
-    return Param(name, default, unit, description, low, high, low_open, high_open, tuple(choices), group)
+def _p(
+    name,
+    default,
+    unit,
+    description,
+    low=None,
+    high=None,
+    *,
+    low_open=False,
+    high_open=False,
+    choices=(),
+    group='physics',
+) -> Param:
+    return Param(
+        name, default, unit, description, low, high, low_open, high_open, tuple(choices), group
+    )
 
 
 _PARAMS: tuple[Param, ...] = (
     # --- magnet, rail and vehicle (docs/model.md section 5) --------------------------------------
     _p('mass', 2.1e4, 'kg', 'suspended mass carried by the magnet', 0.0, None, low_open=True),
-    _p('gravity', 9.8, 'm/s^2', 'gravitational acceleration (the study uses 9.8)', 0.0, None, low_open=True),
+    _p(
+        'gravity',
+        9.8,
+        'm/s^2',
+        'gravitational acceleration (the study uses 9.8)',
+        0.0,
+        None,
+        low_open=True,
+    ),
     _p('turns', 320, '', 'number of coil turns N', 1, None),
     _p('pole_area', 2.0, 'm^2', 'magnet pole-face area A', 0.0, None, low_open=True),
     _p('resistance', 10.0, 'ohm', 'coil resistance R', 0.0, None, low_open=True),
     _p('nominal_gap', 0.01, 'm', 'operating (nominal) air gap delta0', 0.0, 0.1, low_open=True),
-    _p('vacuum_permeability', 4e-7 * math.pi, 'N/A^2', 'magnetic constant mu0', 0.0, None, low_open=True),
+    _p(
+        'vacuum_permeability',
+        4e-7 * math.pi,
+        'N/A^2',
+        'magnetic constant mu0',
+        0.0,
+        None,
+        low_open=True,
+    ),
     _p('air_density', 1.225, 'kg/m^3', 'air density rho', 0.0, None),
     _p('reference_area', 10.0, 'm^2', 'aerodynamic reference area A_v', 0.0, None),
-    _p('wind_speed', 10.7, 'm/s', 'steady head-wind speed U (added to vehicle speed)', -100.0, 100.0),
-    _p('lift_coefficient', -0.03, '', 'lift coefficient C_L; > 0 pushes the magnet down, < 0 is upward lift',
-       -1.0, 1.0),
+    _p(
+        'wind_speed',
+        10.7,
+        'm/s',
+        'steady head-wind speed U (added to vehicle speed)',
+        -100.0,
+        100.0,
+    ),
+    _p(
+        'lift_coefficient',
+        -0.03,
+        '',
+        'lift coefficient C_L; > 0 pushes the magnet down, < 0 is upward lift',
+        -1.0,
+        1.0,
+    ),
     # --- controller gains (docs/model.md section 3) ----------------------------------------------
     _p('kp', 2.0e4, 'V/m', 'gap feedback gain', 0.0, None, group='controller'),
     _p('kd', 500.0, 'V s/m', 'gap-rate feedback gain', 0.0, None, group='controller'),
     _p('ka', 50.0, 'V s^2/m', 'gap-acceleration feedback gain', 0.0, None, group='controller'),
     # --- the sampled, distributed loop (docs/model.md section 7) ---------------------------------
-    _p('control_rate', 1000.0, 'Hz', 'controller sampling rate (1/T); also the lockstep step rate',
-       1.0, 1.0e6, group='loop'),
-    _p('control_delay_steps', 0, 'samples', 'extra whole samples between sample k and the command acting',
-       0, 100, group='loop'),
-    _p('clock_mode', 'lockstep', '', 'lockstep: simulated /clock, step k waits for command k; realtime: wall-clock timers',
-       choices=('lockstep', 'realtime'), group='loop'),
-    _p('duration', 10.0, 's', 'simulated duration of a run', 0.0, 1.0e6, low_open=True, group='loop'),
-    _p('handshake_timeout', 2.0, 's', 'wall time a node waits for a peer before declaring it stale',
-       0.01, 600.0, group='loop'),
-    _p('summary_path', '', '', 'plant: write the run summary (JSON) to this file at the end (empty: none)',
-       group='loop'),
-    _p('state_log_path', '', '', 'plant: dump every step (t, gap, gap rate, current, voltage, lift) to this .npz '
-       '(empty: none)', group='loop'),
-    _p('wait_for_nodes', 'aero,sensor,controller', '', 'plant: comma-separated node names that must be up '
-       'before step 0', group='loop'),
-    _p('observer_max_lag', 2.0, 's', 'lockstep: the plant holds a step while the monitor is further behind '
-       'than this (stamps; its inputs queue 5 s deep); 0: never wait', 0.0, 4.5, group='loop'),
+    _p(
+        'control_rate',
+        1000.0,
+        'Hz',
+        'controller sampling rate (1/T); also the lockstep step rate',
+        1.0,
+        1.0e6,
+        group='loop',
+    ),
+    _p(
+        'control_delay_steps',
+        0,
+        'samples',
+        'extra whole samples between sample k and the command acting',
+        0,
+        100,
+        group='loop',
+    ),
+    _p(
+        'clock_mode',
+        'lockstep',
+        '',
+        'lockstep: simulated /clock, step k waits for command k; realtime: wall-clock timers',
+        choices=('lockstep', 'realtime'),
+        group='loop',
+    ),
+    _p(
+        'duration',
+        10.0,
+        's',
+        'simulated duration of a run',
+        0.0,
+        1.0e6,
+        low_open=True,
+        group='loop',
+    ),
+    _p(
+        'handshake_timeout',
+        2.0,
+        's',
+        'wall time a node waits for a peer before declaring it stale',
+        0.01,
+        600.0,
+        group='loop',
+    ),
+    _p(
+        'summary_path',
+        '',
+        '',
+        'plant: write the run summary (JSON) to this file at the end (empty: none)',
+        group='loop',
+    ),
+    _p(
+        'state_log_path',
+        '',
+        '',
+        'plant: dump every step (t, gap, gap rate, current, voltage, lift) to this .npz '
+        '(empty: none)',
+        group='loop',
+    ),
+    _p(
+        'wait_for_nodes',
+        'aero,sensor,controller',
+        '',
+        'plant: comma-separated node names that must be up ' 'before step 0',
+        group='loop',
+    ),
+    _p(
+        'observer_max_lag',
+        2.0,
+        's',
+        'lockstep: the plant holds a step while the monitor is further behind '
+        'than this (stamps; its inputs queue 5 s deep); 0: never wait',
+        0.0,
+        4.5,
+        group='loop',
+    ),
     # --- processes and real time (docs/testbed.md, "Real time") ------------------------------------
-    _p('process_layout', 'composed', '', 'per_node: each loop node its own process (swap one for hardware); '
-       'composed: plant, aero, sensor and controller as separate nodes in one process on one dispatch loop',
-       choices=('per_node', 'composed'), group='realtime'),
-    _p('realtime_priority', 50, '', 'realtime mode: SCHED_FIFO priority of the loop processes (every thread); '
-       '0: normal scheduler', 0, 98, group='realtime'),
-    _p('loop_cpus', 'auto', '', "realtime mode: CPUs of the loop processes ('auto': composed, the last CPU "
-       "when there are two or more; per_node, no pinning; '': no pinning; or a list such as '1' or '2-3'); "
-       "observers get the other CPUs",
-       group='realtime'),
-    _p('lock_memory', True, '', 'realtime mode: mlockall the loop processes (no page faults in the tick)',
-       group='realtime'),
-    _p('observer_nice', 0, '', 'realtime mode: niceness added to the observer processes (monitor, recorder, '
-       'rerun bridge)', 0, 19, group='realtime'),
-    _p('spin_ahead', 0.0002, 's', 'realtime plant: wake this long before each deadline, then poll until it',
-       0.0, 0.01, group='realtime'),
+    _p(
+        'process_layout',
+        'composed',
+        '',
+        'per_node: each loop node its own process (swap one for hardware); '
+        'composed: plant, aero, sensor and controller as separate nodes in one process on one dispatch loop',
+        choices=('per_node', 'composed'),
+        group='realtime',
+    ),
+    _p(
+        'realtime_priority',
+        50,
+        '',
+        'realtime mode: SCHED_FIFO priority of the loop processes (every thread); '
+        '0: normal scheduler',
+        0,
+        98,
+        group='realtime',
+    ),
+    _p(
+        'loop_cpus',
+        'auto',
+        '',
+        "realtime mode: CPUs of the loop processes ('auto': composed, the last CPU "
+        "when there are two or more; per_node, no pinning; '': no pinning; or a list such as '1' or '2-3'); "
+        "observers get the other CPUs",
+        group='realtime',
+    ),
+    _p(
+        'lock_memory',
+        True,
+        '',
+        'realtime mode: mlockall the loop processes (no page faults in the tick)',
+        group='realtime',
+    ),
+    _p(
+        'observer_nice',
+        0,
+        '',
+        'realtime mode: niceness added to the observer processes (monitor, recorder, '
+        'rerun bridge)',
+        0,
+        19,
+        group='realtime',
+    ),
+    _p(
+        'spin_ahead',
+        0.0002,
+        's',
+        'realtime plant: wake this long before each deadline, then poll until it',
+        0.0,
+        0.01,
+        group='realtime',
+    ),
     # --- plant limits and start (docs/model.md section 1) ----------------------------------------
-    _p('initial_gap_offset', 0.0005, 'm', 'initial gap minus nominal gap (the excitation of a run)',
-       -0.009, 0.009, group='plant'),
+    _p(
+        'initial_gap_offset',
+        0.0005,
+        'm',
+        'initial gap minus nominal gap (the excitation of a run)',
+        -0.009,
+        0.009,
+        group='plant',
+    ),
     _p('plant_substeps', 10, '', 'RK4 sub-steps per control step', 1, 10000, group='plant'),
-    _p('contact_gap', 0.002, 'm', 'gap at which the magnet touches the rail (skids); gap is clamped here',
-       0.0, 0.1, low_open=True, group='plant'),
-    _p('stop_gap', 0.03, 'm', 'gap of the lower mechanical stop; gap is clamped here', 0.0, 1.0,
-       low_open=True, group='plant'),
-    _p('voltage_limit', 1000.0, 'V', 'amplifier saturation: |V| <= voltage_limit', 0.0, 1.0e5,
-       low_open=True, group='plant'),
-    _p('unipolar_current', True, '', 'coil current cannot reverse (unipolar chopper)', group='plant'),
+    _p(
+        'contact_gap',
+        0.002,
+        'm',
+        'gap at which the magnet touches the rail (skids); gap is clamped here',
+        0.0,
+        0.1,
+        low_open=True,
+        group='plant',
+    ),
+    _p(
+        'stop_gap',
+        0.03,
+        'm',
+        'gap of the lower mechanical stop; gap is clamped here',
+        0.0,
+        1.0,
+        low_open=True,
+        group='plant',
+    ),
+    _p(
+        'voltage_limit',
+        1000.0,
+        'V',
+        'amplifier saturation: |V| <= voltage_limit',
+        0.0,
+        1.0e5,
+        low_open=True,
+        group='plant',
+    ),
+    _p(
+        'unipolar_current',
+        True,
+        '',
+        'coil current cannot reverse (unipolar chopper)',
+        group='plant',
+    ),
     # --- scenario: speed profile and wind (aero node) -------------------------------------------
-    _p('speed_profile', 'constant', '', 'vehicle speed profile', choices=('constant', 'ramp', 'steps', 'csv'),
-       group='scenario'),
-    _p('speed_kmh', 300.0, 'km/h', 'vehicle speed of the constant profile', 0.0, 10000.0, group='scenario'),
-    _p('ramp_start_kmh', 0.0, 'km/h', 'first speed of the ramp and steps profiles', 0.0, 10000.0, group='scenario'),
-    _p('ramp_end_kmh', 800.0, 'km/h', 'last speed of the ramp and steps profiles', 0.0, 10000.0, group='scenario'),
-    _p('ramp_rate_kmh_s', 10.0, 'km/h/s', 'acceleration of the ramp profile', 0.0, 10000.0, low_open=True,
-       group='scenario'),
-    _p('ramp_start_time', 0.0, 's', 'time the ramp (or the first step) starts; speed held before', 0.0, 1.0e6,
-       group='scenario'),
-    _p('step_kmh', 50.0, 'km/h', 'speed increment of the steps profile', 0.0, 10000.0, low_open=True,
-       group='scenario'),
-    _p('step_hold', 10.0, 's', 'time each speed of the steps profile is held', 0.0, 1.0e6, low_open=True,
-       group='scenario'),
-    _p('speed_csv', '', '', 'CSV file of time_s,speed_kmh rows for the csv profile (linear interpolation)',
-       group='scenario'),
+    _p(
+        'speed_profile',
+        'constant',
+        '',
+        'vehicle speed profile',
+        choices=('constant', 'ramp', 'steps', 'csv'),
+        group='scenario',
+    ),
+    _p(
+        'speed_kmh',
+        300.0,
+        'km/h',
+        'vehicle speed of the constant profile',
+        0.0,
+        10000.0,
+        group='scenario',
+    ),
+    _p(
+        'ramp_start_kmh',
+        0.0,
+        'km/h',
+        'first speed of the ramp and steps profiles',
+        0.0,
+        10000.0,
+        group='scenario',
+    ),
+    _p(
+        'ramp_end_kmh',
+        800.0,
+        'km/h',
+        'last speed of the ramp and steps profiles',
+        0.0,
+        10000.0,
+        group='scenario',
+    ),
+    _p(
+        'ramp_rate_kmh_s',
+        10.0,
+        'km/h/s',
+        'acceleration of the ramp profile',
+        0.0,
+        10000.0,
+        low_open=True,
+        group='scenario',
+    ),
+    _p(
+        'ramp_start_time',
+        0.0,
+        's',
+        'time the ramp (or the first step) starts; speed held before',
+        0.0,
+        1.0e6,
+        group='scenario',
+    ),
+    _p(
+        'step_kmh',
+        50.0,
+        'km/h',
+        'speed increment of the steps profile',
+        0.0,
+        10000.0,
+        low_open=True,
+        group='scenario',
+    ),
+    _p(
+        'step_hold',
+        10.0,
+        's',
+        'time each speed of the steps profile is held',
+        0.0,
+        1.0e6,
+        low_open=True,
+        group='scenario',
+    ),
+    _p(
+        'speed_csv',
+        '',
+        '',
+        'CSV file of time_s,speed_kmh rows for the csv profile (linear interpolation)',
+        group='scenario',
+    ),
     _p('gusts', False, '', 'add seeded Dryden turbulence to the head wind', group='scenario'),
-    _p('gust_intensity', 1.0, 'm/s', 'rms longitudinal gust speed sigma_u', 0.0, 50.0, group='scenario'),
-    _p('gust_length_scale', 200.0, 'm', 'Dryden turbulence length scale L_u', 1.0, 1.0e5, group='scenario'),
-    _p('seed', 0, '', 'seed of every random source of a run (gusts, sensor noise)', 0, 2**31 - 1,
-       group='scenario'),
+    _p(
+        'gust_intensity',
+        1.0,
+        'm/s',
+        'rms longitudinal gust speed sigma_u',
+        0.0,
+        50.0,
+        group='scenario',
+    ),
+    _p(
+        'gust_length_scale',
+        200.0,
+        'm',
+        'Dryden turbulence length scale L_u',
+        1.0,
+        1.0e5,
+        group='scenario',
+    ),
+    _p(
+        'seed',
+        0,
+        '',
+        'seed of every random source of a run (gusts, sensor noise)',
+        0,
+        2**31 - 1,
+        group='scenario',
+    ),
     # --- sensor ---------------------------------------------------------------------------------
-    _p('sensor_mode', 'ideal', '', 'ideal: exact sampled values incl. gap rate, no latency; '
-       'realistic: noise, bias, quantisation, latency, no gap rate', choices=('ideal', 'realistic'), group='sensor'),
-    _p('sensor_latency', 0.001, 's', 'measurement latency in realistic mode (whole steps in lockstep)',
-       0.0, 1.0, group='sensor'),
-    _p('gap_noise_std', 2.0e-6, 'm', 'gap sensor white-noise standard deviation', 0.0, 0.01, group='sensor'),
+    _p(
+        'sensor_mode',
+        'ideal',
+        '',
+        'ideal: exact sampled values incl. gap rate, no latency; '
+        'realistic: noise, bias, quantisation, latency, no gap rate',
+        choices=('ideal', 'realistic'),
+        group='sensor',
+    ),
+    _p(
+        'sensor_latency',
+        0.001,
+        's',
+        'measurement latency in realistic mode (whole steps in lockstep)',
+        0.0,
+        1.0,
+        group='sensor',
+    ),
+    _p(
+        'gap_noise_std',
+        2.0e-6,
+        'm',
+        'gap sensor white-noise standard deviation',
+        0.0,
+        0.01,
+        group='sensor',
+    ),
     _p('gap_bias', 0.0, 'm', 'gap sensor bias', -0.01, 0.01, group='sensor'),
-    _p('gap_resolution', 1.0e-6, 'm', 'gap sensor quantisation step (0: none)', 0.0, 0.01, group='sensor'),
-    _p('accel_noise_std', 0.005, 'm/s^2', 'accelerometer white-noise standard deviation', 0.0, 100.0,
-       group='sensor'),
-    _p('accel_resolution', 0.001, 'm/s^2', 'accelerometer quantisation step (0: none)', 0.0, 10.0, group='sensor'),
-    _p('current_noise_std', 0.01, 'A', 'current sensor white-noise standard deviation', 0.0, 100.0,
-       group='sensor'),
-    _p('current_resolution', 0.01, 'A', 'current sensor quantisation step (0: none)', 0.0, 10.0, group='sensor'),
+    _p(
+        'gap_resolution',
+        1.0e-6,
+        'm',
+        'gap sensor quantisation step (0: none)',
+        0.0,
+        0.01,
+        group='sensor',
+    ),
+    _p(
+        'accel_noise_std',
+        0.005,
+        'm/s^2',
+        'accelerometer white-noise standard deviation',
+        0.0,
+        100.0,
+        group='sensor',
+    ),
+    _p(
+        'accel_resolution',
+        0.001,
+        'm/s^2',
+        'accelerometer quantisation step (0: none)',
+        0.0,
+        10.0,
+        group='sensor',
+    ),
+    _p(
+        'current_noise_std',
+        0.01,
+        'A',
+        'current sensor white-noise standard deviation',
+        0.0,
+        100.0,
+        group='sensor',
+    ),
+    _p(
+        'current_resolution',
+        0.01,
+        'A',
+        'current sensor quantisation step (0: none)',
+        0.0,
+        10.0,
+        group='sensor',
+    ),
     # --- controller -----------------------------------------------------------------------------
-    _p('bias_mode', 'feedforward', '', 'how V0 is found: lift feed-forward V0 = R*I0(F_lift), or a slow '
-       'integral on the gap error', choices=('feedforward', 'integral'), group='controller'),
-    _p('integral_gain', 100.0, 'V/(m s)', 'gain of the slow gap-error integral (bias_mode=integral)',
-       0.0, 1.0e7, group='controller'),
-    _p('velocity_filter_cutoff', 200.0, 'Hz', 'bandwidth of the gap-rate estimator used when the sensor '
-       'gives no gap rate', 0.1, 1.0e5, group='controller'),
-    _p('stale_timeout', 0.05, 's', 'input age after which the controller holds its safe output', 0.0, 60.0,
-       low_open=True, group='controller'),
-    _p('latency_compensation', False, '', 'realistic mode: predict gap, gap rate and acceleration over the '
-       'sensor latency from the accelerometer (docs/logic.md)', group='controller'),
+    _p(
+        'bias_mode',
+        'feedforward',
+        '',
+        'how V0 is found: lift feed-forward V0 = R*I0(F_lift), or a slow '
+        'integral on the gap error',
+        choices=('feedforward', 'integral'),
+        group='controller',
+    ),
+    _p(
+        'integral_gain',
+        100.0,
+        'V/(m s)',
+        'gain of the slow gap-error integral (bias_mode=integral)',
+        0.0,
+        1.0e7,
+        group='controller',
+    ),
+    _p(
+        'velocity_filter_cutoff',
+        200.0,
+        'Hz',
+        'bandwidth of the gap-rate estimator used when the sensor ' 'gives no gap rate',
+        0.1,
+        1.0e5,
+        group='controller',
+    ),
+    _p(
+        'stale_timeout',
+        0.05,
+        's',
+        'input age after which the controller holds its safe output',
+        0.0,
+        60.0,
+        low_open=True,
+        group='controller',
+    ),
+    _p(
+        'latency_compensation',
+        False,
+        '',
+        'realistic mode: predict gap, gap rate and acceleration over the '
+        'sensor latency from the accelerometer (docs/logic.md)',
+        group='controller',
+    ),
     # --- monitor --------------------------------------------------------------------------------
-    _p('monitor_rate', 10.0, 'Hz', 'rate of monitor estimates and diagnostics (at the multiples of 1/rate of the message stamps)', 0.1, 1000.0, group='monitor'),
-    _p('warn_margin', 0.10, '', 'WARN when the speed margin to critical falls below this fraction', 0.0, 1.0,
-       group='monitor'),
-    _p('warn_real_part', -0.05, '1/s', 'WARN when an estimated eigenvalue real part rises above this',
-       -100.0, 0.0, group='monitor'),
-    _p('identification_window', 8.0, 's', 'sliding window of the data-driven eigenvalue estimate', 0.1, 600.0,
-       group='monitor'),
-    _p('current_filter_tau', 0.05, 's', 'time constant of the measured-current filter of the model-based '
-       'estimate', 0.0, 60.0, group='monitor'),
-    _p('monitor_estimate_lift', False, '', 'monitor: estimate the lift coefficient from measured lift vs '
-       '(U+v)^2 instead of using lift_coefficient', group='monitor'),
-    _p('monitor_stale_timeout', 0.5, 's', 'monitor: input age (wall clock) after which the inputs status is ERROR',
-       0.0, 600.0, low_open=True, group='monitor'),
-    _p('monitor_persistence', 3, '', 'monitor: consecutive updates a flag condition must hold to raise or '
-       'clear a level', 1, 1000, group='monitor'),
-    _p('monitor_model', 'loop', '', "monitor's model of the loop: loop = the loop that runs (control rate, "
-       'command delay, sensor latency, gap-rate estimator, integral; control.LoopModel); sampled = only rate '
-       'and command delay (docs/model.md section 7), as for hardware whose extra lags are unknown',
-       choices=('sampled', 'loop'), group='monitor'),
+    _p(
+        'monitor_rate',
+        10.0,
+        'Hz',
+        'rate of monitor estimates and diagnostics (at the multiples of 1/rate of the message stamps)',
+        0.1,
+        1000.0,
+        group='monitor',
+    ),
+    _p(
+        'warn_margin',
+        0.10,
+        '',
+        'WARN when the speed margin to critical falls below this fraction',
+        0.0,
+        1.0,
+        group='monitor',
+    ),
+    _p(
+        'warn_real_part',
+        -0.05,
+        '1/s',
+        'WARN when an estimated eigenvalue real part rises above this',
+        -100.0,
+        0.0,
+        group='monitor',
+    ),
+    _p(
+        'identification_window',
+        8.0,
+        's',
+        'sliding window of the data-driven eigenvalue estimate',
+        0.1,
+        600.0,
+        group='monitor',
+    ),
+    _p(
+        'current_filter_tau',
+        0.05,
+        's',
+        'time constant of the measured-current filter of the model-based ' 'estimate',
+        0.0,
+        60.0,
+        group='monitor',
+    ),
+    _p(
+        'monitor_estimate_lift',
+        False,
+        '',
+        'monitor: estimate the lift coefficient from measured lift vs '
+        '(U+v)^2 instead of using lift_coefficient',
+        group='monitor',
+    ),
+    _p(
+        'monitor_stale_timeout',
+        0.5,
+        's',
+        'monitor: input age (wall clock) after which the inputs status is ERROR',
+        0.0,
+        600.0,
+        low_open=True,
+        group='monitor',
+    ),
+    _p(
+        'monitor_persistence',
+        3,
+        '',
+        'monitor: consecutive updates a flag condition must hold to raise or ' 'clear a level',
+        1,
+        1000,
+        group='monitor',
+    ),
+    _p(
+        'monitor_model',
+        'loop',
+        '',
+        "monitor's model of the loop: loop = the loop that runs (control rate, "
+        'command delay, sensor latency, gap-rate estimator, integral; control.LoopModel); sampled = only rate '
+        'and command delay (docs/model.md section 7), as for hardware whose extra lags are unknown',
+        choices=('sampled', 'loop'),
+        group='monitor',
+    ),
 )
 
 SCHEMA: dict[str, Param] = {p.name: p for p in _PARAMS}
 """All parameters, by name, in declaration order."""
 
 PHYSICS_KEYS: tuple[str, ...] = (
-    'mass', 'gravity', 'turns', 'pole_area', 'resistance', 'nominal_gap', 'vacuum_permeability', 'air_density',
-    'reference_area', 'wind_speed', 'lift_coefficient', 'kp', 'kd', 'ka', 'control_rate', 'control_delay_steps')
+    'mass',
+    'gravity',
+    'turns',
+    'pole_area',
+    'resistance',
+    'nominal_gap',
+    'vacuum_permeability',
+    'air_density',
+    'reference_area',
+    'wind_speed',
+    'lift_coefficient',
+    'kp',
+    'kd',
+    'ka',
+    'control_rate',
+    'control_delay_steps',
+)
 """Keys the analysis core needs (model, gains, loop rate and delay)."""
 
 
@@ -260,6 +721,7 @@ def defaults(keys: Iterable[str] | None = None) -> dict[str, Any]:
 
 def _unknown(key: str) -> ConfigError:
     import difflib
+
     close = difflib.get_close_matches(key, SCHEMA.keys(), n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else ''
     return ConfigError(f"unknown parameter '{key}'{hint}; known parameters: {', '.join(SCHEMA)}")
@@ -293,7 +755,16 @@ def validate_value(key: str, value: Any) -> Any:
     if p.kind is bool:
         if isinstance(value, bool):
             return value
-        if isinstance(value, str) and value.strip().lower() in ('true', 'false', '1', '0', 'yes', 'no', 'on', 'off'):
+        if isinstance(value, str) and value.strip().lower() in (
+            'true',
+            'false',
+            '1',
+            '0',
+            'yes',
+            'no',
+            'on',
+            'off',
+        ):
             return value.strip().lower() in ('true', '1', 'yes', 'on')
         raise bad
     if p.kind is str:
@@ -301,12 +772,15 @@ def validate_value(key: str, value: Any) -> Any:
             raise bad
         if key == 'loop_cpus':
             from maglev_ros.testbed.realtime import parse_cpus
+
             try:
                 parse_cpus(value)
             except ValueError as exc:
                 cpus = sorted(os.sched_getaffinity(0))
-                raise ConfigError(f"invalid value for 'loop_cpus': {value!r} ({exc}); allowed: '' (no pinning), "
-                                  f"'auto', or a list of this machine's CPUs {cpus} such as '1' or '0-1'") from None
+                raise ConfigError(
+                    f"invalid value for 'loop_cpus': {value!r} ({exc}); allowed: '' (no pinning), "
+                    f"'auto', or a list of this machine's CPUs {cpus} such as '1' or '0-1'"
+                ) from None
         return value
     # numbers: accept ints, floats, numpy scalars and numeric strings, never bools
     if isinstance(value, bool):
@@ -367,14 +841,22 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ConfigError(f"config file '{path}' is not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    layout = (f"config file '{path}' must be a ROS parameter file: "
-              "'/**:' (or '/node_name:') then 'ros__parameters:' then NAME: VALUE entries")
+        raise ConfigError(
+            f"config file '{path}' is not valid YAML{where}: {getattr(exc, 'problem', exc)}"
+        ) from None
+    layout = (
+        f"config file '{path}' must be a ROS parameter file: "
+        "'/**:' (or '/node_name:') then 'ros__parameters:' then NAME: VALUE entries"
+    )
     if not isinstance(doc, dict) or not doc:
         raise ConfigError(layout)
     merged: dict[str, Any] = {}
     for section, body in doc.items():
-        if not isinstance(body, dict) or set(body) != {'ros__parameters'} or not isinstance(body['ros__parameters'], dict):
+        if (
+            not isinstance(body, dict)
+            or set(body) != {'ros__parameters'}
+            or not isinstance(body['ros__parameters'], dict)
+        ):
             raise ConfigError(layout + f" (section '{section}' is not)")
         for key, value in body['ros__parameters'].items():
             if key == 'use_sim_time':  # standard ROS parameter, handled by rclpy itself
@@ -397,6 +879,7 @@ def config_dir() -> Path:
     candidates.append(Path(__file__).resolve().parent.parent / 'msg_config')
     try:
         from ament_index_python.packages import get_package_share_directory
+
         candidates.append(Path(get_package_share_directory('maglev_ros')) / 'msg_config')
     except Exception:  # not an ament environment, or the package is not indexed
         pass
@@ -420,9 +903,12 @@ def resolve_config_path(name: str | os.PathLike) -> Path:
     return path
 
 
-def load_config(config: str | os.PathLike | None = None, scenario: str | os.PathLike | None = None,
-                overrides: Iterable[str] | Mapping[str, Any] = (), keys: Iterable[str] | None = None,
-                ) -> dict[str, Any]:
+def load_config(
+    config: str | os.PathLike | None = None,
+    scenario: str | os.PathLike | None = None,
+    overrides: Iterable[str] | Mapping[str, Any] = (),
+    keys: Iterable[str] | None = None,
+) -> dict[str, Any]:
     """Layer defaults, the shipped ``params.yaml`` (or ``config``), a scenario and overrides.
 
     Parameters
@@ -442,7 +928,9 @@ def load_config(config: str | os.PathLike | None = None, scenario: str | os.Path
         Validated parameters, every schema key present.
     """
     values = defaults()
-    values.update(load_yaml(resolve_config_path(config) if config else config_dir() / 'params.yaml'))
+    values.update(
+        load_yaml(resolve_config_path(config) if config else config_dir() / 'params.yaml')
+    )
     if scenario:
         values.update(load_yaml(resolve_config_path(scenario)))
     if isinstance(overrides, Mapping):
@@ -475,6 +963,8 @@ def dispatch_mode(environ: Mapping[str, str] | None = None) -> str:
     raw = (os.environ if environ is None else environ).get(DISPATCH_ENV, '')
     mode = raw.strip().lower() or 'auto'
     if mode not in DISPATCH_MODES:
-        raise ConfigError(f'invalid value for {DISPATCH_ENV!r} (environment): {raw!r}; '
-                          f"allowed: {', '.join(DISPATCH_MODES)}")
+        raise ConfigError(
+            f'invalid value for {DISPATCH_ENV!r} (environment): {raw!r}; '
+            f"allowed: {', '.join(DISPATCH_MODES)}"
+        )
     return mode

@@ -19,6 +19,7 @@ Life of a run:
    is reported at once; the plant notices the silence within ``handshake_timeout`` and reports it
    too; then everything is stopped and the exit status is 3. Nothing is left running.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,8 +38,20 @@ from typing import Any, Iterable
 from maglev_ros import params
 from maglev_ros.params import ConfigError
 
-__all__ = ['CORE_NODES', 'OPTIONAL_NODES', 'RunPlan', 'plan', 'node_command', 'node_names', 'ros_env', 'Runner',
-           'format_summary', 'EXIT_OK', 'EXIT_NODE_FAILED', 'EXIT_INTERRUPTED']
+__all__ = [
+    'CORE_NODES',
+    'OPTIONAL_NODES',
+    'RunPlan',
+    'plan',
+    'node_command',
+    'node_names',
+    'ros_env',
+    'Runner',
+    'format_summary',
+    'EXIT_OK',
+    'EXIT_NODE_FAILED',
+    'EXIT_INTERRUPTED',
+]
 
 CORE_NODES = ('controller', 'sensor', 'aero', 'plant')
 """The loop's nodes in start order (the plant last: it owns the clock and waits for the rest)."""
@@ -75,6 +88,7 @@ class RunPlan:
     use_sim_time : bool
         True in lockstep.
     """
+
     config: dict[str, Any]
     nodes: list[str]
     params_file: Path
@@ -102,10 +116,19 @@ class RunPlan:
         return observers + [(COMPOSED_PROCESS, [n for n in self.nodes if n in CORE_NODES])]
 
 
-def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[str] = (),
-         duration: float | None = None, mode: str | None = None, record: str | None = None,
-         summary_json: str | None = None, domain_id: int | None = None, monitor: bool | None = None,
-         workdir: str | os.PathLike | None = None, view: str | None = None) -> RunPlan:
+def plan(
+    config: str | None = None,
+    scenario: str | None = None,
+    sets: Iterable[str] = (),
+    duration: float | None = None,
+    mode: str | None = None,
+    record: str | None = None,
+    summary_json: str | None = None,
+    domain_id: int | None = None,
+    monitor: bool | None = None,
+    workdir: str | os.PathLike | None = None,
+    view: str | None = None,
+) -> RunPlan:
     """Validate the inputs and write the run's parameter file; no process is started.
 
     ``view``: None (no rerun view), ``'spawn'`` (spawn a viewer), ``'connect'`` or a
@@ -124,31 +147,44 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
     cfg = params.load_config(config, scenario, overrides)
     params.dispatch_mode()  # MAGLEV_DISPATCH, inherited by every node process
     if domain_id is not None and not (0 <= int(domain_id) <= 232):
-        raise ConfigError(f"invalid value for '--domain-id': {domain_id!r}; allowed: an integer 0..232")
+        raise ConfigError(
+            f"invalid value for '--domain-id': {domain_id!r}; allowed: an integer 0..232"
+        )
     if cfg['speed_profile'] == 'csv':
         path = Path(cfg['speed_csv'])
         if not cfg['speed_csv'] or not path.is_file():
-            raise ConfigError(f"invalid value for 'speed_csv': {cfg['speed_csv']!r}; allowed: an existing CSV file "
-                              "of time_s,speed_kmh rows (speed_profile=csv)")
+            raise ConfigError(
+                f"invalid value for 'speed_csv': {cfg['speed_csv']!r}; allowed: an existing CSV file "
+                "of time_s,speed_kmh rows (speed_profile=csv)"
+            )
         try:
             from maglev_ros.testbed.aero import load_speed_csv
+
             load_speed_csv(path)
         except ValueError as exc:
             raise ConfigError(f"invalid value for 'speed_csv': {str(path)!r}; {exc}") from None
     if record is not None:
         rec = Path(record)
         if rec.suffix != '.mcap':
-            raise ConfigError(f"invalid value for '--record': {record!r}; allowed: a path ending in .mcap")
+            raise ConfigError(
+                f"invalid value for '--record': {record!r}; allowed: a path ending in .mcap"
+            )
         if not rec.resolve().parent.is_dir():
-            raise ConfigError(f"invalid value for '--record': {record!r}; allowed: a file in an existing directory")
+            raise ConfigError(
+                f"invalid value for '--record': {record!r}; allowed: a file in an existing directory"
+            )
     use_monitor = node_available('monitor') if monitor is None else bool(monitor)
     if use_monitor and not node_available('monitor'):
         raise ConfigError("invalid option '--monitor': the monitor node is not installed")
     if record is not None and not node_available('recorder'):
         raise ConfigError("invalid option '--record': the recorder node is not installed")
     view_args = _view_args(view)
-    nodes = ((['recorder'] if record is not None else []) + (['monitor'] if use_monitor else [])
-             + (['rerun_bridge'] if view_args else []) + list(CORE_NODES))
+    nodes = (
+        (['recorder'] if record is not None else [])
+        + (['monitor'] if use_monitor else [])
+        + (['rerun_bridge'] if view_args else [])
+        + list(CORE_NODES)
+    )
     wait_for = [n for n in nodes if n != 'plant']
     cfg['wait_for_nodes'] = ','.join(wait_for)
     work = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix='maglev_run_'))
@@ -156,16 +192,33 @@ def plan(config: str | None = None, scenario: str | None = None, sets: Iterable[
     if not cfg['summary_path']:
         cfg['summary_path'] = str(work / 'summary.json')
     params_file = work / 'params.yaml'
-    params_file.write_text('# written by maglev run: merged, validated parameters of this run\n'
-                           + params.dump_ros_yaml(cfg))
+    params_file.write_text(
+        '# written by maglev run: merged, validated parameters of this run\n'
+        + params.dump_ros_yaml(cfg)
+    )
     extra: dict[str, list[str]] = {}
     if record is not None:
-        extra['recorder'] = ['-p', f'output_path:={Path(record).resolve()}', '-p', f'params_file:={params_file}',
-                             '-p', f"seed:={cfg['seed']}"] + (['-p', f'scenario:={scenario}'] if scenario else [])
+        extra['recorder'] = [
+            '-p',
+            f'output_path:={Path(record).resolve()}',
+            '-p',
+            f'params_file:={params_file}',
+            '-p',
+            f"seed:={cfg['seed']}",
+        ] + (['-p', f'scenario:={scenario}'] if scenario else [])
     if view_args:
         extra['rerun_bridge'] = view_args
-    return RunPlan(cfg, nodes, params_file, work, Path(record) if record else None,
-                   Path(summary_json) if summary_json else None, domain_id, scenario or '', extra)
+    return RunPlan(
+        cfg,
+        nodes,
+        params_file,
+        work,
+        Path(record) if record else None,
+        Path(summary_json) if summary_json else None,
+        domain_id,
+        scenario or '',
+        extra,
+    )
 
 
 def _die_with_parent() -> None:
@@ -176,6 +229,7 @@ def _die_with_parent() -> None:
     """
     try:
         import ctypes
+
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # not Linux: the runner's own shutdown still stops them
         pass
@@ -194,23 +248,49 @@ def _view_args(view: str | None) -> list[str]:
     out = Path(view)
     if out.suffix == '.rrd':
         if not out.resolve().parent.is_dir():
-            raise ConfigError(f"invalid value for '--view': {view!r}; allowed: an .rrd file in an existing directory")
+            raise ConfigError(
+                f"invalid value for '--view': {view!r}; allowed: an .rrd file in an existing directory"
+            )
         return ['-p', 'sink:=rrd', '-p', f'rrd_path:={out.resolve()}']
-    raise ConfigError(f"invalid value for '--view': {view!r}; allowed: spawn, connect, a rerun+http:// URL "
-                      "or a path ending in .rrd")
+    raise ConfigError(
+        f"invalid value for '--view': {view!r}; allowed: spawn, connect, a rerun+http:// URL "
+        "or a path ending in .rrd"
+    )
 
 
-def node_command(name: str, params_file: str | os.PathLike, use_sim_time: bool, extra: Iterable[str] = (),
-                 python: str = sys.executable) -> list[str]:
+def node_command(
+    name: str,
+    params_file: str | os.PathLike,
+    use_sim_time: bool,
+    extra: Iterable[str] = (),
+    python: str = sys.executable,
+) -> list[str]:
     """Command line that starts one node as its own process (``loop``: the composed loop nodes)."""
-    module = 'maglev_ros.ros.nodes.composed_loop' if name == COMPOSED_PROCESS else f'maglev_ros.ros.nodes.{name}_node'
-    return [python, '-m', module, '--ros-args', '--params-file', str(params_file),
-            '-p', f"use_sim_time:={'true' if use_sim_time else 'false'}", *extra]
+    module = (
+        'maglev_ros.ros.nodes.composed_loop'
+        if name == COMPOSED_PROCESS
+        else f'maglev_ros.ros.nodes.{name}_node'
+    )
+    return [
+        python,
+        '-m',
+        module,
+        '--ros-args',
+        '--params-file',
+        str(params_file),
+        '-p',
+        f"use_sim_time:={'true' if use_sim_time else 'false'}",
+        *extra,
+    ]
 
 
 def node_names(with_recorder: bool = False, with_monitor: bool = False) -> list[str]:
     """Node names of a run, in start order (the launch file uses the same list)."""
-    return (['recorder'] if with_recorder else []) + (['monitor'] if with_monitor else []) + list(CORE_NODES)
+    return (
+        (['recorder'] if with_recorder else [])
+        + (['monitor'] if with_monitor else [])
+        + list(CORE_NODES)
+    )
 
 
 def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
@@ -275,8 +355,10 @@ class Runner:
             return
         self._last_shown = now
         total = self.plan.config['duration']
-        line = (f"t = {p['t']:7.2f} / {total:.2f} s   speed = {p['speed'] * 3.6:7.1f} km/h   "
-                f"gap = {p['gap'] * 1e3:7.3f} mm")
+        line = (
+            f"t = {p['t']:7.2f} / {total:.2f} s   speed = {p['speed'] * 3.6:7.1f} km/h   "
+            f"gap = {p['gap'] * 1e3:7.3f} mm"
+        )
         with self._lock:
             self.stream.write(('\r\033[K' + line) if self._tty else (line + '\n'))
             self.stream.flush()
@@ -306,6 +388,7 @@ class Runner:
     def _read_policies(self) -> None:
         """What each process runs with, read from the kernel once the run has started."""
         from maglev_ros.testbed.realtime import read_policy
+
         for name, proc in self.procs.items():
             if proc.poll() is None:
                 self.policies[name] = read_policy(proc.pid).as_dict()
@@ -314,27 +397,47 @@ class Runner:
     def start(self) -> None:
         env = ros_env(self.plan.domain_id)
         for name, _nodes in self.plan.processes:
-            cmd = node_command(name, self.plan.params_file, self.plan.use_sim_time, self.plan.extra_args.get(name, ()))
+            cmd = node_command(
+                name,
+                self.plan.params_file,
+                self.plan.use_sim_time,
+                self.plan.extra_args.get(name, ()),
+            )
             is_plant = name == self.plant_process
-            proc = subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent,
-                                    stdin=subprocess.DEVNULL,
-                                    stdout=subprocess.PIPE if is_plant else self.stream.fileno()
-                                    if hasattr(self.stream, 'fileno') else None,
-                                    text=True if is_plant else None, bufsize=1 if is_plant else -1)
+            proc = subprocess.Popen(
+                cmd,
+                env=env,
+                start_new_session=True,
+                preexec_fn=_die_with_parent,
+                stdin=subprocess.DEVNULL,
+                stdout=(
+                    subprocess.PIPE
+                    if is_plant
+                    else self.stream.fileno() if hasattr(self.stream, 'fileno') else None
+                ),
+                text=True if is_plant else None,
+                bufsize=1 if is_plant else -1,
+            )
             self.procs[name] = proc
             if is_plant:
                 threading.Thread(target=self._read_plant, args=(proc.stdout,), daemon=True).start()
         pids = ', '.join(f'{n} {p.pid}' for n, p in self.procs.items())
         layout = self.plan.config.get('process_layout', 'per_node')
-        self.say(f"started {len(self.procs)} node processes ({pids}); layout {layout}; domain "
-                 f"{env.get('ROS_DOMAIN_ID', '0')}, transport {env['FASTDDS_BUILTIN_TRANSPORTS']}, "
-                 f"{self.plan.config['clock_mode']} at {self.plan.config['control_rate']:g} Hz")
+        self.say(
+            f"started {len(self.procs)} node processes ({pids}); layout {layout}; domain "
+            f"{env.get('ROS_DOMAIN_ID', '0')}, transport {env['FASTDDS_BUILTIN_TRANSPORTS']}, "
+            f"{self.plan.config['clock_mode']} at {self.plan.config['control_rate']:g} Hz"
+        )
 
     def stop_all(self, names: Iterable[str] | None = None) -> None:
         """SIGINT to each process group, then SIGTERM, then SIGKILL after the grace periods."""
         names = [n for n in (names if names is not None else list(self.procs)[::-1])]
         alive = {n: self.procs[n] for n in names if self.procs[n].poll() is None}
-        for sig, grace in ((signal.SIGINT, STOP_GRACE[0]), (signal.SIGTERM, STOP_GRACE[1]), (signal.SIGKILL, 2.0)):
+        for sig, grace in (
+            (signal.SIGINT, STOP_GRACE[0]),
+            (signal.SIGTERM, STOP_GRACE[1]),
+            (signal.SIGKILL, 2.0),
+        ):
             if not alive:
                 break
             for name, proc in alive.items():
@@ -347,7 +450,9 @@ class Runner:
                 alive = {n: p for n, p in alive.items() if p.poll() is None}
                 time.sleep(0.05)
             if alive and sig != signal.SIGKILL:
-                self.say(f"{', '.join(alive)} did not stop on {signal.Signals(sig).name}; escalating")
+                self.say(
+                    f"{', '.join(alive)} did not stop on {signal.Signals(sig).name}; escalating"
+                )
         # reap process groups' leftovers (a node's own children)
         for proc in self.procs.values():
             try:
@@ -381,9 +486,15 @@ class Runner:
                         status = EXIT_NODE_FAILED
                     break
                 for name, proc in self.procs.items():
-                    if name != self.plant_process and proc.poll() is not None and not any(name in f for f in self.failures):
-                        self.failures.append(f"node '{name}' (pid {proc.pid}) died during the run: "
-                                             f"{describe_status(proc.returncode)}")
+                    if (
+                        name != self.plant_process
+                        and proc.poll() is not None
+                        and not any(name in f for f in self.failures)
+                    ):
+                        self.failures.append(
+                            f"node '{name}' (pid {proc.pid}) died during the run: "
+                            f"{describe_status(proc.returncode)}"
+                        )
                         self.say(self.failures[-1] + '; waiting for the plant to notice')
                         failed_at = time.monotonic() if failed_at is None else failed_at
                         status = EXIT_NODE_FAILED
@@ -391,7 +502,9 @@ class Runner:
                     self.say('the plant did not stop by itself; stopping all nodes')
                     break
                 silent = time.monotonic() - self.last_progress_wall
-                if silent > (startup if self.last_progress is None else max(30.0, 5 * timeout) + 5.0):
+                if silent > (
+                    startup if self.last_progress is None else max(30.0, 5 * timeout) + 5.0
+                ):
                     self.failures.append(f'no progress from the plant for {silent:.0f} s')
                     self.say(self.failures[-1] + '; stopping all nodes')
                     status = EXIT_NODE_FAILED
@@ -414,14 +527,20 @@ class Runner:
         s = dict(self.summary or {})
         if s.get('aborted') and status == EXIT_OK:
             status = EXIT_NODE_FAILED
-        s['runner'] = {'exit_status': status, 'total_wall_time': time.monotonic() - t0,
-                       'failures': self.failures, 'interrupted_by': self.stop_requested or None,
-                       'nodes': {n: {'pid': p.pid, 'returncode': p.returncode} for n, p in self.procs.items()},
-                       'process_layout': self.plan.config.get('process_layout', 'per_node'),
-                       'processes': {p: nodes for p, nodes in self.plan.processes},
-                       'process_policies': self.policies,
-                       'params_file': str(self.plan.params_file),
-                       'record': str(self.plan.record) if self.plan.record else None}
+        s['runner'] = {
+            'exit_status': status,
+            'total_wall_time': time.monotonic() - t0,
+            'failures': self.failures,
+            'interrupted_by': self.stop_requested or None,
+            'nodes': {
+                n: {'pid': p.pid, 'returncode': p.returncode} for n, p in self.procs.items()
+            },
+            'process_layout': self.plan.config.get('process_layout', 'per_node'),
+            'processes': {p: nodes for p, nodes in self.plan.processes},
+            'process_policies': self.policies,
+            'params_file': str(self.plan.params_file),
+            'record': str(self.plan.record) if self.plan.record else None,
+        }
         self.summary = s
         if self.plan.summary_json is not None:
             self.plan.summary_json.write_text(json.dumps(s, indent=2, default=float) + '\n')
@@ -441,7 +560,11 @@ def describe_status(rc: int) -> str:
 
 
 def _mm(x) -> str:
-    return 'n/a' if x is None or (isinstance(x, float) and not math.isfinite(x)) else f'{x * 1e3:.4f} mm'
+    return (
+        'n/a'
+        if x is None or (isinstance(x, float) and not math.isfinite(x))
+        else f'{x * 1e3:.4f} mm'
+    )
 
 
 def _kmh(x) -> str:
@@ -452,15 +575,23 @@ def _realtime_lines(rt: dict[str, Any]) -> list[str]:
     """First lines of a realtime summary: was real time held, and which loop ran."""
     hist = ', '.join(f'{d}: {n}' for d, n in rt.get('delay_histogram', {}).items())
     mean = rt.get('delay_steps_mean')
-    ran = (f"the loop that ran: command delay mean {mean:.3f} steps (steps: count {hist}), critical speed A "
-           f"{_kmh(rt.get('critical_speed_A_kmh'))} (designed loop {_kmh(rt.get('designed_critical_speed_A_kmh'))})"
-           if mean is not None else 'no command was applied')
+    ran = (
+        f"the loop that ran: command delay mean {mean:.3f} steps (steps: count {hist}), critical speed A "
+        f"{_kmh(rt.get('critical_speed_A_kmh'))} (designed loop {_kmh(rt.get('designed_critical_speed_A_kmh'))})"
+        if mean is not None
+        else 'no command was applied'
+    )
     if rt['held']:
-        return [f"  real time          held: {rt['deadline_misses']} of {rt['ticks']} ticks missed; {ran}"]
+        return [
+            f"  real time          held: {rt['deadline_misses']} of {rt['ticks']} ticks missed; {ran}"
+        ]
     pad = ' ' * 21
     out = [f"  REAL TIME NOT HELD {rt['reasons'][0]}"]
     out += [pad + r for r in rt['reasons'][1:]]
-    out += [pad + ran, pad + 'the stability verdict below is that loop\'s, not the designed one\'s']
+    out += [
+        pad + ran,
+        pad + 'the stability verdict below is that loop\'s, not the designed one\'s',
+    ]
     return out
 
 
@@ -472,14 +603,24 @@ def format_summary(s: dict[str, Any]) -> str:
     if rt and 'held' in rt:
         lines.extend(_realtime_lines(rt))
     if 'steps' in s:
-        lines.append(f"  mode               {s.get('clock_mode')} at {s.get('control_rate', 0):g} Hz, "
-                     f"delay {s.get('control_delay_steps', 0)} step(s)")
-        lines.append(f"  steps              {s['steps']} of {s.get('planned_steps')} "
-                     f"({s.get('sim_time', 0):.3f} s simulated)")
+        lines.append(
+            f"  mode               {s.get('clock_mode')} at {s.get('control_rate', 0):g} Hz, "
+            f"delay {s.get('control_delay_steps', 0)} step(s)"
+        )
+        lines.append(
+            f"  steps              {s['steps']} of {s.get('planned_steps')} "
+            f"({s.get('sim_time', 0):.3f} s simulated)"
+        )
         rtf = s.get('real_time_factor')
-        lines.append(f"  wall time          {s.get('wall_time', 0):.2f} s stepping, {r.get('total_wall_time', 0):.2f} s "
-                     f"in all; real-time factor {rtf:.2f}" if rtf else f"  wall time          {s.get('wall_time', 0):.2f} s")
-        lines.append(f"  final gap          {_mm(s.get('final_gap'))}   (nominal {_mm(s.get('nominal_gap'))})")
+        lines.append(
+            f"  wall time          {s.get('wall_time', 0):.2f} s stepping, {r.get('total_wall_time', 0):.2f} s "
+            f"in all; real-time factor {rtf:.2f}"
+            if rtf
+            else f"  wall time          {s.get('wall_time', 0):.2f} s"
+        )
+        lines.append(
+            f"  final gap          {_mm(s.get('final_gap'))}   (nominal {_mm(s.get('nominal_gap'))})"
+        )
         lines.append(f"  max gap deviation  {_mm(s.get('max_gap_deviation'))}")
         g, f = s.get('envelope_growth'), s.get('final_growth_rate')
         if isinstance(f, float) and math.isfinite(f):
@@ -490,22 +631,40 @@ def format_summary(s: dict[str, Any]) -> str:
             lines.append(f"  final speed        {s['final_speed_kmh']:.1f} km/h")
         hits = {k: v for k, v in s.get('limits', {}).items() if v}
         first = s.get('limits_first_step', {})
-        lines.append('  limits hit         ' + (', '.join(f'{k} ({v} steps, first at step {first.get(k)})'
-                                                        for k, v in hits.items()) if hits else 'none'))
+        lines.append(
+            '  limits hit         '
+            + (
+                ', '.join(
+                    f'{k} ({v} steps, first at step {first.get(k)})' for k, v in hits.items()
+                )
+                if hits
+                else 'none'
+            )
+        )
         if 'stable' in s:
-            lines.append(f"  stable             {'yes' if s['stable'] else 'NO'} ({s.get('reason')})")
+            lines.append(
+                f"  stable             {'yes' if s['stable'] else 'NO'} ({s.get('reason')})"
+            )
         if rt:
+
             def us(x):
                 return 'n/a' if x is None else f'{x * 1e6:.0f} us'
-            lines.append(f"  deadline misses    {rt['deadline_misses']} of {rt['ticks']} ticks; jitter p50 "
-                         f"{us(rt['jitter_p50_s'])}, p99 {us(rt['jitter_p99_s'])}")
-            lines.append(f"  end-to-end delay   sample -> command applied: p50 {us(rt['end_to_end_delay_p50_s'])}, "
-                         f"p99 {us(rt['end_to_end_delay_p99_s'])}; median {rt.get('delay_steps_median')} step(s)")
+
+            lines.append(
+                f"  deadline misses    {rt['deadline_misses']} of {rt['ticks']} ticks; jitter p50 "
+                f"{us(rt['jitter_p50_s'])}, p99 {us(rt['jitter_p99_s'])}"
+            )
+            lines.append(
+                f"  end-to-end delay   sample -> command applied: p50 {us(rt['end_to_end_delay_p50_s'])}, "
+                f"p99 {us(rt['end_to_end_delay_p99_s'])}; median {rt.get('delay_steps_median')} step(s)"
+            )
             pol = rt.get('process_policy')
             if pol:
-                lines.append(f"  loop process       scheduler {pol['scheduler']} priority {pol['priority']} on "
-                             f"{pol['threads_fifo']}/{pol['threads']} threads, CPUs {pol['cpus']}, memory "
-                             f"{'locked' if pol['memory_locked'] else 'not locked'}")
+                lines.append(
+                    f"  loop process       scheduler {pol['scheduler']} priority {pol['priority']} on "
+                    f"{pol['threads_fifo']}/{pol['threads']} threads, CPUs {pol['cpus']}, memory "
+                    f"{'locked' if pol['memory_locked'] else 'not locked'}"
+                )
                 for w in pol.get('warnings', []):
                     lines.append(f'  WARN               {w}')
         if s.get('aborted'):

@@ -1,4 +1,5 @@
 """Helpers of the testbed integration tests: run the real graph through the `maglev run` CLI."""
+
 from __future__ import annotations
 
 import json
@@ -12,7 +13,11 @@ import numpy as np
 from conftest import next_domain_id
 
 BIN = Path(sys.executable).parent
-MAGLEV = [str(BIN / 'maglev')] if (BIN / 'maglev').exists() else [sys.executable, '-m', 'maglev_ros.cli']
+MAGLEV = (
+    [str(BIN / 'maglev')]
+    if (BIN / 'maglev').exists()
+    else [sys.executable, '-m', 'maglev_ros.cli']
+)
 
 
 def private_env() -> dict[str, str]:
@@ -28,20 +33,48 @@ class Run:
     """Result of one `maglev run`: exit status, the summary JSON, the plant's per-step log, stderr."""
 
     def __init__(self, rc: int, summary: dict, log: dict | None, stdout: str, stderr: str):
-        self.rc, self.summary, self.log, self.stdout, self.stderr = rc, summary, log, stdout, stderr
+        self.rc, self.summary, self.log, self.stdout, self.stderr = (
+            rc,
+            summary,
+            log,
+            stdout,
+            stderr,
+        )
 
     def z(self, nominal: float = 0.01) -> np.ndarray:
         return self.log['gap'] - nominal
 
 
-def run_graph(env: dict[str, str], workdir: Path, name: str, sets: list[str], duration: float,
-              mode: str = 'lockstep', extra: list[str] = (), timeout: float = 300.0) -> Run:
+def run_graph(
+    env: dict[str, str],
+    workdir: Path,
+    name: str,
+    sets: list[str],
+    duration: float,
+    mode: str = 'lockstep',
+    extra: list[str] = (),
+    timeout: float = 300.0,
+) -> Run:
     """`maglev run --duration D --mode M --set ... --summary-json`, with the plant's state log."""
     workdir.mkdir(parents=True, exist_ok=True)
     log_path = workdir / f'{name}.npz'
     summary_path = workdir / f'{name}.json'
-    cmd = [*MAGLEV, 'run', '--duration', str(duration), '--mode', mode, '--quiet', '--no-monitor', '--no-record',
-           '--summary-json', str(summary_path), '--set', f'state_log_path={log_path}', *extra]
+    cmd = [
+        *MAGLEV,
+        'run',
+        '--duration',
+        str(duration),
+        '--mode',
+        mode,
+        '--quiet',
+        '--no-monitor',
+        '--no-record',
+        '--summary-json',
+        str(summary_path),
+        '--set',
+        f'state_log_path={log_path}',
+        *extra,
+    ]
     for s in sets:
         cmd += ['--set', s]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)

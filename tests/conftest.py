@@ -3,6 +3,7 @@
 Every ROS process a test starts gets ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` (no UDP, no multicast)
 and its own ``ROS_DOMAIN_ID``, so tests never see each other's graphs (or a user's).
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -27,7 +28,7 @@ BIN = Path(sys.executable).parent
 _DOMAINS = 200
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'maglev_ros_test_domains'
 _start = itertools.count((os.getpid() * 37) % _DOMAINS)
-_held: dict[int, int] = {}   # domain id -> fd of its lock
+_held: dict[int, int] = {}  # domain id -> fd of its lock
 
 
 def claim_domain_id() -> int:

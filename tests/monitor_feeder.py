@@ -8,6 +8,7 @@ sensor measurement and the controller command stamped t_k; collects the monitor'
 100th measurement (``layout``: without its ``current`` channel; the others then in a foreign
 channel order); ``--stop-after`` stops publishing the sensor topic after S simulated seconds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,12 @@ def main(argv=None) -> int:
     ap.add_argument('--cl', type=float, default=-0.03)
     ap.add_argument('--bad', choices=('nan', 'inf', 'layout', 'none'), default='none')
     ap.add_argument('--stop-after', type=float, default=math.inf)
-    ap.add_argument('--steps-per-s', type=float, default=0.0, help='throttle (0: as fast as possible)')
-    ap.add_argument('--linger', type=float, default=3.0, help='wall seconds to keep listening after the data')
+    ap.add_argument(
+        '--steps-per-s', type=float, default=0.0, help='throttle (0: as fast as possible)'
+    )
+    ap.add_argument(
+        '--linger', type=float, default=3.0, help='wall seconds to keep listening after the data'
+    )
     a = ap.parse_args(argv)
     p = MaglevParams(lift_coefficient=a.cl)
     log = simulate(p, a.duration, ramp_profile(a.start_kmh / 3.6, a.rate_kmh_s / 3.6), seed=5)
@@ -62,13 +67,31 @@ def main(argv=None) -> int:
 
     def on_diag(msg):
         st = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        got['diagnostics'].append({'stamp': st, 'status': [
-            {'name': s.name, 'level': int(s.level[0]) if isinstance(s.level, (bytes, bytearray)) else int(s.level),
-             'message': s.message, 'values': {kv.key: kv.value for kv in s.values}} for s in msg.status]})
+        got['diagnostics'].append(
+            {
+                'stamp': st,
+                'status': [
+                    {
+                        'name': s.name,
+                        'level': (
+                            int(s.level[0])
+                            if isinstance(s.level, (bytes, bytearray))
+                            else int(s.level)
+                        ),
+                        'message': s.message,
+                        'values': {kv.key: kv.value for kv in s.values},
+                    }
+                    for s in msg.status
+                ],
+            }
+        )
 
     def on_margins(msg):
-        got['margins'].append(dict(zip(msg.name, msg.position)) | {
-            'stamp': msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec})
+        got['margins'].append(
+            dict(zip(msg.name, msg.position))
+            | {'stamp': msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec}
+        )
+
     node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, qos.DIAGNOSTICS)
     node.create_subscription(JointState, T.MONITOR_MARGINS, on_margins, qos.MONITOR)
     # wait for the monitor to subscribe
@@ -94,13 +117,24 @@ def main(argv=None) -> int:
             if a.bad == 'layout':
                 if k % 100 == 50:
                     ps.publish(_js(('gap', 'gap_acceleration'), (gap, log.accel_meas[k]), ns))
-                else:   # another publisher's channel order: read by name
-                    ps.publish(_js(('current', 'gap_acceleration', 'gap'),
-                                   (log.current_meas[k], log.accel_meas[k], gap), ns))
+                else:  # another publisher's channel order: read by name
+                    ps.publish(
+                        _js(
+                            ('current', 'gap_acceleration', 'gap'),
+                            (log.current_meas[k], log.accel_meas[k], gap),
+                            ns,
+                        )
+                    )
             else:
                 if a.bad != 'none' and k % 100 == 50:
                     gap = math.nan if a.bad == 'nan' else math.inf
-                ps.publish(_js(T.SENSOR_FIELDS_REALISTIC, (gap, log.accel_meas[k], log.current_meas[k]), ns))
+                ps.publish(
+                    _js(
+                        T.SENSOR_FIELDS_REALISTIC,
+                        (gap, log.accel_meas[k], log.current_meas[k]),
+                        ns,
+                    )
+                )
             pu.publish(_js(T.COMMAND_FIELDS, (log.voltage[k], log.voltage[k]), ns))
         if k % 20 == 0:
             rclpy.spin_once(node, timeout_sec=0.0)

@@ -1,4 +1,5 @@
 """End-to-end tests of ``maglev analyze log`` (offline monitor on a log). Wall time ~20 s."""
+
 from __future__ import annotations
 
 import json
@@ -16,16 +17,29 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def _analyze(maglev_cmd, *args):
-    return subprocess.run(maglev_cmd + ['analyze', 'log', *map(str, args)], capture_output=True, text=True,
-                          timeout=180)
+    return subprocess.run(
+        maglev_cmd + ['analyze', 'log', *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
 
 
 def test_npz_synthetic_ramp(maglev_cmd, tmp_path):
     p = MaglevParams(lift_coefficient=-0.03)
     log = simulate(p, 14.0, ramp_profile(560 / 3.6, 10 / 3.6), seed=2)
     path = tmp_path / 'synthetic.npz'
-    np.savez(path, t=log.t, gap=log.gap_meas, current=log.current_meas, speed=log.speed,
-             wind_speed=log.wind_speed, lift=log.lift, voltage=log.voltage, gap_acceleration=log.accel_meas)
+    np.savez(
+        path,
+        t=log.t,
+        gap=log.gap_meas,
+        current=log.current_meas,
+        speed=log.speed,
+        wind_speed=log.wind_speed,
+        lift=log.lift,
+        voltage=log.voltage,
+        gap_acceleration=log.accel_meas,
+    )
     proc = _analyze(maglev_cmd, path, '--json', '--out', tmp_path)
     assert proc.returncode == 0, proc.stderr
     rep = json.loads(proc.stdout)
@@ -51,8 +65,11 @@ def test_sample_bag_ramp_a(maglev_cmd, tmp_path):
     assert rep['inputs_invalid'] == {'sensor': 0, 'command': 0, 'aero': 0}
     assert Path(rep['png']).is_file()
     text = _analyze(maglev_cmd, REPO / 'bags' / 'ramp_A.mcap', '--no-plot')
-    assert text.returncode == 0 and 'first WARN: t = ' in text.stdout and 'critical speeds (sampled loop): A 668.7' \
-        in text.stdout
+    assert (
+        text.returncode == 0
+        and 'first WARN: t = ' in text.stdout
+        and 'critical speeds (sampled loop): A 668.7' in text.stdout
+    )
 
 
 def test_bad_inputs(maglev_cmd, tmp_path):
@@ -61,7 +78,9 @@ def test_bad_inputs(maglev_cmd, tmp_path):
     junk = tmp_path / 'junk.mcap'
     junk.write_bytes(b'this is not an mcap file at all')
     proc = _analyze(maglev_cmd, junk)
-    assert proc.returncode == 2 and 'cannot be read' in proc.stderr and 'Traceback' not in proc.stderr
+    assert (
+        proc.returncode == 2 and 'cannot be read' in proc.stderr and 'Traceback' not in proc.stderr
+    )
     npz = tmp_path / 'partial.npz'
     np.savez(npz, t=np.arange(10.0), gap=np.zeros(10))
     proc = _analyze(maglev_cmd, npz)
@@ -84,7 +103,8 @@ def test_truncated_log_gives_the_readable_part(maglev_cmd, tmp_path):
 @pytest.mark.parametrize('bag', ['ramp_A.mcap', 'ramp_B.mcap'])
 def test_offline_monitor_reproduces_the_live_flags_of_the_sample_bags(bag):
     """The monitor node and ``analyze log`` run the same stamp-driven updates: on the shipped
-    recordings every live ``critical_speed`` status (stamp, level, message) is reproduced offline."""
+    recordings every live ``critical_speed`` status (stamp, level, message) is reproduced offline.
+    """
     from maglev_ros import params
     from maglev_ros.commands import analyze_log
 

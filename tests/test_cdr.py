@@ -4,6 +4,7 @@ Every byte string this module writes must be what rclpy (rmw_fastrtps) would rea
 rosbags reads and writes (an independent CDR implementation), and, for the testbed's layouts,
 exactly what a Fast DDS subscriber (the recorder) receives from a regular rclpy publisher.
 """
+
 from __future__ import annotations
 
 import math
@@ -21,10 +22,32 @@ from maglev_ros.io import topics as T
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 JS = 'sensor_msgs/msg/JointState'
-LAYOUTS = {'plant': T.PLANT_STATE_FIELDS, 'aero': T.AERO_STATE_FIELDS, 'sensor_ideal': T.SENSOR_FIELDS_IDEAL,
-           'sensor_realistic': T.SENSOR_FIELDS_REALISTIC, 'command': T.COMMAND_FIELDS}
-SPECIAL = [0.0, -0.0, 1.0, -1.5e-300, 5e-324, 1.7976931348623157e308, math.inf, -math.inf, math.nan]
-STAMPS = [0, 1, 999_999_999, 1_000_000_000, 123_456_789_012_345, (2**31 - 1) * 1_000_000_000 + 999_999_999]
+LAYOUTS = {
+    'plant': T.PLANT_STATE_FIELDS,
+    'aero': T.AERO_STATE_FIELDS,
+    'sensor_ideal': T.SENSOR_FIELDS_IDEAL,
+    'sensor_realistic': T.SENSOR_FIELDS_REALISTIC,
+    'command': T.COMMAND_FIELDS,
+}
+SPECIAL = [
+    0.0,
+    -0.0,
+    1.0,
+    -1.5e-300,
+    5e-324,
+    1.7976931348623157e308,
+    math.inf,
+    -math.inf,
+    math.nan,
+]
+STAMPS = [
+    0,
+    1,
+    999_999_999,
+    1_000_000_000,
+    123_456_789_012_345,
+    (2**31 - 1) * 1_000_000_000 + 999_999_999,
+]
 
 
 def bits(values) -> bytes:
@@ -52,13 +75,20 @@ def rclpy_msg(stamp_ns, name, position, velocity=(), effort=(), frame_id=''):
     return m
 
 
-def rosbags_bytes(stamp_ns, name, position, velocity=(), effort=(), frame_id='', little_endian=True) -> bytes:
+def rosbags_bytes(
+    stamp_ns, name, position, velocity=(), effort=(), frame_id='', little_endian=True
+) -> bytes:
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
     t = TS.types
-    msg = t[JS](header=t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
-                                                 frame_id=frame_id),
-                name=list(name), position=np.array(position, dtype=np.float64),
-                velocity=np.array(velocity, dtype=np.float64), effort=np.array(effort, dtype=np.float64))
+    msg = t[JS](
+        header=t['std_msgs/msg/Header'](
+            stamp=t['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame_id
+        ),
+        name=list(name),
+        position=np.array(position, dtype=np.float64),
+        velocity=np.array(velocity, dtype=np.float64),
+        effort=np.array(effort, dtype=np.float64),
+    )
     return bytes(TS.serialize_cdr(msg, JS, little_endian=little_endian))
 
 
@@ -72,6 +102,7 @@ def assert_rclpy_equal(m, stamp_ns, name, position, velocity=(), effort=(), fram
 
 
 # -- the testbed's layouts ------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('topic', sorted(LAYOUTS))
 @pytest.mark.parametrize('stamp', STAMPS)
@@ -103,7 +134,12 @@ def test_layout_reads_what_rclpy_writes(topic):
         assert lay.matches(data)
         assert lay.stamp_ns(data) == stamp and bits(lay.position(data)) == bits(vals)
         full = lay.decode(data)
-        assert full.name == tuple(names) and full.frame_id == '' and full.velocity == () and full.effort == ()
+        assert (
+            full.name == tuple(names)
+            and full.frame_id == ''
+            and full.velocity == ()
+            and full.effort == ()
+        )
         ns, got_names, got = reader.read(data)
         assert ns == stamp and got_names == tuple(names) and bits(got) == bits(vals)
     assert reader.decoded == 1  # the layout was checked once, then matched byte for byte
@@ -125,8 +161,13 @@ def test_layout_match_is_exactly_the_same_message_structure(topic):
             changed[i] ^= flip
             try:
                 rb = TS.deserialize_cdr(bytes(changed), JS)
-                same = (rb.header.frame_id == '' and list(rb.name) == list(names) and len(rb.position) == len(names)
-                        and len(rb.velocity) == 0 and len(rb.effort) == 0)
+                same = (
+                    rb.header.frame_id == ''
+                    and list(rb.name) == list(names)
+                    and len(rb.position) == len(names)
+                    and len(rb.velocity) == 0
+                    and len(rb.effort) == 0
+                )
             except Exception:  # rosbags rejects it (counts past the end, bad UTF-8, ...)
                 same = False
             assert lay.matches(bytes(changed)) == same, (i, flip)
@@ -137,9 +178,13 @@ def _same_message(data: bytes, ref) -> bool:
         rb = TS.deserialize_cdr(data, JS)
     except Exception:
         return False
-    return (rb.header == ref.header and list(rb.name) == list(ref.name)
-            and rb.position.tobytes() == ref.position.tobytes()
-            and len(rb.velocity) == len(ref.velocity) and len(rb.effort) == len(ref.effort))
+    return (
+        rb.header == ref.header
+        and list(rb.name) == list(ref.name)
+        and rb.position.tobytes() == ref.position.tobytes()
+        and len(rb.velocity) == len(ref.velocity)
+        and len(rb.effort) == len(ref.effort)
+    )
 
 
 def test_reader_fast_path_with_non_zero_padding():
@@ -169,14 +214,23 @@ def test_layout_encode_reuses_nothing_between_calls():
     lay = cdr.JointStateLayout(T.COMMAND_FIELDS)
     a = lay.encode(1, (1.0, 2.0))
     b = lay.encode(2, (3.0, 4.0))
-    assert cdr.decode_joint_state(a).position == (1.0, 2.0) and cdr.decode_joint_state(a).stamp_ns == 1
+    assert (
+        cdr.decode_joint_state(a).position == (1.0, 2.0)
+        and cdr.decode_joint_state(a).stamp_ns == 1
+    )
     assert cdr.decode_joint_state(b).position == (3.0, 4.0)
 
 
 def test_reader_fields_select_and_order():
-    plant = cdr.JointStateLayout(T.PLANT_STATE_FIELDS).encode(5_000_000, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    plant = cdr.JointStateLayout(T.PLANT_STATE_FIELDS).encode(
+        5_000_000, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    )
     reader = cdr.JointStateReader(('gap', 'gap_rate', 'current', 'gap_acceleration'))
-    assert reader.read(plant) == (5_000_000, ('gap', 'gap_rate', 'current', 'gap_acceleration'), (1.0, 2.0, 3.0, 4.0))
+    assert reader.read(plant) == (
+        5_000_000,
+        ('gap', 'gap_rate', 'current', 'gap_acceleration'),
+        (1.0, 2.0, 3.0, 4.0),
+    )
     one = cdr.JointStateReader(('voltage',))
     assert one.read(plant)[2] == (5.0,)
     assert one.read(plant)[2] == (5.0,)
@@ -185,13 +239,23 @@ def test_reader_fields_select_and_order():
 
 # -- foreign layouts: checked, decoded, learned ----------------------------------------------------
 
+
 def test_reader_foreign_layouts_are_read_by_name():
     """Another publisher (other order, frame id, extra channel, velocity) is read correctly."""
     reader = cdr.JointStateReader(T.AERO_STATE_FIELDS)
     ours = cdr.JointStateLayout(T.AERO_STATE_FIELDS).encode(7, (100.0, 10.0, -4000.0))
-    reordered = serialize_message(rclpy_msg(8, ('lift', 'speed', 'extra', 'wind_speed'), (-4100.0, 101.0, 9.0, 11.0),
-                                            velocity=(1.0, 2.0, 3.0, 4.0), frame_id='base_link'))
-    same_length_other_name = cdr.encode_joint_state(9, ('speed', 'wind_speed', 'lifT'), (1.0, 2.0, 3.0))
+    reordered = serialize_message(
+        rclpy_msg(
+            8,
+            ('lift', 'speed', 'extra', 'wind_speed'),
+            (-4100.0, 101.0, 9.0, 11.0),
+            velocity=(1.0, 2.0, 3.0, 4.0),
+            frame_id='base_link',
+        )
+    )
+    same_length_other_name = cdr.encode_joint_state(
+        9, ('speed', 'wind_speed', 'lifT'), (1.0, 2.0, 3.0)
+    )
     for _ in range(3):
         assert reader.read(ours) == (7, T.AERO_STATE_FIELDS, (100.0, 10.0, -4000.0))
         assert reader.read(reordered) == (8, T.AERO_STATE_FIELDS, (101.0, 11.0, -4100.0))
@@ -201,23 +265,42 @@ def test_reader_foreign_layouts_are_read_by_name():
     assert not cdr.JointStateLayout(T.AERO_STATE_FIELDS).matches(same_length_other_name)
 
 
-@pytest.mark.parametrize('other', [
-    dict(name=('speed', 'wind_speed', 'lift'), frame_id='x'),
-    dict(name=('speed', 'wind_speed', 'lift'), velocity=(0.0, 0.0, 0.0)),
-    dict(name=('speed', 'wind_speed', 'lift'), effort=(1.0,)),
-    dict(name=('speed', 'wind_speed')),
-    dict(name=('speed', 'wind_speed', 'lift', 'x')),
-    dict(name=('wind_speed', 'speed', 'lift')),
-    dict(name=('speed', 'wind_speeD', 'lift')),
-])
+@pytest.mark.parametrize(
+    'other',
+    [
+        dict(name=('speed', 'wind_speed', 'lift'), frame_id='x'),
+        dict(name=('speed', 'wind_speed', 'lift'), velocity=(0.0, 0.0, 0.0)),
+        dict(name=('speed', 'wind_speed', 'lift'), effort=(1.0,)),
+        dict(name=('speed', 'wind_speed')),
+        dict(name=('speed', 'wind_speed', 'lift', 'x')),
+        dict(name=('wind_speed', 'speed', 'lift')),
+        dict(name=('speed', 'wind_speeD', 'lift')),
+    ],
+)
 def test_layout_rejects_every_other_layout(other):
     lay = cdr.JointStateLayout(T.AERO_STATE_FIELDS)
     n = len(other['name'])
-    data = cdr.encode_joint_state(3, other['name'], [1.0] * n, other.get('velocity', ()), other.get('effort', ()),
-                                  other.get('frame_id', ''))
+    data = cdr.encode_joint_state(
+        3,
+        other['name'],
+        [1.0] * n,
+        other.get('velocity', ()),
+        other.get('effort', ()),
+        other.get('frame_id', ''),
+    )
     assert not lay.matches(data)
-    assert not lay.matches(serialize_message(rclpy_msg(3, other['name'], [1.0] * n, other.get('velocity', ()),
-                                                       other.get('effort', ()), other.get('frame_id', ''))))
+    assert not lay.matches(
+        serialize_message(
+            rclpy_msg(
+                3,
+                other['name'],
+                [1.0] * n,
+                other.get('velocity', ()),
+                other.get('effort', ()),
+                other.get('frame_id', ''),
+            )
+        )
+    )
 
 
 def test_reader_big_endian_is_decoded_every_time():
@@ -247,6 +330,7 @@ def test_names_without_values_are_malformed():
 
 # -- the generic codec: alignment edge cases, empty arrays, both directions --------------------------
 
+
 def _cases():
     cases = []
     # frame ids and names of every length mod 4 (padding after strings 0..3 bytes), position
@@ -256,8 +340,14 @@ def _cases():
             for n in (0, 1, 2, 3):
                 names = tuple(('abcdefgh' * 2)[:name_len] + str(i) * (i % 3) for i in range(n))
                 cases.append(('f' * frame_len, names, n, 0, 0))
-    cases += [('', ('a', 'bb', 'ccc'), 3, 3, 3), ('', ('a',), 1, 0, 2), ('odd', ('x', 'yy'), 2, 1, 0),
-              ('', (), 0, 2, 1), ('utf8 \u00e9\u4e2d', ('\u00fc', 'ok'), 2, 0, 0), ('', ('',), 1, 0, 0)]
+    cases += [
+        ('', ('a', 'bb', 'ccc'), 3, 3, 3),
+        ('', ('a',), 1, 0, 2),
+        ('odd', ('x', 'yy'), 2, 1, 0),
+        ('', (), 0, 2, 1),
+        ('utf8 \u00e9\u4e2d', ('\u00fc', 'ok'), 2, 0, 0),
+        ('', ('',), 1, 0, 0),
+    ]
     return cases
 
 
@@ -267,16 +357,31 @@ def test_generic_round_trips(frame_id, names, n_pos, n_vel, n_eff):
     pos, vel, eff = values_for(n_pos, 1), values_for(n_vel, 2), values_for(n_eff, 3)
     ours = cdr.encode_joint_state(stamp, names, pos, vel, eff, frame_id)
     assert ours == rosbags_bytes(stamp, names, pos, vel, eff, frame_id)
-    assert_rclpy_equal(deserialize_message(ours, JointState), stamp, names, pos, vel, eff, frame_id)
-    for data in (ours, serialize_message(rclpy_msg(stamp, names, pos, vel, eff, frame_id)),
-                 rosbags_bytes(stamp, names, pos, vel, eff, frame_id, little_endian=False)):
+    assert_rclpy_equal(
+        deserialize_message(ours, JointState), stamp, names, pos, vel, eff, frame_id
+    )
+    for data in (
+        ours,
+        serialize_message(rclpy_msg(stamp, names, pos, vel, eff, frame_id)),
+        rosbags_bytes(stamp, names, pos, vel, eff, frame_id, little_endian=False),
+    ):
         got = cdr.decode_joint_state(data)
         assert got.stamp_ns == stamp and got.frame_id == frame_id and got.name == names
-        assert bits(got.position) == bits(pos) and bits(got.velocity) == bits(vel) and bits(got.effort) == bits(eff)
+        assert (
+            bits(got.position) == bits(pos)
+            and bits(got.velocity) == bits(vel)
+            and bits(got.effort) == bits(eff)
+        )
     lay = cdr.JointStateLayout(names, frame_id, n_vel, n_eff)
-    assert lay.matches(ours) and lay.matches(serialize_message(rclpy_msg(stamp, names, pos, vel, eff, frame_id)))
+    assert lay.matches(ours) and lay.matches(
+        serialize_message(rclpy_msg(stamp, names, pos, vel, eff, frame_id))
+    )
     full = lay.decode(ours)
-    assert full.name == names and bits(full.position) == bits(pos) and bits(full.velocity) == bits(vel)
+    assert (
+        full.name == names
+        and bits(full.position) == bits(pos)
+        and bits(full.velocity) == bits(vel)
+    )
     assert bits(full.effort) == bits(eff) and full.stamp_ns == stamp
     if n_vel == n_eff == 0:
         assert lay.encode(stamp, pos) == ours
@@ -290,6 +395,7 @@ def test_empty_string_with_length_zero_is_read():
 
 # -- malformed bytes ---------------------------------------------------------------------------------
 
+
 def test_every_truncation_raises_cdr_error():
     data = cdr.encode_joint_state(5, ('gap', 'gap_rate'), (1.0, 2.0), (3.0,), (), 'frame')
     for cut in range(len(data)):
@@ -300,17 +406,20 @@ def test_every_truncation_raises_cdr_error():
     assert cdr.decode_joint_state(data + b'\x00' * 8).position == (1.0, 2.0)  # slack is ignored
 
 
-@pytest.mark.parametrize('patch,match', [
-    ((0, b'\x00\x02'), 'encapsulation'),      # XCDR2 / unknown representation
-    ((1, b'\x05'), 'encapsulation'),
-    ((12, struct.pack('<I', 0xFFFF_FFF0)), 'past the message|truncated'),  # frame_id length
-    ((20, struct.pack('<I', 10_000_000)), 'past the message'),             # name count
-    ((16, b'\x01'), 'NUL'),                    # frame_id ('' = 1 byte) not terminated
-])
+@pytest.mark.parametrize(
+    'patch,match',
+    [
+        ((0, b'\x00\x02'), 'encapsulation'),  # XCDR2 / unknown representation
+        ((1, b'\x05'), 'encapsulation'),
+        ((12, struct.pack('<I', 0xFFFF_FFF0)), 'past the message|truncated'),  # frame_id length
+        ((20, struct.pack('<I', 10_000_000)), 'past the message'),  # name count
+        ((16, b'\x01'), 'NUL'),  # frame_id ('' = 1 byte) not terminated
+    ],
+)
 def test_malformed_bytes_raise_cdr_error(patch, match):
     data = bytearray(cdr.encode_joint_state(5, ('gap', 'gap_rate'), (1.0, 2.0)))
     off, new = patch
-    data[off:off + len(new)] = new
+    data[off : off + len(new)] = new
     with pytest.raises(cdr.CdrError, match=match):
         cdr.decode_joint_state(bytes(data))
     assert issubclass(cdr.CdrError, ValueError)
@@ -326,7 +435,7 @@ def test_bad_utf8_and_nul_in_strings():
         cdr.encode_joint_state(0, ('a\x00b',), (1.0,))
 
 
-@pytest.mark.parametrize('stamp', [-2**31 * 1_000_000_000 - 1, 2**31 * 1_000_000_000])
+@pytest.mark.parametrize('stamp', [-(2**31) * 1_000_000_000 - 1, 2**31 * 1_000_000_000])
 def test_stamp_out_of_range(stamp):
     with pytest.raises(cdr.CdrError, match='int32'):
         cdr.encode_joint_state(stamp, ('a',), (1.0,))
@@ -358,6 +467,7 @@ def test_layout_encode_accepts_numpy_and_int_values():
 
 # -- rosgraph_msgs/Clock -----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('stamp', STAMPS)
 def test_clock_round_trips(stamp):
     data = cdr.encode_clock(stamp)
@@ -373,8 +483,15 @@ def test_clock_round_trips(stamp):
     assert cdr.decode_clock(bytes(be)) == stamp
 
 
-@pytest.mark.parametrize('data', [b'', b'\x00\x01\x00\x00\x01\x00\x00\x00', b'\x01\x01\x00\x00' + bytes(8),
-                                  b'\x00\x07\x00\x00' + bytes(8)])
+@pytest.mark.parametrize(
+    'data',
+    [
+        b'',
+        b'\x00\x01\x00\x00\x01\x00\x00\x00',
+        b'\x01\x01\x00\x00' + bytes(8),
+        b'\x00\x07\x00\x00' + bytes(8),
+    ],
+)
 def test_clock_malformed(data):
     with pytest.raises(cdr.CdrError, match='Clock'):
         cdr.decode_clock(data)

@@ -16,6 +16,7 @@ then sets ``PYTHONPATH`` and ``AMENT_PREFIX_PATH`` to the workspace, and the tes
 installed copy -- not the editable one in the venv -- is what runs, with its ``msg_config``
 found through the ament index. No network is needed. Wall time: about 5 s.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,10 +34,14 @@ NODES = ('plant', 'aero', 'sensor', 'controller', 'monitor', 'recorder', 'rerun_
 
 
 def _env(tmp: Path) -> dict[str, str]:
-    env = {'PATH': f'{BIN}{os.pathsep}/usr/local/bin{os.pathsep}/usr/bin{os.pathsep}/bin',
-           'HOME': str(tmp), 'LANG': 'C.UTF-8', 'FASTDDS_BUILTIN_TRANSPORTS': 'SHM',
-           'OPENBLAS_NUM_THREADS': '1',
-           'COLCON_EXTENSION_BLOCKLIST': 'colcon_core.event_handler.desktop_notification'}
+    env = {
+        'PATH': f'{BIN}{os.pathsep}/usr/local/bin{os.pathsep}/usr/bin{os.pathsep}/bin',
+        'HOME': str(tmp),
+        'LANG': 'C.UTF-8',
+        'FASTDDS_BUILTIN_TRANSPORTS': 'SHM',
+        'OPENBLAS_NUM_THREADS': '1',
+        'COLCON_EXTENSION_BLOCKLIST': 'colcon_core.event_handler.desktop_notification',
+    }
     return env
 
 
@@ -45,13 +50,50 @@ def workspace(tmp_path_factory) -> Path:
     colcon = BIN / 'colcon'
     assert colcon.exists(), f'{colcon} missing: colcon-common-extensions is in requirements.txt'
     ws = tmp_path_factory.mktemp('colcon_ws')
-    shutil.copytree(REPO, ws / 'src' / 'maglev_ros', ignore=shutil.ignore_patterns(
-        '.venv', '.git', 'build', 'install', 'log', 'out', 'runs', 'bags', 'tests', 'docs', 'benchmarks',
-        '__pycache__', '*.egg-info', '.pytest_cache', '*.mcap', '*.rrd'))
-    proc = subprocess.run([str(colcon), '--log-base', str(ws / 'log'), 'build', '--merge-install',
-                           '--base-paths', str(ws / 'src'), '--build-base', str(ws / 'build'),
-                           '--install-base', str(ws / 'install'), '--event-handlers', 'console_direct-'],
-                          cwd=ws, env=_env(ws), capture_output=True, text=True, timeout=300)
+    shutil.copytree(
+        REPO,
+        ws / 'src' / 'maglev_ros',
+        ignore=shutil.ignore_patterns(
+            '.venv',
+            '.git',
+            'build',
+            'install',
+            'log',
+            'out',
+            'runs',
+            'bags',
+            'tests',
+            'docs',
+            'benchmarks',
+            '__pycache__',
+            '*.egg-info',
+            '.pytest_cache',
+            '*.mcap',
+            '*.rrd',
+        ),
+    )
+    proc = subprocess.run(
+        [
+            str(colcon),
+            '--log-base',
+            str(ws / 'log'),
+            'build',
+            '--merge-install',
+            '--base-paths',
+            str(ws / 'src'),
+            '--build-base',
+            str(ws / 'build'),
+            '--install-base',
+            str(ws / 'install'),
+            '--event-handlers',
+            'console_direct-',
+        ],
+        cwd=ws,
+        env=_env(ws),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert 'Summary: 1 package finished' in proc.stdout, proc.stdout[-3000:]
     return ws
@@ -59,7 +101,9 @@ def workspace(tmp_path_factory) -> Path:
 
 def _sourced(ws: Path, command: str) -> subprocess.CompletedProcess:
     script = f'set -e; cd "{ws}"; . install/setup.sh; {command}'
-    return subprocess.run(['bash', '-c', script], env=_env(ws), capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        ['bash', '-c', script], env=_env(ws), capture_output=True, text=True, timeout=120
+    )
 
 
 def test_entry_points_installed(workspace):
@@ -81,11 +125,11 @@ def test_sourced_entry_point_runs(workspace):
 
 
 def test_sourced_environment_uses_the_workspace(workspace):
-    code = ('import maglev_ros.params as p; print(p.__file__); print(p.config_dir())')
+    code = 'import maglev_ros.params as p; print(p.__file__); print(p.config_dir())'
     proc = _sourced(workspace, f'echo "$AMENT_PREFIX_PATH"; python -c "{code}"')
     assert proc.returncode == 0, proc.stderr
     prefix, module, config = proc.stdout.split()
     install = workspace / 'install'
     assert Path(prefix) == install
-    assert Path(module).is_relative_to(install / 'lib')            # the colcon-installed copy
+    assert Path(module).is_relative_to(install / 'lib')  # the colcon-installed copy
     assert Path(config) == install / 'share' / 'maglev_ros' / 'msg_config'

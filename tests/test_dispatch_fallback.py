@@ -18,6 +18,7 @@
 Every ROS process gets FASTDDS_BUILTIN_TRANSPORTS=SHM and a private ROS_DOMAIN_ID.
 Four runs of 2 s simulated; about 1 min wall on the shared 2-core machine.
 """
+
 from __future__ import annotations
 
 import os
@@ -39,8 +40,13 @@ from std_msgs.msg import String
 from maglev_ros import runner
 from maglev_ros.params import ConfigError
 from maglev_ros.ros.nodes import _common
-from maglev_ros.ros.nodes._common import (DISPATCH_ENV, ExecutorLoop, LeanLoop,
-                                          lean_loop_missing, make_dispatch_loop)
+from maglev_ros.ros.nodes._common import (
+    DISPATCH_ENV,
+    ExecutorLoop,
+    LeanLoop,
+    lean_loop_missing,
+    make_dispatch_loop,
+)
 
 from _testbed import MAGLEV, run_graph
 from conftest import claim_domain_id, release_domain_id
@@ -88,13 +94,16 @@ def node(context, monkeypatch):
     """A real node as the testbed builds them: use_sim_time (TimeSource with a /clock
     subscription), a raw subscription, a lazy one, a timer; its logger recorded."""
     monkeypatch.delenv(DISPATCH_ENV, raising=False)
-    n = Node('dispatch_probe', context=context,
-             parameter_overrides=[Parameter('use_sim_time', value=True)])
+    n = Node(
+        'dispatch_probe',
+        context=context,
+        parameter_overrides=[Parameter('use_sim_time', value=True)],
+    )
     n.got = []
-    n.create_subscription(String, 'dispatch_probe/a', lambda m: n.got.append(('a', m)), 10,
-                          raw=True)
-    lazy = n.create_subscription(String, 'dispatch_probe/b', lambda m: n.got.append(('b', m)),
-                                 10)
+    n.create_subscription(
+        String, 'dispatch_probe/a', lambda m: n.got.append(('a', m)), 10, raw=True
+    )
+    lazy = n.create_subscription(String, 'dispatch_probe/b', lambda m: n.got.append(('b', m)), 10)
     n.lazy_subscriptions = [(lazy, lambda: True)]
     n.ticks = []
     # on the steady clock: a ROS-time timer waits for /clock, which nobody publishes here
@@ -119,6 +128,7 @@ def executor(context, node):
 
 
 # --- (1) the check and the factory ---------------------------------------------------------------
+
 
 def test_check_passes_on_installed_rclpy(node, executor):
     assert node._time_source._clock_sub is not None  # the /clock path is checked too
@@ -152,12 +162,17 @@ def _waitset_new_signature(*args):
     raise TypeError('WaitSet(): incompatible constructor arguments')
 
 
-@pytest.mark.parametrize('replace,named', [
-    ({'WaitSet': None}, 'rclpy_implementation.WaitSet()'),
-    ({'WaitSet': _waitset_new_signature},
-     'rclpy_implementation.WaitSet(1, 0, 1, 0, 0, 0, context) (TypeError: WaitSet(): '),
-    ({'WaitSet': WaitSetNoReady}, 'WaitSet.get_ready_entities()'),
-])
+@pytest.mark.parametrize(
+    'replace,named',
+    [
+        ({'WaitSet': None}, 'rclpy_implementation.WaitSet()'),
+        (
+            {'WaitSet': _waitset_new_signature},
+            'rclpy_implementation.WaitSet(1, 0, 1, 0, 0, 0, context) (TypeError: WaitSet(): ',
+        ),
+        ({'WaitSet': WaitSetNoReady}, 'WaitSet.get_ready_entities()'),
+    ],
+)
 def test_waitset_missing_falls_back_with_one_warn(node, executor, monkeypatch, replace, named):
     monkeypatch.setattr(_common, '_rclpy', _rclpy_stand_in(**replace))
     assert [m for m in lean_loop_missing([node]) if m.startswith(named)], named
@@ -178,22 +193,40 @@ def _obj(name: str, attrs: dict, omit: str):
 def _fake_node(context, omit: str):
     def fn(*a):
         return None
+
     sub_handle = _obj('SubHandle', {'pointer': 1, 'take_message': fn}, omit)
-    sub = _obj('Sub', {'handle': sub_handle, 'msg_type': String, 'raw': True, 'callback': fn},
-               omit)
-    timer_handle = _obj('TimerHandle', {'pointer': 2, 'call_timer': fn, 'is_timer_ready': fn},
-                        omit)
+    sub = _obj(
+        'Sub', {'handle': sub_handle, 'msg_type': String, 'raw': True, 'callback': fn}, omit
+    )
+    timer_handle = _obj(
+        'TimerHandle', {'pointer': 2, 'call_timer': fn, 'is_timer_ready': fn}, omit
+    )
     timer_clock = types.SimpleNamespace(clock_type=ClockType.STEADY_TIME)
     timer = _obj('Timer', {'handle': timer_handle, 'callback': fn, 'clock': timer_clock}, omit)
-    clock_handle = _obj('ClockHandle', {'set_ros_time_override': fn, '__enter__': fn,
-                                        '__exit__': fn}, omit)
+    clock_handle = _obj(
+        'ClockHandle', {'set_ros_time_override': fn, '__enter__': fn, '__exit__': fn}, omit
+    )
     clock = _obj('Clock', {'handle': clock_handle}, omit)
-    ts = _obj('TimeSource', {'_clock_sub': sub, '_last_time_set': None,
-                             '_associated_clocks': [clock]}, omit)
+    ts = _obj(
+        'TimeSource',
+        {'_clock_sub': sub, '_last_time_set': None, '_associated_clocks': [clock]},
+        omit,
+    )
     log = Logger()
-    node = _obj('Node', {'_subscriptions': [sub], '_timers': [timer], 'subscriptions': [sub],
-                         'timers': [timer], 'context': context, '_time_source': ts,
-                         'get_name': lambda self: 'fake', 'get_logger': lambda self: log}, omit)
+    node = _obj(
+        'Node',
+        {
+            '_subscriptions': [sub],
+            '_timers': [timer],
+            'subscriptions': [sub],
+            'timers': [timer],
+            'context': context,
+            '_time_source': ts,
+            'get_name': lambda self: 'fake',
+            'get_logger': lambda self: log,
+        },
+        omit,
+    )
     return node, log
 
 
@@ -283,9 +316,13 @@ def test_both_loops_dispatch_messages_and_timers(node, executor, monkeypatch, ki
 
 def test_bad_dispatch_env_exits_2_before_any_process(ros_env, tmp_path):
     summary = tmp_path / 's.json'
-    proc = subprocess.run([*MAGLEV, 'run', '--no-record', '--no-monitor', '--summary-json',
-                           str(summary)], env=dict(ros_env, **{DISPATCH_ENV: 'fast'}),
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [*MAGLEV, 'run', '--no-record', '--no-monitor', '--summary-json', str(summary)],
+        env=dict(ros_env, **{DISPATCH_ENV: 'fast'}),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     assert f"'{DISPATCH_ENV}'" in line and "'fast'" in line and 'auto, executor' in line
@@ -295,10 +332,20 @@ def test_bad_dispatch_env_exits_2_before_any_process(ros_env, tmp_path):
 # --- (2) real processes: the same run, only slower -----------------------------------------------
 
 LOG_KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
-SCENARIO = ['speed_profile=ramp', 'ramp_start_kmh=400', 'ramp_end_kmh=450', 'ramp_rate_kmh_s=50',
-            'gusts=true', 'sensor_mode=realistic', 'seed=7']
-WARN_LINE = re.compile(r'^\[WARN\] \[[^\]]*\] \[(\w+)\]: dispatch \(process (\d+): ([\w, ]+)\): '
-                       + re.escape(f'{DISPATCH_ENV}=executor; {FALLBACK}') + '$')
+SCENARIO = [
+    'speed_profile=ramp',
+    'ramp_start_kmh=400',
+    'ramp_end_kmh=450',
+    'ramp_rate_kmh_s=50',
+    'gusts=true',
+    'sensor_mode=realistic',
+    'seed=7',
+]
+WARN_LINE = re.compile(
+    r'^\[WARN\] \[[^\]]*\] \[(\w+)\]: dispatch \(process (\d+): ([\w, ]+)\): '
+    + re.escape(f'{DISPATCH_ENV}=executor; {FALLBACK}')
+    + '$'
+)
 
 
 def fallback_warnings(stderr: str) -> list[str]:
@@ -310,18 +357,23 @@ def test_forced_fallback_gives_the_same_run(ros_env, tmp_path, layout):
     assert ros_env['FASTDDS_BUILTIN_TRANSPORTS'] == 'SHM'
     base = {k: v for k, v in ros_env.items() if k != DISPATCH_ENV}
     sets = SCENARIO + [f'process_layout={layout}']
-    runs = {'lean': run_graph(base, tmp_path, 'lean', sets, 2.0),
-            'executor': run_graph(dict(base, **{DISPATCH_ENV: 'executor'}), tmp_path, 'executor',
-                                  sets, 2.0)}
+    runs = {
+        'lean': run_graph(base, tmp_path, 'lean', sets, 2.0),
+        'executor': run_graph(
+            dict(base, **{DISPATCH_ENV: 'executor'}), tmp_path, 'executor', sets, 2.0
+        ),
+    }
     for kind, r in runs.items():
         assert r.rc == 0, f'{kind}: {r.stderr[-2000:]}'
         assert r.summary['steps'] == 2000 and r.summary['completed'] is True, kind
         assert r.summary['runner']['process_layout'] == layout
     with open('/proc/loadavg') as f:
         load = f.read().split()[0]
-    print(f"{layout}: LeanLoop {runs['lean'].summary['steps_per_second']:.0f} steps/s, "
-          f"executor {runs['executor'].summary['steps_per_second']:.0f} steps/s "
-          f'(load {load})')
+    print(
+        f"{layout}: LeanLoop {runs['lean'].summary['steps_per_second']:.0f} steps/s, "
+        f"executor {runs['executor'].summary['steps_per_second']:.0f} steps/s "
+        f'(load {load})'
+    )
     lean, fb = runs['lean'], runs['executor']
     assert fallback_warnings(lean.stderr) == []
     # exactly one line per node process: its pid and its nodes
@@ -346,5 +398,6 @@ def test_forced_fallback_gives_the_same_run(ros_env, tmp_path, layout):
         assert a.shape == b.shape == (2000,), (key, a.shape, b.shape)
         assert np.array_equal(a, b, equal_nan=True), (
             f'{key} differs: first at step {int(np.argmax(a != b))}, max |diff| '
-            f'{np.nanmax(np.abs(a - b)):.3g}')
+            f'{np.nanmax(np.abs(a - b)):.3g}'
+        )
     assert set(procs) == ({n for n in runner.CORE_NODES} if layout == 'per_node' else {'loop'})

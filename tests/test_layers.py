@@ -10,6 +10,7 @@ here, not on a user's machine. Importing rclpy lazily inside a function (the ``r
 Modules are found with ``pkgutil.walk_packages``, so a new module is covered without editing this
 file. Wall time: about 10-20 s in all (each module in a new interpreter).
 """
+
 from __future__ import annotations
 
 import json
@@ -24,9 +25,18 @@ import maglev_ros
 ROS_ONLY_PACKAGE = 'maglev_ros.ros'
 
 # rclpy and what a ROS install brings with it; none of these may load with a pure module
-ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'rosidl_parser', 'rosidl_runtime_py',
-                'builtin_interfaces', 'std_msgs', 'sensor_msgs', 'geometry_msgs',
-                'diagnostic_msgs', 'rosgraph_msgs')
+ROS_PACKAGES = (
+    'rclpy',
+    'rcl_interfaces',
+    'rosidl_parser',
+    'rosidl_runtime_py',
+    'builtin_interfaces',
+    'std_msgs',
+    'sensor_msgs',
+    'geometry_msgs',
+    'diagnostic_msgs',
+    'rosgraph_msgs',
+)
 
 # Runs in the child: a meta-path finder placed first refuses every ROS package (ImportError, as on
 # a machine without ROS) and records the attempt, so even a guarded ``try: import rclpy`` shows.
@@ -67,17 +77,28 @@ ROS_MODULES = [m for m in _modules() if _is_ros_layer(m)]
 
 
 def _run(code: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-c', code, *args], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, '-c', code, *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_discovery_finds_every_layer():
     # guards against walk_packages silently finding nothing (then every parametrised test vanishes)
-    for package in ('maglev_ros.model', 'maglev_ros.testbed', 'maglev_ros.monitor',
-                    'maglev_ros.io', 'maglev_ros.commands'):
+    for package in (
+        'maglev_ros.model',
+        'maglev_ros.testbed',
+        'maglev_ros.monitor',
+        'maglev_ros.io',
+        'maglev_ros.commands',
+    ):
         assert any(m.startswith(package + '.') for m in PURE_MODULES), package
-    for module in ('maglev_ros.params', 'maglev_ros.runner', 'maglev_ros.cli',
-                   'maglev_ros.model.physics', 'maglev_ros.io.topics'):
+    for module in (
+        'maglev_ros.params',
+        'maglev_ros.runner',
+        'maglev_ros.cli',
+        'maglev_ros.model.physics',
+        'maglev_ros.io.topics',
+    ):
         assert module in PURE_MODULES
     assert 'maglev_ros.ros.nodes.plant_node' in ROS_MODULES
     assert not any(_is_ros_layer(m) for m in PURE_MODULES)
@@ -103,10 +124,12 @@ def test_block_refuses_rclpy():
 
 def test_ros_modules_import_with_rclpy():
     # sanity: the ROS layer does load where rclpy is installed, and it is where rclpy is used
-    code = ('import importlib, sys\n'
-            'for name in sys.argv[1:]:\n'
-            '    importlib.import_module(name)\n'
-            "print('rclpy' in sys.modules)\n")
+    code = (
+        'import importlib, sys\n'
+        'for name in sys.argv[1:]:\n'
+        '    importlib.import_module(name)\n'
+        "print('rclpy' in sys.modules)\n"
+    )
     proc = _run(code, *ROS_MODULES)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == 'True'

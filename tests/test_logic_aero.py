@@ -1,4 +1,5 @@
 """Unit tests of maglev_ros.testbed.aero: speed profiles, Dryden gusts, lift (no ROS; ~3 s wall time)."""
+
 from __future__ import annotations
 
 import math
@@ -15,6 +16,7 @@ KMH = 1.0 / 3.6
 
 # --- profiles ---------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('kmh', [0.0, 36.0, 300.0, 668.66, 1868.4])
 def test_constant_profile_is_speed_kmh_in_m_per_s(kmh):
     prof = SpeedProfile.from_config({'speed_profile': 'constant', 'speed_kmh': kmh})
@@ -23,15 +25,32 @@ def test_constant_profile_is_speed_kmh_in_m_per_s(kmh):
 
 
 def test_km_h_conversion_exact():
-    assert SpeedProfile.from_config({'speed_kmh': 360.0}).speed(0.0) == pytest.approx(100.0, rel=1e-15)
+    assert SpeedProfile.from_config({'speed_kmh': 360.0}).speed(0.0) == pytest.approx(
+        100.0, rel=1e-15
+    )
 
 
-RAMP = {'speed_profile': 'ramp', 'ramp_start_kmh': 100.0, 'ramp_end_kmh': 400.0, 'ramp_rate_kmh_s': 10.0,
-        'ramp_start_time': 5.0}
+RAMP = {
+    'speed_profile': 'ramp',
+    'ramp_start_kmh': 100.0,
+    'ramp_end_kmh': 400.0,
+    'ramp_rate_kmh_s': 10.0,
+    'ramp_start_time': 5.0,
+}
 
 
-@pytest.mark.parametrize('t, kmh', [(0.0, 100.0), (5.0, 100.0), (6.0, 110.0), (10.0, 150.0), (34.9, 399.0),
-                                    (35.0, 400.0), (100.0, 400.0)])
+@pytest.mark.parametrize(
+    't, kmh',
+    [
+        (0.0, 100.0),
+        (5.0, 100.0),
+        (6.0, 110.0),
+        (10.0, 150.0),
+        (34.9, 399.0),
+        (35.0, 400.0),
+        (100.0, 400.0),
+    ],
+)
 def test_ramp_profile(t, kmh):
     assert SpeedProfile.from_config(RAMP).speed(t) == pytest.approx(kmh * KMH, abs=1e-9)
 
@@ -42,12 +61,30 @@ def test_ramp_down(t, kmh):
     assert SpeedProfile.from_config(cfg).speed(t) == pytest.approx(kmh * KMH, abs=1e-9)
 
 
-STEPS = {'speed_profile': 'steps', 'ramp_start_kmh': 100.0, 'ramp_end_kmh': 260.0, 'step_kmh': 50.0,
-         'step_hold': 10.0, 'ramp_start_time': 5.0}
+STEPS = {
+    'speed_profile': 'steps',
+    'ramp_start_kmh': 100.0,
+    'ramp_end_kmh': 260.0,
+    'step_kmh': 50.0,
+    'step_hold': 10.0,
+    'ramp_start_time': 5.0,
+}
 
 
-@pytest.mark.parametrize('t, kmh', [(0.0, 100.0), (5.0, 100.0), (14.99, 100.0), (15.0, 150.0), (24.99, 150.0),
-                                    (25.0, 200.0), (35.0, 250.0), (45.0, 260.0), (1e3, 260.0)])
+@pytest.mark.parametrize(
+    't, kmh',
+    [
+        (0.0, 100.0),
+        (5.0, 100.0),
+        (14.99, 100.0),
+        (15.0, 150.0),
+        (24.99, 150.0),
+        (25.0, 200.0),
+        (35.0, 250.0),
+        (45.0, 260.0),
+        (1e3, 260.0),
+    ],
+)
 def test_steps_profile(t, kmh):
     assert SpeedProfile.from_config(STEPS).speed(t) == pytest.approx(kmh * KMH, abs=1e-9)
 
@@ -63,24 +100,48 @@ def _csv(tmp_path, text, name='profile.csv'):
     return str(path)
 
 
-@pytest.mark.parametrize('text', ['time_s,speed_kmh\n0,0\n10,360\n20,360\n30,0\n',
-                                  '# a comment\n0,0\n\n10,360\n20,360\n30,0\n'])
-@pytest.mark.parametrize('t, kmh', [(-1.0, 0.0), (0.0, 0.0), (5.0, 180.0), (15.0, 360.0), (25.0, 180.0),
-                                    (30.0, 0.0), (99.0, 0.0)])
+@pytest.mark.parametrize(
+    'text',
+    [
+        'time_s,speed_kmh\n0,0\n10,360\n20,360\n30,0\n',
+        '# a comment\n0,0\n\n10,360\n20,360\n30,0\n',
+    ],
+)
+@pytest.mark.parametrize(
+    't, kmh',
+    [
+        (-1.0, 0.0),
+        (0.0, 0.0),
+        (5.0, 180.0),
+        (15.0, 360.0),
+        (25.0, 180.0),
+        (30.0, 0.0),
+        (99.0, 0.0),
+    ],
+)
 def test_csv_profile_interpolates_and_holds(tmp_path, text, t, kmh):
     prof = SpeedProfile.from_config({'speed_profile': 'csv', 'speed_csv': _csv(tmp_path, text)})
     assert prof.speed(t) == pytest.approx(kmh * KMH, abs=1e-12)
 
 
-@pytest.mark.parametrize('text, pattern', [
-    ('time_s,speed_kmh\n0,0\n10,100\n5,200\n', r"line 4: time 5 s is not after the previous row's 10 s"),
-    ('0,0\n10,100\n10,200\n', r'line 3: time 10 s is not after'),
-    ('time_s,speed_kmh\n0,0\n1,fast\n', r"line 3: expected 'time_s,speed_kmh' \(two numbers\), got '1,fast'"),
-    ('0,0,0\n1,2\nx,y\n', r'line 3: expected'),
-    ('0,0\n1,-5\n', r'line 2: speed must be >= 0 km/h, got -5'),
-    ('0,0\n1,nan\n', r'line 2: time and speed must be finite'),
-    ('time_s,speed_kmh\n', r'has no .time_s,speed_kmh. rows'),
-])
+@pytest.mark.parametrize(
+    'text, pattern',
+    [
+        (
+            'time_s,speed_kmh\n0,0\n10,100\n5,200\n',
+            r"line 4: time 5 s is not after the previous row's 10 s",
+        ),
+        ('0,0\n10,100\n10,200\n', r'line 3: time 10 s is not after'),
+        (
+            'time_s,speed_kmh\n0,0\n1,fast\n',
+            r"line 3: expected 'time_s,speed_kmh' \(two numbers\), got '1,fast'",
+        ),
+        ('0,0,0\n1,2\nx,y\n', r'line 3: expected'),
+        ('0,0\n1,-5\n', r'line 2: speed must be >= 0 km/h, got -5'),
+        ('0,0\n1,nan\n', r'line 2: time and speed must be finite'),
+        ('time_s,speed_kmh\n', r'has no .time_s,speed_kmh. rows'),
+    ],
+)
 def test_csv_errors_name_file_and_line(tmp_path, text, pattern):
     path = _csv(tmp_path, text)
     with pytest.raises(ConfigError, match=pattern) as exc:
@@ -105,22 +166,27 @@ def test_bad_profile_values():
 
 # --- Dryden gusts -----------------------------------------------------------------------------
 
+
 def _run(gust, airspeed, n):
     return np.fromiter((gust.sample(airspeed) for _ in range(n)), float, n)
 
 
-@pytest.mark.parametrize('sigma, length, airspeed, dt', [(1.0, 20.0, 200.0, 0.01), (2.5, 50.0, 100.0, 0.01),
-                                                         (0.5, 10.0, 100.0, 0.001)])
+@pytest.mark.parametrize(
+    'sigma, length, airspeed, dt',
+    [(1.0, 20.0, 200.0, 0.01), (2.5, 50.0, 100.0, 0.01), (0.5, 10.0, 100.0, 0.001)],
+)
 def test_dryden_variance_and_correlation_time(sigma, length, airspeed, dt):
     """Over >= 2000 correlation times: variance within 6 % of sigma^2, lag-1 correlation within
     0.005 of exp(-V*dt/L), and the correlation time (lag where rho = 1/e) within 8 % of L/V."""
     tau = length / airspeed
     n = int(2500 * tau / dt)
     x = _run(DrydenGust(sigma, length, 7, dt), airspeed, n)
-    assert x.var() == pytest.approx(sigma ** 2, rel=0.06)
+    assert x.var() == pytest.approx(sigma**2, rel=0.06)
     x = x - x.mean()
+
     def rho(lag):
         return float(np.dot(x[:-lag], x[lag:]) / np.dot(x, x))
+
     assert rho(1) == pytest.approx(math.exp(-airspeed * dt / length), abs=0.005)
     lag = int(round(tau / dt))
     tau_est = -lag * dt / math.log(rho(lag))
@@ -129,7 +195,7 @@ def test_dryden_variance_and_correlation_time(sigma, length, airspeed, dt):
 
 def test_dryden_stationary_from_the_first_sample():
     first = np.array([DrydenGust(1.5, 200.0, seed, 0.001).sample(100.0) for seed in range(3000)])
-    assert first.std() == pytest.approx(1.5, rel=0.05)   # 3000 draws: 1.3 % standard error
+    assert first.std() == pytest.approx(1.5, rel=0.05)  # 3000 draws: 1.3 % standard error
 
 
 def test_dryden_deterministic_for_a_seed():
@@ -147,7 +213,9 @@ def test_dryden_frozen_at_zero_airspeed_and_zero_intensity():
     assert np.all(_run(DrydenGust(0.0, 200.0, 1, 0.001), 100.0, 10) == 0.0)
 
 
-@pytest.mark.parametrize('args', [(-1.0, 200.0, 0, 0.001), (1.0, 0.0, 0, 0.001), (1.0, 200.0, 0, 0.0)])
+@pytest.mark.parametrize(
+    'args', [(-1.0, 200.0, 0, 0.001), (1.0, 0.0, 0, 0.001), (1.0, 200.0, 0, 0.0)]
+)
 def test_dryden_bad_arguments(args):
     with pytest.raises(ValueError):
         DrydenGust(*args)
@@ -155,8 +223,14 @@ def test_dryden_bad_arguments(args):
 
 # --- aero model -------------------------------------------------------------------------------
 
-GUSTY = {'gusts': True, 'gust_intensity': 2.0, 'gust_length_scale': 100.0, 'seed': 5, 'speed_kmh': 500.0,
-         'lift_coefficient': -0.03}
+GUSTY = {
+    'gusts': True,
+    'gust_intensity': 2.0,
+    'gust_length_scale': 100.0,
+    'seed': 5,
+    'speed_kmh': 500.0,
+    'lift_coefficient': -0.03,
+}
 
 
 @pytest.mark.parametrize('cfg', [{}, GUSTY, dict(GUSTY, lift_coefficient=0.05, wind_speed=-3.0)])
@@ -167,8 +241,10 @@ def test_lift_is_physics_lift_force(cfg):
         speed, wind, lift = model.state_at_step(k)
         gust = wind - p.wind_speed
         assert lift == float(lift_force(p, speed + gust))
-        assert lift == pytest.approx(0.5 * p.lift_coefficient * p.air_density * p.reference_area
-                                     * (wind + speed) ** 2, rel=1e-12)
+        assert lift == pytest.approx(
+            0.5 * p.lift_coefficient * p.air_density * p.reference_area * (wind + speed) ** 2,
+            rel=1e-12,
+        )
         if not cfg.get('gusts'):
             assert wind == p.wind_speed
 
@@ -176,7 +252,7 @@ def test_lift_is_physics_lift_force(cfg):
 def test_aero_steps_time_and_speed():
     model = AeroModel.from_config(dict(RAMP), 1000.0)
     assert model.state_at_step(0)[0] == pytest.approx(100 * KMH)
-    assert model.state_at_step(10000)[0] == pytest.approx(150 * KMH, abs=1e-9)   # t = 10 s
+    assert model.state_at_step(10000)[0] == pytest.approx(150 * KMH, abs=1e-9)  # t = 10 s
 
 
 def test_aero_far_ahead_equals_consecutive_and_repeat_is_cached():
@@ -186,7 +262,7 @@ def test_aero_far_ahead_equals_consecutive_and_repeat_is_cached():
     assert jump.state_at_step(0) == values[0]
     assert jump.state_at_step(299) == values[299]
     assert jump.state_at_step(299) == values[299]
-    assert jump.state_at_step(250) == values[250]      # still in the cache
+    assert jump.state_at_step(250) == values[250]  # still in the cache
     with pytest.raises(ValueError, match='consumed in order'):
         jump.state_at_step(10)
 

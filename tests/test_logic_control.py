@@ -1,6 +1,7 @@
 """Unit tests of maglev_ros.testbed.control: the law, the bias, the estimator, the loop model, and the
 pure-Python closed loop (physics.rk4_step + SensorModel + GapController, 1 kHz) against the
 sampled-data analysis. No ROS. Wall time ~10 s (about 270 s of simulated 1 kHz loop)."""
+
 from __future__ import annotations
 
 import math
@@ -9,21 +10,41 @@ import numpy as np
 import pytest
 
 from maglev_ros.model import sampled
-from maglev_ros.testbed.control import (GapController, LoopModel, RateEstimator, estimator_closed_loop_matrix,
-                                estimator_frequency_response, realistic_critical_speeds)
-from maglev_ros.model.physics import MaglevParams, PlantLimits, equilibrium, gap_acceleration, lift_force, rk4_step
+from maglev_ros.testbed.control import (
+    GapController,
+    LoopModel,
+    RateEstimator,
+    estimator_closed_loop_matrix,
+    estimator_frequency_response,
+    realistic_critical_speeds,
+)
+from maglev_ros.model.physics import (
+    MaglevParams,
+    PlantLimits,
+    equilibrium,
+    gap_acceleration,
+    lift_force,
+    rk4_step,
+)
 from maglev_ros.testbed.sensor_model import SensorModel
 
 P = MaglevParams()
 RATE = 1000.0
 T = 1.0 / RATE
-V_A_1KHZ = 668.66   # km/h, docs/model.md section 7 (1 kHz, d = 0, C_L = -0.03, ka = 50)
-CLEAN_REALISTIC = {'sensor_mode': 'realistic', 'gap_noise_std': 0.0, 'accel_noise_std': 0.0,
-                   'current_noise_std': 0.0, 'gap_resolution': 0.0, 'accel_resolution': 0.0,
-                   'current_resolution': 0.0}
+V_A_1KHZ = 668.66  # km/h, docs/model.md section 7 (1 kHz, d = 0, C_L = -0.03, ka = 50)
+CLEAN_REALISTIC = {
+    'sensor_mode': 'realistic',
+    'gap_noise_std': 0.0,
+    'accel_noise_std': 0.0,
+    'current_noise_std': 0.0,
+    'gap_resolution': 0.0,
+    'accel_resolution': 0.0,
+    'current_resolution': 0.0,
+}
 
 
 # --- helpers: the closed loop in plain Python and a growth-rate fit ----------------------------
+
 
 def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, substeps=1):
     """Simulate the nonlinear plant (RK4, starting in the lift's equilibrium + offset) with the sensor
@@ -48,7 +69,7 @@ def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, substeps=
 
 def growth_rate(z, skip=2.0):
     """Fitted growth rate (1/s) of the oscillation: log of half peak-to-trough amplitudes vs time."""
-    x = z[int(skip * RATE):]
+    x = z[int(skip * RATE) :]
     peaks = np.flatnonzero((x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])) + 1
     troughs = np.flatnonzero((x[1:-1] < x[:-2]) & (x[1:-1] <= x[2:])) + 1
     m = min(len(peaks), len(troughs))
@@ -59,15 +80,27 @@ def growth_rate(z, skip=2.0):
 
 # --- the law --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('gap, rate, acc, lift', [(0.0102, -0.003, 0.4, 0.0), (0.0095, 0.01, -2.0, -4110.0),
-                                                  (0.01, 0.0, 0.0, 2.0e4), (0.0123, 0.02, 1.5, 5.0e4)])
+
+@pytest.mark.parametrize(
+    'gap, rate, acc, lift',
+    [
+        (0.0102, -0.003, 0.4, 0.0),
+        (0.0095, 0.01, -2.0, -4110.0),
+        (0.01, 0.0, 0.0, 2.0e4),
+        (0.0123, 0.02, 1.5, 5.0e4),
+    ],
+)
 def test_ideal_law_is_exact(gap, rate, acc, lift):
     ctl = GapController.from_config({})
-    volt, bias = ctl.command({'gap': gap, 'gap_rate': rate, 'gap_acceleration': acc, 'current': 1.0}, lift, T)
+    volt, bias = ctl.command(
+        {'gap': gap, 'gap_rate': rate, 'gap_acceleration': acc, 'current': 1.0}, lift, T
+    )
     # I0 = delta0*sqrt(load/k_F), docs/model.md section 2
-    i0 = 0.01 * math.sqrt((21000 * 9.8 + lift) / (4e-7 * math.pi * 2.0 * 320 ** 2 / 4))
+    i0 = 0.01 * math.sqrt((21000 * 9.8 + lift) / (4e-7 * math.pi * 2.0 * 320**2 / 4))
     assert bias == pytest.approx(10.0 * i0, rel=1e-13)
-    assert volt - bias == pytest.approx(2e4 * (gap - 0.01) + 500 * rate + 50 * acc, rel=1e-12, abs=1e-12)
+    assert volt - bias == pytest.approx(
+        2e4 * (gap - 0.01) + 500 * rate + 50 * acc, rel=1e-12, abs=1e-12
+    )
     assert ctl.rate_source == 'measured' and ctl.bias_source == 'lift'
 
 
@@ -75,7 +108,9 @@ def test_ideal_law_is_exact(gap, rate, acc, lift):
 def test_feedforward_bias_is_R_times_I0_of_lift(lift):
     ctl = GapController.from_config({})
     _, bias = ctl.command({'gap': 0.01, 'gap_rate': 0.0, 'gap_acceleration': 0.0}, lift, T)
-    assert bias == pytest.approx(float(P.resistance * equilibrium(P, lift=lift).current), rel=1e-15)
+    assert bias == pytest.approx(
+        float(P.resistance * equilibrium(P, lift=lift).current), rel=1e-15
+    )
 
 
 def test_bias_without_lift_weight_only_then_last_known():
@@ -87,7 +122,7 @@ def test_bias_without_lift_weight_only_then_last_known():
     _, b1 = ctl.command(m, -2.0e4, T)
     _, b2 = ctl.command(m, None, T)
     assert ctl.bias_source == 'last_lift' and b2 == b1 != b0
-    _, b3 = ctl.command(m, -3.0e5, T)           # lift exceeds weight: no equilibrium
+    _, b3 = ctl.command(m, -3.0e5, T)  # lift exceeds weight: no equilibrium
     assert ctl.bias_source == 'no_equilibrium' and b3 == 0.0
 
 
@@ -102,12 +137,14 @@ def test_saturation(acc, expected):
 
 
 def test_integral_anti_windup_stops_at_saturation():
-    ctl = GapController.from_config({'bias_mode': 'integral', 'integral_gain': 2000.0, 'voltage_limit': 500.0})
+    ctl = GapController.from_config(
+        {'bias_mode': 'integral', 'integral_gain': 2000.0, 'voltage_limit': 500.0}
+    )
     far = {'gap': 0.03, 'gap_rate': 0.0, 'gap_acceleration': 0.0}
     for _ in range(1000):
         volt, _ = ctl.command(far, None, T)
     assert volt == 500.0 and ctl.saturated
-    assert ctl.integral == 0.0                   # saturated from the first step on: nothing integrated
+    assert ctl.integral == 0.0  # saturated from the first step on: nothing integrated
     near = {'gap': 0.0100005, 'gap_rate': 0.0, 'gap_acceleration': 0.0}
     ctl.command(near, None, T)
     assert ctl.integral == pytest.approx(2000.0 * 5e-7 * T, rel=1e-9)
@@ -118,33 +155,51 @@ def test_bad_inputs_raise_and_hold_safe_holds_the_bias():
     ctl.command({'gap': 0.0101, 'gap_acceleration': 0.0}, -4000.0, T)
     ctl.command({'gap': 0.0102, 'gap_acceleration': 0.0}, -4000.0, T)
     assert ctl.estimator.value != 0.0 and ctl.rate_source == 'estimated'
-    for bad in ({'gap': float('nan'), 'gap_acceleration': 0.0}, {'gap': 0.01}, {'gap': 0.01, 'gap_acceleration': math.inf}):
+    for bad in (
+        {'gap': float('nan'), 'gap_acceleration': 0.0},
+        {'gap': 0.01},
+        {'gap': 0.01, 'gap_acceleration': math.inf},
+    ):
         with pytest.raises(ValueError):
             ctl.command(bad, -4000.0, T)
     with pytest.raises(ValueError, match='dt'):
         ctl.command({'gap': 0.01, 'gap_acceleration': 0.0}, -4000.0, 0.0)
     volt, bias = ctl.hold_safe()
-    assert volt == bias == pytest.approx(float(P.resistance * equilibrium(P, lift=-4000.0).current))
+    assert (
+        volt == bias == pytest.approx(float(P.resistance * equilibrium(P, lift=-4000.0).current))
+    )
     assert ctl.bias_source == 'hold'
-    ctl.command({'gap': 0.0105, 'gap_acceleration': 0.0}, -4000.0, T)   # resumes: estimator re-primed
+    ctl.command(
+        {'gap': 0.0105, 'gap_acceleration': 0.0}, -4000.0, T
+    )  # resumes: estimator re-primed
     assert ctl.estimator.value == 0.0
 
 
 def test_latency_compensation_prediction_by_hand():
-    ctl = GapController.from_config({'sensor_mode': 'realistic', 'sensor_latency': 0.002, 'latency_compensation': True})
+    ctl = GapController.from_config(
+        {'sensor_mode': 'realistic', 'sensor_latency': 0.002, 'latency_compensation': True}
+    )
     assert ctl.prediction_steps == 2
-    assert GapController.from_config({'sensor_mode': 'ideal', 'latency_compensation': True}).prediction_steps == 0
+    assert (
+        GapController.from_config(
+            {'sensor_mode': 'ideal', 'latency_compensation': True}
+        ).prediction_steps
+        == 0
+    )
     ctl.command({'gap': 0.0101, 'gap_acceleration': 0.2}, 0.0, T)
     volt, bias = ctl.command({'gap': 0.0102, 'gap_acceleration': 0.3}, 0.0, T)
     alpha = math.exp(-2 * math.pi * 200.0 * T)
-    dz = alpha * (0.0 + T * (0.3 + 0.2) / 2) + (1 - alpha) * ((0.0102 - 0.0101) / T + T * (0.3 / 3 + 0.2 / 6))
+    dz = alpha * (0.0 + T * (0.3 + 0.2) / 2) + (1 - alpha) * (
+        (0.0102 - 0.0101) / T + T * (0.3 / 3 + 0.2 / 6)
+    )
     tau, a_pred = 2 * T, 0.3 + 2 * (0.3 - 0.2)
-    z_pred, dz_pred = 0.0002 + tau * dz + 0.5 * tau ** 2 * 0.3, dz + 0.5 * tau * (0.3 + a_pred)
+    z_pred, dz_pred = 0.0002 + tau * dz + 0.5 * tau**2 * 0.3, dz + 0.5 * tau * (0.3 + a_pred)
     assert ctl.estimator.value == pytest.approx(dz, rel=1e-12)
     assert volt - bias == pytest.approx(2e4 * z_pred + 500 * dz_pred + 50 * a_pred, rel=1e-12)
 
 
 # --- the estimator --------------------------------------------------------------------------
+
 
 def _fit_sinusoid(y, w, t):
     basis = np.column_stack([np.sin(w * t), np.cos(w * t)])
@@ -152,8 +207,16 @@ def _fit_sinusoid(y, w, t):
     return math.hypot(s, c), math.atan2(c, s)
 
 
-@pytest.mark.parametrize('freq, cutoff, max_lag', [(1.0, 200.0, 1e-6), (1.0, 5.0, 1e-6), (6.4 / (2 * math.pi), 200.0, 1e-6),
-                                                   (10.0, 200.0, 3e-5), (200.0, 200.0, 0.08)])
+@pytest.mark.parametrize(
+    'freq, cutoff, max_lag',
+    [
+        (1.0, 200.0, 1e-6),
+        (1.0, 5.0, 1e-6),
+        (6.4 / (2 * math.pi), 200.0, 1e-6),
+        (10.0, 200.0, 3e-5),
+        (200.0, 200.0, 0.08),
+    ],
+)
 def test_estimator_tracks_a_sinusoid_with_bounded_lag(freq, cutoff, max_lag):
     """Bounds (rad): 1e-6 at the suspension mode (~1 Hz), 3e-5 at 10 Hz, 0.08 at the 200 Hz crossover;
     the class agrees with estimator_frequency_response to 1e-6 in gain and phase."""
@@ -163,7 +226,7 @@ def test_estimator_tracks_a_sinusoid_with_bounded_lag(freq, cutoff, max_lag):
     t = np.arange(n) * T
     z, acc = 1e-4 * np.sin(w * t), -1e-4 * w * w * np.sin(w * t)
     out = np.array([est.update(zk, ak, T) for zk, ak in zip(z, acc)])
-    settle = int(20 * RATE / (2 * math.pi * cutoff)) + 10   # 20 time constants
+    settle = int(20 * RATE / (2 * math.pi * cutoff)) + 10  # 20 time constants
     amp, phase = _fit_sinusoid(out[settle:], w, t[settle:])
     true_amp, true_phase = 1e-4 * w, math.pi / 2
     lag = true_phase - phase
@@ -183,28 +246,46 @@ def test_naive_estimators_lag_as_expected():
 
 # --- the loop model -------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('speed_kmh, delay', [(0.0, 0), (300.0, 0), (600.0, 1), (300.0, 2)])
 def test_loop_matrix_reduces_to_sampled_closed_loop_matrix(speed_kmh, delay):
     i0 = equilibrium(P, speed_kmh / 3.6).current
     ours = estimator_closed_loop_matrix(P, i0, RATE, delay, 0, 'measured')
-    np.testing.assert_allclose(ours, sampled.closed_loop_matrix(P, i0, RATE, delay), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        ours, sampled.closed_loop_matrix(P, i0, RATE, delay), rtol=1e-12, atol=1e-12
+    )
 
 
-@pytest.mark.parametrize('loop, v_a_kmh, tol', [
-    (LoopModel(), 668.66, 0.02),                                       # docs/model.md section 7
-    (LoopModel(delay_steps=1), 548.14, 0.02),
-    (LoopModel(velocity='complementary'), 668.66, 0.02),                           # estimator: no shift
-    (LoopModel(velocity='complementary', cutoff_hz=5.0), 668.67, 0.02),
-    (LoopModel(velocity='complementary', latency_steps=1), 548.14, 0.02),          # latency = a delay step
-    (LoopModel(velocity='difference'), 658.16, 0.05),                              # naive: -1.6 %
-    (LoopModel(velocity='lowpass', cutoff_hz=50.0), 596.93, 0.05),                 # naive filtered: -11 %
-    (LoopModel(integral_gain=200.0), 643.83, 0.05),
-    (LoopModel(control_rate=200.0, velocity='complementary'), 397.56, 0.05),       # other rates: estimator
-    (LoopModel(control_rate=2000.0, velocity='complementary'), 695.63, 0.02),      # stays lag-free
-    (LoopModel(velocity='complementary', latency_steps=1, prediction_steps=1), 668.75, 0.02),   # compensated
-    (LoopModel(velocity='complementary', latency_steps=2, prediction_steps=2), 668.93, 0.02),
-    (LoopModel(integral_gain=2000.0), 299.67, 0.05),
-])
+@pytest.mark.parametrize(
+    'loop, v_a_kmh, tol',
+    [
+        (LoopModel(), 668.66, 0.02),  # docs/model.md section 7
+        (LoopModel(delay_steps=1), 548.14, 0.02),
+        (LoopModel(velocity='complementary'), 668.66, 0.02),  # estimator: no shift
+        (LoopModel(velocity='complementary', cutoff_hz=5.0), 668.67, 0.02),
+        (
+            LoopModel(velocity='complementary', latency_steps=1),
+            548.14,
+            0.02,
+        ),  # latency = a delay step
+        (LoopModel(velocity='difference'), 658.16, 0.05),  # naive: -1.6 %
+        (LoopModel(velocity='lowpass', cutoff_hz=50.0), 596.93, 0.05),  # naive filtered: -11 %
+        (LoopModel(integral_gain=200.0), 643.83, 0.05),
+        (
+            LoopModel(control_rate=200.0, velocity='complementary'),
+            397.56,
+            0.05,
+        ),  # other rates: estimator
+        (LoopModel(control_rate=2000.0, velocity='complementary'), 695.63, 0.02),  # stays lag-free
+        (
+            LoopModel(velocity='complementary', latency_steps=1, prediction_steps=1),
+            668.75,
+            0.02,
+        ),  # compensated
+        (LoopModel(velocity='complementary', latency_steps=2, prediction_steps=2), 668.93, 0.02),
+        (LoopModel(integral_gain=2000.0), 299.67, 0.05),
+    ],
+)
 def test_loop_critical_speed_A(loop, v_a_kmh, tol):
     cs = loop.critical_speeds(P, points=201)
     assert cs.A.speed_kmh == pytest.approx(v_a_kmh, abs=tol)
@@ -213,20 +294,38 @@ def test_loop_critical_speed_A(loop, v_a_kmh, tol):
 
 def test_loop_critical_speed_B_unmoved_by_estimator_and_latency():
     p = P.with_(lift_coefficient=0.03)
-    for loop in (LoopModel(), LoopModel(velocity='complementary', latency_steps=1), LoopModel(delay_steps=1)):
+    for loop in (
+        LoopModel(),
+        LoopModel(velocity='complementary', latency_steps=1),
+        LoopModel(delay_steps=1),
+    ):
         assert loop.critical_speeds(p, points=201).B.speed_kmh == pytest.approx(1868.4, abs=0.05)
 
 
 def test_realistic_critical_speeds_from_config():
-    assert realistic_critical_speeds({'sensor_mode': 'realistic'}, points=201).A.speed_kmh == pytest.approx(548.14, abs=0.02)
+    assert realistic_critical_speeds(
+        {'sensor_mode': 'realistic'}, points=201
+    ).A.speed_kmh == pytest.approx(548.14, abs=0.02)
     assert realistic_critical_speeds({}, points=201).A.speed_kmh == pytest.approx(668.66, abs=0.02)
-    loop = LoopModel.from_config({'sensor_mode': 'realistic', 'sensor_latency': 0.002, 'control_delay_steps': 1,
-                                  'bias_mode': 'integral'})
-    assert (loop.latency_steps, loop.delay_steps, loop.velocity, loop.integral_gain) == (2, 1, 'complementary', 100.0)
+    loop = LoopModel.from_config(
+        {
+            'sensor_mode': 'realistic',
+            'sensor_latency': 0.002,
+            'control_delay_steps': 1,
+            'bias_mode': 'integral',
+        }
+    )
+    assert (loop.latency_steps, loop.delay_steps, loop.velocity, loop.integral_gain) == (
+        2,
+        1,
+        'complementary',
+        100.0,
+    )
     assert loop.prediction_steps == 0
 
 
 # --- closed loop in plain Python: the logic reproduces the analysis ---------------------------
+
 
 @pytest.mark.parametrize('speed_kmh', [0.0, 300.0, 600.0])
 @pytest.mark.parametrize('lift_coefficient', [-0.03, 0.03])
@@ -235,12 +334,14 @@ def test_feedforward_holds_the_nominal_gap(speed_kmh, lift_coefficient):
     z, bias, _ = closed_loop(cfg, speed_kmh, 2.0, offset=0.0)
     assert np.abs(z).max() < 1e-7
     p = P.with_(lift_coefficient=lift_coefficient)
-    assert bias == pytest.approx(float(p.resistance * equilibrium(p, speed_kmh / 3.6).current), rel=1e-15)
+    assert bias == pytest.approx(
+        float(p.resistance * equilibrium(p, speed_kmh / 3.6).current), rel=1e-15
+    )
 
 
 def test_without_feedforward_the_gap_is_not_held():
     z, _, _ = closed_loop({}, 600.0, 2.0, offset=0.0, lift_known=False)
-    assert abs(z[-1]) > 1e-4      # the weight-only bias leaves ~0.5 mm of error at 600 km/h
+    assert abs(z[-1]) > 1e-4  # the weight-only bias leaves ~0.5 mm of error at 600 km/h
 
 
 def test_integral_mode_converges_to_the_nominal_gap():
@@ -249,9 +350,11 @@ def test_integral_mode_converges_to_the_nominal_gap():
     error falls below 2e-6 m and the integral supplies the lift's bias within 1 %."""
     cfg = {'bias_mode': 'integral', 'integral_gain': 200.0}
     z, bias, ctl = closed_loop(cfg, 300.0, 60.0, offset=0.0)
-    assert np.abs(z).max() > 1e-4                       # it did have an error to remove
+    assert np.abs(z).max() > 1e-4  # it did have an error to remove
     assert np.abs(z[-1000:]).max() < 2e-6
-    needed = float(P.resistance * (equilibrium(P, 300 / 3.6).current - equilibrium(P, lift=0.0).current))
+    needed = float(
+        P.resistance * (equilibrium(P, 300 / 3.6).current - equilibrium(P, lift=0.0).current)
+    )
     assert ctl.integral == pytest.approx(needed, rel=0.01)
 
 
@@ -292,14 +395,24 @@ def test_integral_loop_matches_the_loop_model():
     cfg = {'bias_mode': 'integral', 'integral_gain': 2000.0}
     loop = LoopModel.from_config(cfg)
     z, _, _ = closed_loop(cfg, 250.0, 25.0, offset=2e-5)
-    assert growth_rate(z, skip=5.0) == pytest.approx(loop.suspension_pair(P, 250 / 3.6).real, abs=2e-3)
+    assert growth_rate(z, skip=5.0) == pytest.approx(
+        loop.suspension_pair(P, 250 / 3.6).real, abs=2e-3
+    )
 
 
 # --- fractional delay (a realtime loop's measured sample-to-command delay) ---------------------
 
-@pytest.mark.parametrize('delay, steps, fraction, v_a_kmh', [(0.0, 0, 0.0, 668.66), (0.0005, 0, 0.5, 611.16),
-                                                            (0.001, 1, 0.0, 548.14), (0.0015, 1, 0.5, 477.24),
-                                                            (0.002, 2, 0.0, 395.00)])
+
+@pytest.mark.parametrize(
+    'delay, steps, fraction, v_a_kmh',
+    [
+        (0.0, 0, 0.0, 668.66),
+        (0.0005, 0, 0.5, 611.16),
+        (0.001, 1, 0.0, 548.14),
+        (0.0015, 1, 0.5, 477.24),
+        (0.002, 2, 0.0, 395.00),
+    ],
+)
 def test_fractional_delay_critical_speed(delay, steps, fraction, v_a_kmh):
     loop = LoopModel.with_delay(delay, RATE)
     assert (loop.delay_steps, loop.delay_fraction) == (steps, pytest.approx(fraction, abs=1e-9))
@@ -307,9 +420,12 @@ def test_fractional_delay_critical_speed(delay, steps, fraction, v_a_kmh):
 
 
 def test_fractional_delay_is_continuous_and_monotonic():
-    speeds = [LoopModel(delay_fraction=f).critical_speeds(P, points=201).A.speed_kmh for f in (0.0, 0.25, 0.5, 0.75, 0.999)]
+    speeds = [
+        LoopModel(delay_fraction=f).critical_speeds(P, points=201).A.speed_kmh
+        for f in (0.0, 0.25, 0.5, 0.75, 0.999)
+    ]
     assert all(a > b for a, b in zip(speeds, speeds[1:]))
-    assert speeds[-1] == pytest.approx(548.14, abs=0.3)          # f -> 1 is one whole step
+    assert speeds[-1] == pytest.approx(548.14, abs=0.3)  # f -> 1 is one whole step
 
 
 @pytest.mark.parametrize('factor', [0.97, 1.03])
@@ -326,7 +442,9 @@ def test_fractional_delay_matches_a_plant_switching_mid_step(factor):
     z = np.empty(20000)
     for k in range(len(z)):
         acc = gap_acceleration(P, state[0], state[2], lift)
-        volt, _ = ctl.command({'gap': state[0], 'gap_rate': state[1], 'gap_acceleration': acc}, lift, T)
+        volt, _ = ctl.command(
+            {'gap': state[0], 'gap_rate': state[1], 'gap_acceleration': acc}, lift, T
+        )
         z[k] = state[0] - P.nominal_gap
         state, _ = rk4_step(P, limits, state, previous if k else volt, lift, T / 2, 1)
         state, _ = rk4_step(P, limits, state, volt, lift, T / 2, 1)

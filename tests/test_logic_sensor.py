@@ -1,4 +1,5 @@
 """Unit tests of maglev_ros.testbed.sensor_model (no ROS; ~1 s wall time)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,18 +8,39 @@ import pytest
 from maglev_ros.testbed.sensor_model import SensorModel, latency_steps, quantize
 from maglev_ros.io.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
 
-CLEAN = {'sensor_mode': 'realistic', 'gap_noise_std': 0.0, 'accel_noise_std': 0.0, 'current_noise_std': 0.0,
-         'gap_resolution': 0.0, 'accel_resolution': 0.0, 'current_resolution': 0.0, 'gap_bias': 0.0}
+CLEAN = {
+    'sensor_mode': 'realistic',
+    'gap_noise_std': 0.0,
+    'accel_noise_std': 0.0,
+    'current_noise_std': 0.0,
+    'gap_resolution': 0.0,
+    'accel_resolution': 0.0,
+    'current_resolution': 0.0,
+    'gap_bias': 0.0,
+}
 
 
 def _truth(k):
-    return 0.01 + 1e-4 * np.sin(0.01 * k), 1e-3 * np.cos(0.01 * k), 17.9 + 0.1 * np.sin(0.02 * k), 0.05 * np.sin(0.03 * k)
+    return (
+        0.01 + 1e-4 * np.sin(0.01 * k),
+        1e-3 * np.cos(0.01 * k),
+        17.9 + 0.1 * np.sin(0.02 * k),
+        0.05 * np.sin(0.03 * k),
+    )
 
 
-@pytest.mark.parametrize('values', [(0.0101234567, -0.00123, 17.8812345, 0.0456), (0.002, 0.0, 0.0, -9.8),
-                                    (0.03, 1e-9, 123.456, 1e3)])
+@pytest.mark.parametrize(
+    'values',
+    [
+        (0.0101234567, -0.00123, 17.8812345, 0.0456),
+        (0.002, 0.0, 0.0, -9.8),
+        (0.03, 1e-9, 123.456, 1e3),
+    ],
+)
 def test_ideal_passes_exact_values_with_gap_rate_and_no_latency(values):
-    sensor = SensorModel.from_config({'sensor_mode': 'ideal', 'sensor_latency': 0.01, 'gap_noise_std': 1e-3})
+    sensor = SensorModel.from_config(
+        {'sensor_mode': 'ideal', 'sensor_latency': 0.01, 'gap_noise_std': 1e-3}
+    )
     gap, rate, current, acc = values
     out = sensor.measure(3, gap, rate, current, acc)
     assert tuple(out) == SENSOR_FIELDS_IDEAL == sensor.fields
@@ -26,12 +48,23 @@ def test_ideal_passes_exact_values_with_gap_rate_and_no_latency(values):
     assert sensor.latency_steps == 0
 
 
-@pytest.mark.parametrize('latency, rate, steps', [(0.0, 1000.0, 0), (0.001, 1000.0, 1), (0.0004, 1000.0, 0),
-                                                  (0.0005, 1000.0, 1), (0.0025, 1000.0, 3), (0.01, 200.0, 2),
-                                                  (0.003, 2000.0, 6)])
+@pytest.mark.parametrize(
+    'latency, rate, steps',
+    [
+        (0.0, 1000.0, 0),
+        (0.001, 1000.0, 1),
+        (0.0004, 1000.0, 0),
+        (0.0005, 1000.0, 1),
+        (0.0025, 1000.0, 3),
+        (0.01, 200.0, 2),
+        (0.003, 2000.0, 6),
+    ],
+)
 def test_latency_rounded_to_whole_steps(latency, rate, steps):
     assert latency_steps(latency, rate) == steps
-    assert SensorModel.from_config(dict(CLEAN, sensor_latency=latency), rate).latency_steps == steps
+    assert (
+        SensorModel.from_config(dict(CLEAN, sensor_latency=latency), rate).latency_steps == steps
+    )
 
 
 @pytest.mark.parametrize('latency_steps_', [0, 1, 3])
@@ -47,9 +80,18 @@ def test_realistic_latency_delivers_sample_k_minus_L(latency_steps_):
 
 
 def test_realistic_noise_statistics_and_bias():
-    cfg = {'sensor_mode': 'realistic', 'sensor_latency': 0.0, 'gap_noise_std': 2e-6, 'accel_noise_std': 0.005,
-           'current_noise_std': 0.01, 'gap_bias': 3e-6, 'gap_resolution': 0.0, 'accel_resolution': 0.0,
-           'current_resolution': 0.0, 'seed': 11}
+    cfg = {
+        'sensor_mode': 'realistic',
+        'sensor_latency': 0.0,
+        'gap_noise_std': 2e-6,
+        'accel_noise_std': 0.005,
+        'current_noise_std': 0.01,
+        'gap_bias': 3e-6,
+        'gap_resolution': 0.0,
+        'accel_resolution': 0.0,
+        'current_resolution': 0.0,
+        'seed': 11,
+    }
     sensor = SensorModel.from_config(cfg)
     n = 20000
     err = np.empty((n, 3))
@@ -65,15 +107,30 @@ def test_realistic_noise_statistics_and_bias():
     assert abs(np.corrcoef(err.T)[0, 1]) < 0.03 and abs(np.corrcoef(err.T)[1, 2]) < 0.03
 
 
-@pytest.mark.parametrize('x, res, expected', [(1.2345678e-3, 1e-6, 1.235e-3), (-0.0123, 0.01, -0.01),
-                                              (17.886, 0.01, 17.89), (0.3, 0.0, 0.3)])
+@pytest.mark.parametrize(
+    'x, res, expected',
+    [
+        (1.2345678e-3, 1e-6, 1.235e-3),
+        (-0.0123, 0.01, -0.01),
+        (17.886, 0.01, 17.89),
+        (0.3, 0.0, 0.3),
+    ],
+)
 def test_quantize(x, res, expected):
     assert quantize(x, res) == pytest.approx(expected, abs=1e-15)
 
 
 def test_realistic_quantisation_grid():
-    cfg = dict(CLEAN, sensor_latency=0.0, gap_noise_std=2e-6, accel_noise_std=0.005, current_noise_std=0.01,
-               gap_resolution=1e-6, accel_resolution=0.001, current_resolution=0.01)
+    cfg = dict(
+        CLEAN,
+        sensor_latency=0.0,
+        gap_noise_std=2e-6,
+        accel_noise_std=0.005,
+        current_noise_std=0.01,
+        gap_resolution=1e-6,
+        accel_resolution=0.001,
+        current_resolution=0.01,
+    )
     sensor = SensorModel.from_config(cfg)
     for k in range(200):
         gap, rate, current, acc = _truth(k)
@@ -105,9 +162,9 @@ def test_noise_stream_is_not_the_gust_stream():
 def test_repeat_skip_and_backwards():
     sensor = SensorModel.from_config(dict(CLEAN, sensor_latency=0.002, gap_noise_std=1e-6), 1000.0)
     first = sensor.measure(0, *_truth(0))
-    assert sensor.measure(0, *_truth(5)) == first            # repeated step: cached
-    out = sensor.measure(3, *_truth(3))                       # steps 1, 2 skipped: taken as sampled now
-    assert out['current'] == _truth(3)[2]                     # delivered = sample of step 1 == step 3 values
+    assert sensor.measure(0, *_truth(5)) == first  # repeated step: cached
+    out = sensor.measure(3, *_truth(3))  # steps 1, 2 skipped: taken as sampled now
+    assert out['current'] == _truth(3)[2]  # delivered = sample of step 1 == step 3 values
     with pytest.raises(ValueError, match='consumed in order'):
         sensor.measure(2, *_truth(2))
 

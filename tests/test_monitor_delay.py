@@ -8,6 +8,7 @@ delay changes nothing (bit for bit), the critical speeds for a delay of 1 and 1.
 realtime start at the designed delay, and that the stamp-driven monitor equals ``run_offline``
 whichever way the timing messages arrive. Wall time ~3 s.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,26 +19,39 @@ import pytest
 
 from maglev_ros import params
 from maglev_ros.model.physics import MaglevParams
-from maglev_ros.monitor.monitor import (DELAY_WINDOW, ERROR, OK, ModelBasedEstimator, Monitor,
-                                        MonitorConfig, StampedMonitor, loop_delay_at, run_offline)
+from maglev_ros.monitor.monitor import (
+    DELAY_WINDOW,
+    ERROR,
+    OK,
+    ModelBasedEstimator,
+    Monitor,
+    MonitorConfig,
+    StampedMonitor,
+    loop_delay_at,
+    run_offline,
+)
 from maglev_ros.testbed import control
 from maglev_ros.testbed.control import LoopModel
 
 from helpers.synthetic_loop import constant_profile, simulate
 
 KMH = 3.6
-P = MaglevParams(lift_coefficient=-0.03)        # ka = 50, the README's table
-V_A_LOCKSTEP = 668.66                           # km/h, 1 kHz, d = 0
-V_A_ONE_STEP = 548.14                           # km/h, 1 kHz, d = 1
-S = 1_000_000_000                               # ns per s
+P = MaglevParams(lift_coefficient=-0.03)  # ka = 50, the README's table
+V_A_LOCKSTEP = 668.66  # km/h, 1 kHz, d = 0
+V_A_ONE_STEP = 548.14  # km/h, 1 kHz, d = 1
+S = 1_000_000_000  # ns per s
 
 
 def _config(model: str, control_delay_steps: int = 0, **extra) -> MonitorConfig:
     """``sampled``: rate and delay only (MonitorConfig's default); ``loop``: monitor_model=loop,
     the default of the parameter table (control.LoopModel of the config)."""
     values = params.defaults()
-    values.update(lift_coefficient=-0.03, control_delay_steps=control_delay_steps,
-                  monitor_model=model, **extra)
+    values.update(
+        lift_coefficient=-0.03,
+        control_delay_steps=control_delay_steps,
+        monitor_model=model,
+        **extra,
+    )
     cfg = MonitorConfig.from_mapping(values)
     assert (cfg.loop_model is None) == (model == 'sampled')
     return cfg
@@ -71,6 +85,7 @@ def _bits(x):
 
 # --- loop_delay_at -------------------------------------------------------------------------------
 
+
 def test_loop_delay_window_is_the_last_second_before_the_tick():
     assert DELAY_WINDOW == 1.0
     stamps = np.array([0.9, 1.0, 1.5, 1.95, 2.0, 2.1]) * S
@@ -79,17 +94,18 @@ def test_loop_delay_window_is_the_last_second_before_the_tick():
     # [1.0 s, 2.0 s): 1.0 (the window's start, included), 1.5, 1.95; 0.9 is older, the tick's
     # own message (2.0) and later ones are left out
     assert loop_delay_at(2 * S, stamps, delays) == pytest.approx(2.0, rel=0, abs=0)
-    assert loop_delay_at(2 * S + 1, stamps, delays) == (2.0 + 3.0 + 11.0) / 3   # 2.0 now in
-    assert loop_delay_at(2 * S - 1, stamps, delays) == 2.0           # 1.95 ns-exact at the edge
-    assert loop_delay_at(1 * S + 1, stamps, delays) == 4.0           # [0.9, 1.0]: 7 and 1
-    assert loop_delay_at(1 * S, stamps, delays) == 7.0               # 1.0 is the tick's own
-    assert loop_delay_at(int(0.9 * S), stamps, delays) is None       # nothing before it
-    assert loop_delay_at(int(3.2 * S), stamps, delays) is None       # all older than 1 s
+    assert loop_delay_at(2 * S + 1, stamps, delays) == (2.0 + 3.0 + 11.0) / 3  # 2.0 now in
+    assert loop_delay_at(2 * S - 1, stamps, delays) == 2.0  # 1.95 ns-exact at the edge
+    assert loop_delay_at(1 * S + 1, stamps, delays) == 4.0  # [0.9, 1.0]: 7 and 1
+    assert loop_delay_at(1 * S, stamps, delays) == 7.0  # 1.0 is the tick's own
+    assert loop_delay_at(int(0.9 * S), stamps, delays) is None  # nothing before it
+    assert loop_delay_at(int(3.2 * S), stamps, delays) is None  # all older than 1 s
     empty = np.array([], dtype=np.int64)
     assert loop_delay_at(2 * S, empty, np.array([])) is None
 
 
 # --- the configured delay changes nothing --------------------------------------------------------
+
 
 @pytest.mark.parametrize('model', ['sampled', 'loop'])
 @pytest.mark.parametrize('cds', [0, 1])
@@ -99,7 +115,7 @@ def test_configured_delay_gives_the_estimate_bit_for_bit(model, cds):
     same = ModelBasedEstimator(cfg)
     same.set_loop_delay(float(cds))
     detour = ModelBasedEstimator(cfg)
-    detour.set_loop_delay(cds + 1.0)     # another loop for a while, then the configured one again
+    detour.set_loop_delay(cds + 1.0)  # another loop for a while, then the configured one again
     assert _estimate(detour, 500.0).critical_speeds['A'] != never.critical_speeds['A']
     detour = ModelBasedEstimator(cfg)
     detour.set_loop_delay(cds + 1.0)
@@ -108,7 +124,8 @@ def test_configured_delay_gives_the_estimate_bit_for_bit(model, cds):
         assert est.loop_delay_steps == cds
         assert _bits(_estimate(est)) == _bits(never)
     assert never.critical_speeds['A'] * KMH == pytest.approx(
-        V_A_LOCKSTEP if cds == 0 else V_A_ONE_STEP, abs=0.05)
+        V_A_LOCKSTEP if cds == 0 else V_A_ONE_STEP, abs=0.05
+    )
 
 
 @pytest.fixture(scope='module')
@@ -118,9 +135,16 @@ def log_520():
 
 
 def _feed_and_update(mon: Monitor, log, t_edge: float, start: int, stop: int):
-    mon.feed_arrays(t_edge, log.gap_meas[start:stop], log.current_meas[start:stop],
-                    log.speed[start:stop], log.wind_speed[start:stop], log.lift[start:stop],
-                    log.voltage[start:stop], log.accel_meas[start:stop])
+    mon.feed_arrays(
+        t_edge,
+        log.gap_meas[start:stop],
+        log.current_meas[start:stop],
+        log.speed[start:stop],
+        log.wind_speed[start:stop],
+        log.lift[start:stop],
+        log.voltage[start:stop],
+        log.accel_meas[start:stop],
+    )
     return mon.update(t_edge)
 
 
@@ -131,7 +155,7 @@ def test_monitor_given_its_configured_delay_reports_bit_for_bit(log_520, model, 
     cfg = _config(model, cds)
     never, same, detour = Monitor(cfg), Monitor(cfg), Monitor(cfg)
     for i in range(1, 26):
-        start, stop = (0 if i == 1 else (i - 1) * 100 + 1), i * 100 + 1   # t in (t_{i-1}, t_i]
+        start, stop = (0 if i == 1 else (i - 1) * 100 + 1), i * 100 + 1  # t in (t_{i-1}, t_i]
         same.set_loop_delay(float(cds))
         detour.set_loop_delay(cds + 0.37)
         detour.set_loop_delay(cds)
@@ -142,6 +166,7 @@ def test_monitor_given_its_configured_delay_reports_bit_for_bit(log_520, model, 
 
 
 # --- the measured delay sets the model -----------------------------------------------------------
+
 
 @pytest.mark.parametrize('model', ['sampled', 'loop'])
 def test_one_step_of_measured_delay_gives_548_km_h(log_520, model):
@@ -171,7 +196,7 @@ def test_fractional_delay_is_the_loop_model_with_that_delay(model):
     got = _estimate(est, 480.0)
     assert est.loop_delay_steps == 1.3
     assert got.critical_speeds['A'] == pytest.approx(v_ref, rel=1e-9)
-    assert v_ref * KMH == pytest.approx(506.70, abs=0.05)           # between d = 1 and d = 2
+    assert v_ref * KMH == pytest.approx(506.70, abs=0.05)  # between d = 1 and d = 2
     pair = complex(ref.suspension_pair(P, current=_i0(480.0)))
     assert got.pair() == pytest.approx(pair, rel=1e-9)
     # rounded to 0.01 step: 1.304 is the same loop, 1.31 another one
@@ -204,6 +229,7 @@ def test_realtime_config_starts_at_the_designed_delay(log_520, model):
 
 # --- live (stamp-driven, any arrival order) == offline, with timing ------------------------------
 
+
 def _timing_series(t_end: float) -> tuple[np.ndarray, np.ndarray]:
     """A timing message every 0.1 s of stamps (as the plant): the delay wanders 1.0..1.3 steps,
     and one period of 2.6 (a stall), so that the window mean changes from update to update."""
@@ -213,8 +239,9 @@ def _timing_series(t_end: float) -> tuple[np.ndarray, np.ndarray]:
     return ns, d
 
 
-def _deliver_stamped(feed: StampedMonitor, log, timing, upto: float | None = None,
-                     timing_lag_steps: int = 0):
+def _deliver_stamped(
+    feed: StampedMonitor, log, timing, upto: float | None = None, timing_lag_steps: int = 0
+):
     """Per step: aero state, command, measurement; timing message stamped at step k delivered
     ``timing_lag_steps`` after it (negative: before that step's aero state and measurement)."""
     stamps = np.round(log.t * S).astype(np.int64)
@@ -232,8 +259,9 @@ def _deliver_stamped(feed: StampedMonitor, log, timing, upto: float | None = Non
                 feed.on_timing(ns, d)
         out += feed.on_aero(now, stamps[k], log.speed[k], log.wind_speed[k], log.lift[k])
         feed.on_command(now, log.voltage[k])
-        out += feed.on_measurement(now, stamps[k], log.gap_meas[k], log.current_meas[k],
-                                   log.accel_meas[k])
+        out += feed.on_measurement(
+            now, stamps[k], log.gap_meas[k], log.current_meas[k], log.accel_meas[k]
+        )
         if timing_lag_steps >= 0:
             for ns, d in by_step.pop(k, ()):
                 feed.on_timing(ns, d)
@@ -248,16 +276,25 @@ def _same(x: float, y: float) -> bool:
 def test_stamped_monitor_with_timing_equals_offline_in_either_arrival_order(log_520, model):
     cfg = _config(model, clock_mode='realtime')
     timing = _timing_series(log_520.t[-1])
-    offline = run_offline(cfg, log_520.t, log_520.gap_meas, log_520.current_meas, log_520.speed,
-                          log_520.wind_speed, log_520.lift, log_520.voltage, log_520.accel_meas,
-                          timing=(timing[0] * 1e-9, timing[1]))
+    offline = run_offline(
+        cfg,
+        log_520.t,
+        log_520.gap_meas,
+        log_520.current_meas,
+        log_520.speed,
+        log_520.wind_speed,
+        log_520.lift,
+        log_520.voltage,
+        log_520.accel_meas,
+        timing=(timing[0] * 1e-9, timing[1]),
+    )
     delays = [r.margins['loop_delay_steps'] for r in offline]
     # the window mean of the series above, 0.01 step: the model changed often, and so did the flag
     assert delays[0] == 1.0 and len(set(delays)) >= 8 and max(delays) > 1.2
     assert {r.critical.level for r in offline} >= {OK, ERROR}
     assert max(r.margins['critical_speed_A'] for r in offline) * KMH > 530
     assert min(r.margins['critical_speed_A'] for r in offline) * KMH < 515
-    for lag in (-3, 50):     # timing 3 steps before its stamp's measurement / 50 steps after it
+    for lag in (-3, 50):  # timing 3 steps before its stamp's measurement / 50 steps after it
         live = _deliver_stamped(StampedMonitor(cfg), log_520, timing, timing_lag_steps=lag)
         assert len(offline) - 1 <= len(live) <= len(offline)
         for (ns, rep), ref in zip(live, offline):

@@ -8,6 +8,7 @@ lockstep the measured delay is ``control_delay_steps`` exactly and nothing chang
 is read back from the MCAP recording. Wall time ~30 s on 2 shared cores (4 s realtime, 2 x 2 s
 lockstep, one offline analysis).
 """
+
 from __future__ import annotations
 
 import json
@@ -26,16 +27,26 @@ from maglev_ros.monitor.monitor import DELAY_WINDOW, ERROR
 from maglev_ros.testbed.control import LoopModel
 
 KMH = 3.6
-V_A_LOCKSTEP = 668.66    # km/h, 1 kHz, d = 0 (README)
-V_A_ONE_STEP = 548.14    # km/h, 1 kHz, d = 1
+V_A_LOCKSTEP = 668.66  # km/h, 1 kHz, d = 0 (README)
+V_A_ONE_STEP = 548.14  # km/h, 1 kHz, d = 1
 TIMEOUT = 240
 S = 1_000_000_000
 
 
 def _run(maglev_cmd, env, tmp_path, name, mode, duration, sets):
     mcap, summary = tmp_path / f'{name}.mcap', tmp_path / f'{name}.json'
-    cmd = maglev_cmd + ['run', '--mode', mode, '--duration', str(duration), '--record', str(mcap),
-                        '--summary-json', str(summary), '--quiet']
+    cmd = maglev_cmd + [
+        'run',
+        '--mode',
+        mode,
+        '--duration',
+        str(duration),
+        '--record',
+        str(mcap),
+        '--summary-json',
+        str(summary),
+        '--quiet',
+    ]
     for s in sets:
         cmd += ['--set', s]
     assert env['FASTDDS_BUILTIN_TRANSPORTS'] == 'SHM'
@@ -64,8 +75,9 @@ def _values(mcap):
 
 def test_realtime_monitor_models_the_measured_delay(maglev_cmd, ros_env, tmp_path):
     duration = 4.0
-    mcap, summary = _run(maglev_cmd, ros_env, tmp_path, 'rt', 'realtime', duration,
-                         ['speed_kmh=600'])
+    mcap, summary = _run(
+        maglev_cmd, ros_env, tmp_path, 'rt', 'realtime', duration, ['speed_kmh=600']
+    )
     values, live, arrays = _values(mcap)
     assert values['clock_mode'] == 'realtime' and values['monitor_model'] == 'loop'
     p, rate = MaglevParams.from_mapping(values), float(values['control_rate'])
@@ -77,12 +89,15 @@ def test_realtime_monitor_models_the_measured_delay(maglev_cmd, ros_env, tmp_pat
     assert margins and margins[-1][0] == last_update_ns, (margins[-1][0], last_update_ns)
     # every update recorded, from the first (before the monitor awaited the recorder, 2 of 9
     # runs lacked the first 2.1 s, or all, of the monitor's outputs)
-    assert margins[0][0] == S // 10 and len(margins) == last_update_ns // (S // 10), \
-        f'{len(margins)} updates recorded, from {margins[0][0] / S} s'
+    assert margins[0][0] == S // 10 and len(margins) == last_update_ns // (
+        S // 10
+    ), f'{len(margins)} updates recorded, from {margins[0][0] / S} s'
     t_ns = np.array([s for s, _ in timing], dtype=np.int64)
     t_d = np.array([d['command_delay_steps'] for _, d in timing])
-    assert np.all(t_d >= 1.0), f'realtime: a command acts one step after its sample at the ' \
-                               f'earliest, the plant says {t_d.min()}'
+    assert np.all(t_d >= 1.0), (
+        f'realtime: a command acts one step after its sample at the '
+        f'earliest, the plant says {t_d.min()}'
+    )
     # every update models a loop with at least one step of delay: the designed one (1) before
     # the first timing message, then the mean of those stamped in the second before it
     assert all(m['loop_delay_steps'] >= 1.0 for _, m in margins)
@@ -97,27 +112,35 @@ def test_realtime_monitor_models_the_measured_delay(maglev_cmd, ros_env, tmp_pat
     rows = []
     for stamp, m in last:
         sel = (t_ns >= stamp - window) & (t_ns < stamp)
-        assert np.count_nonzero(sel) == 10       # one timing message per 0.1 s of stamps
+        assert np.count_nonzero(sel) == 10  # one timing message per 0.1 s of stamps
         mean = float(t_d[sel].mean())
         if mean not in cache:
             cache[mean] = LoopModel.with_delay(mean / rate, rate).critical_speeds(p).A.speed
         ref = cache[mean]
-        rows.append((stamp / S, mean, m['loop_delay_steps'], m['critical_speed_A'] * KMH,
-                     ref * KMH))
+        rows.append(
+            (stamp / S, mean, m['loop_delay_steps'], m['critical_speed_A'] * KMH, ref * KMH)
+        )
         assert m['critical_speed_A'] == pytest.approx(ref, rel=0.01), rows[-1]
-        assert m['critical_speed_A'] * KMH < 0.9 * 668.7            # not the lockstep model
-    print('\n[realtime] stamp s, measured delay, monitor delay, monitor v_A, LoopModel v_A:\n  '
-          + '\n  '.join(f'{a:.1f} {b:.4f} {c:.2f} {d:.2f} {e:.2f}' for a, b, c, d, e in rows)
-          + f'\n  timing messages {t_d.min():.3f}..{t_d.max():.3f} steps; run summary: mean '
-          f"{summary['realtime']['delay_steps_mean']:.3f} steps, v_A "
-          f"{summary['realtime']['critical_speed_A_kmh']:.1f} km/h")
+        assert m['critical_speed_A'] * KMH < 0.9 * 668.7  # not the lockstep model
+    print(
+        '\n[realtime] stamp s, measured delay, monitor delay, monitor v_A, LoopModel v_A:\n  '
+        + '\n  '.join(f'{a:.1f} {b:.4f} {c:.2f} {d:.2f} {e:.2f}' for a, b, c, d, e in rows)
+        + f'\n  timing messages {t_d.min():.3f}..{t_d.max():.3f} steps; run summary: mean '
+        f"{summary['realtime']['delay_steps_mean']:.3f} steps, v_A "
+        f"{summary['realtime']['critical_speed_A_kmh']:.1f} km/h"
+    )
     # /diagnostics: past 548 km/h at 600 -> ERROR
     assert live and max(level for _, level, _, _ in live) == ERROR, live[-3:]
     assert next(msg for _, level, msg, _ in live if level == ERROR).startswith(
-        'past critical speed A')
+        'past critical speed A'
+    )
     # maglev analyze log on the recording: the live monitor's last update
-    proc = subprocess.run(maglev_cmd + ['analyze', 'log', str(mcap), '--json', '--no-plot'],
-                          capture_output=True, text=True, timeout=TIMEOUT)
+    proc = subprocess.run(
+        maglev_cmd + ['analyze', 'log', str(mcap), '--json', '--no-plot'],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     rep = json.loads(proc.stdout)
     final = margins[-1][1]
@@ -140,4 +163,4 @@ def test_lockstep_monitor_keeps_the_configured_loop(maglev_cmd, ros_env, tmp_pat
     for stamp, m in margins:
         assert m['loop_delay_steps'] == cds, stamp
         assert m['critical_speed_A'] * KMH == pytest.approx(v_a, abs=0.05), stamp
-    assert live and all(level == 0 for _, level, _, _ in live)     # 300 km/h: far from v_A
+    assert live and all(level == 0 for _, level, _, _ in live)  # 300 km/h: far from v_A

@@ -3,6 +3,7 @@
 Every bad-input class must raise ConfigError with one line naming the key, the value and what
 is allowed. Wall time: well under 1 s.
 """
+
 from __future__ import annotations
 
 import math
@@ -11,14 +12,35 @@ import pytest
 import yaml
 
 from maglev_ros import params
-from maglev_ros.params import SCHEMA, ConfigError, load_config, load_yaml, parse_assignment, validate_value
+from maglev_ros.params import (
+    SCHEMA,
+    ConfigError,
+    load_config,
+    load_yaml,
+    parse_assignment,
+    validate_value,
+)
 
 # docs/model.md section 5 (the study's Table 1)
-SPEC_DEFAULTS = {'mass': 2.1e4, 'gravity': 9.8, 'turns': 320, 'pole_area': 2.0, 'resistance': 10.0,
-                 'nominal_gap': 0.01, 'vacuum_permeability': 4e-7 * math.pi, 'air_density': 1.225,
-                 'reference_area': 10.0, 'wind_speed': 10.7, 'kp': 2.0e4, 'kd': 500.0, 'ka': 50.0}
-SET_NAMES = ('kp kd ka lift_coefficient mass turns pole_area resistance nominal_gap gravity air_density '
-             'reference_area wind_speed control_rate control_delay_steps').split()
+SPEC_DEFAULTS = {
+    'mass': 2.1e4,
+    'gravity': 9.8,
+    'turns': 320,
+    'pole_area': 2.0,
+    'resistance': 10.0,
+    'nominal_gap': 0.01,
+    'vacuum_permeability': 4e-7 * math.pi,
+    'air_density': 1.225,
+    'reference_area': 10.0,
+    'wind_speed': 10.7,
+    'kp': 2.0e4,
+    'kd': 500.0,
+    'ka': 50.0,
+}
+SET_NAMES = (
+    'kp kd ka lift_coefficient mass turns pole_area resistance nominal_gap gravity air_density '
+    'reference_area wind_speed control_rate control_delay_steps'
+).split()
 
 
 def write(tmp_path, text, name='p.yaml'):
@@ -33,6 +55,7 @@ def ros_yaml(**values):
 
 # --- schema --------------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('key, value', sorted(SPEC_DEFAULTS.items()))
 def test_defaults_are_spec_section5(key, value):
     assert SCHEMA[key].default == pytest.approx(value, rel=1e-12)
@@ -40,8 +63,10 @@ def test_defaults_are_spec_section5(key, value):
 
 def test_loop_defaults():
     assert SCHEMA['control_rate'].default == 1000.0 and SCHEMA['control_delay_steps'].default == 0
-    assert SCHEMA['lift_coefficient'].default < 0          # upward lift by default
-    assert isinstance(SCHEMA['turns'].default, int) and isinstance(SCHEMA['control_delay_steps'].default, int)
+    assert SCHEMA['lift_coefficient'].default < 0  # upward lift by default
+    assert isinstance(SCHEMA['turns'].default, int) and isinstance(
+        SCHEMA['control_delay_steps'].default, int
+    )
 
 
 @pytest.mark.parametrize('name', list(SCHEMA))
@@ -66,11 +91,21 @@ def test_shipped_params_yaml_equals_the_schema_defaults():
 
 # --- good input ----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('key, text, expected', [
-    ('kp', '25000', 25000.0), ('kp', ' 2.5e4 ', 25000.0), ('lift_coefficient', '-0.06', -0.06),
-    ('turns', '400', 400), ('turns', '400.0', 400), ('control_delay_steps', '2', 2),
-    ('unipolar_current', 'false', False), ('unipolar_current', 'On', True), ('clock_mode', 'realtime', 'realtime'),
-])
+
+@pytest.mark.parametrize(
+    'key, text, expected',
+    [
+        ('kp', '25000', 25000.0),
+        ('kp', ' 2.5e4 ', 25000.0),
+        ('lift_coefficient', '-0.06', -0.06),
+        ('turns', '400', 400),
+        ('turns', '400.0', 400),
+        ('control_delay_steps', '2', 2),
+        ('unipolar_current', 'false', False),
+        ('unipolar_current', 'On', True),
+        ('clock_mode', 'realtime', 'realtime'),
+    ],
+)
 def test_parse_assignment_coerces(key, text, expected):
     k, v = parse_assignment(f'{key}={text}')
     assert k == key and v == expected and type(v) is type(expected)
@@ -93,8 +128,10 @@ def test_load_config_layers_in_order(tmp_path):
 
 
 def test_node_sections_merge_and_use_sim_time_is_ignored(tmp_path):
-    text = ('/**:\n  ros__parameters:\n    kp: 1.0\n    use_sim_time: true\n'
-            '/controller:\n  ros__parameters:\n    kd: 2.0\n')
+    text = (
+        '/**:\n  ros__parameters:\n    kp: 1.0\n    use_sim_time: true\n'
+        '/controller:\n  ros__parameters:\n    kd: 2.0\n'
+    )
     assert load_yaml(write(tmp_path, text)) == {'kp': 1.0, 'kd': 2.0}
 
 
@@ -122,23 +159,39 @@ def test_unit_conversions():
 
 # --- bad input: one line naming key, value and what is allowed -----------------------------------
 
+
 def one_line(exc: pytest.ExceptionInfo) -> str:
     text = str(exc.value)
     assert '\n' not in text and text
     return text
 
 
-@pytest.mark.parametrize('key, value, allowed', [
-    ('mass', '0', '> 0'), ('mass', '-5', '> 0'),
-    ('nominal_gap', '0', '> 0'), ('nominal_gap', '0.5', '<= 0.1'),
-    ('turns', '0', '>= 1'), ('turns', '10.5', 'an integer'),
-    ('resistance', '-1', '> 0'), ('pole_area', '0', '> 0'), ('gravity', '0', '> 0'),
-    ('air_density', '-1', '>= 0'), ('reference_area', '-1', '>= 0'), ('wind_speed', '1000', '<= 100'),
-    ('lift_coefficient', '2', '<= 1'), ('kp', '-1', '>= 0'), ('kd', '-1', '>= 0'), ('ka', '-1', '>= 0'),
-    ('control_rate', '0', '>= 1'), ('control_rate', '1e7', '<= 1e+06'),
-    ('control_delay_steps', '-1', '>= 0'), ('control_delay_steps', '1.5', 'an integer'),
-    ('contact_gap', '0', '> 0'),
-])
+@pytest.mark.parametrize(
+    'key, value, allowed',
+    [
+        ('mass', '0', '> 0'),
+        ('mass', '-5', '> 0'),
+        ('nominal_gap', '0', '> 0'),
+        ('nominal_gap', '0.5', '<= 0.1'),
+        ('turns', '0', '>= 1'),
+        ('turns', '10.5', 'an integer'),
+        ('resistance', '-1', '> 0'),
+        ('pole_area', '0', '> 0'),
+        ('gravity', '0', '> 0'),
+        ('air_density', '-1', '>= 0'),
+        ('reference_area', '-1', '>= 0'),
+        ('wind_speed', '1000', '<= 100'),
+        ('lift_coefficient', '2', '<= 1'),
+        ('kp', '-1', '>= 0'),
+        ('kd', '-1', '>= 0'),
+        ('ka', '-1', '>= 0'),
+        ('control_rate', '0', '>= 1'),
+        ('control_rate', '1e7', '<= 1e+06'),
+        ('control_delay_steps', '-1', '>= 0'),
+        ('control_delay_steps', '1.5', 'an integer'),
+        ('contact_gap', '0', '> 0'),
+    ],
+)
 def test_out_of_range(key, value, allowed):
     with pytest.raises(ConfigError) as exc:
         parse_assignment(f'{key}={value}')
@@ -154,9 +207,20 @@ def test_not_a_number(value):
     assert "'kp'" in text and repr(value) in text and 'a number >= 0' in text
 
 
-@pytest.mark.parametrize('key, value', [('kp', True), ('kp', None), ('kp', [1, 2]), ('kp', {'a': 1}),
-                                        ('unipolar_current', 'maybe'), ('unipolar_current', 3),
-                                        ('clock_mode', 'fast'), ('clock_mode', 1), ('turns', float('nan'))])
+@pytest.mark.parametrize(
+    'key, value',
+    [
+        ('kp', True),
+        ('kp', None),
+        ('kp', [1, 2]),
+        ('kp', {'a': 1}),
+        ('unipolar_current', 'maybe'),
+        ('unipolar_current', 3),
+        ('clock_mode', 'fast'),
+        ('clock_mode', 1),
+        ('turns', float('nan')),
+    ],
+)
 def test_wrong_type(key, value):
     with pytest.raises(ConfigError) as exc:
         validate_value(key, value)
@@ -195,15 +259,18 @@ def test_missing_scenario_by_name():
         load_config(scenario='no_such_scenario')
 
 
-@pytest.mark.parametrize('text, match', [
-    ('/**:\n  ros__parameters:\n    kp: [1, 2\n', 'not valid YAML at line'),
-    ('/**: {ros__parameters: {kp: 1}\n', 'not valid YAML'),
-    ('kp: 1\n', 'must be a ROS parameter file'),                          # flat, no /** section
-    ('/**:\n  kp: 1\n', "section '/\\*\\*' is not"),                       # no ros__parameters
-    ('/**:\n  ros__parameters: 5\n', 'must be a ROS parameter file'),
-    ('- 1\n- 2\n', 'must be a ROS parameter file'),
-    ('', 'must be a ROS parameter file'),
-])
+@pytest.mark.parametrize(
+    'text, match',
+    [
+        ('/**:\n  ros__parameters:\n    kp: [1, 2\n', 'not valid YAML at line'),
+        ('/**: {ros__parameters: {kp: 1}\n', 'not valid YAML'),
+        ('kp: 1\n', 'must be a ROS parameter file'),  # flat, no /** section
+        ('/**:\n  kp: 1\n', "section '/\\*\\*' is not"),  # no ros__parameters
+        ('/**:\n  ros__parameters: 5\n', 'must be a ROS parameter file'),
+        ('- 1\n- 2\n', 'must be a ROS parameter file'),
+        ('', 'must be a ROS parameter file'),
+    ],
+)
 def test_malformed_yaml(tmp_path, text, match):
     with pytest.raises(ConfigError, match=match) as exc:
         load_yaml(write(tmp_path, text))

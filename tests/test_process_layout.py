@@ -19,6 +19,7 @@
 Every ROS process gets FASTDDS_BUILTIN_TRANSPORTS=SHM and a private ROS_DOMAIN_ID (ros_env).
 Four runs, 8 s simulated; about 30 s wall on the shared 2-core machine.
 """
+
 from __future__ import annotations
 
 import json
@@ -40,18 +41,27 @@ from maglev_ros import runner
 from _testbed import MAGLEV, run_graph
 
 LOG_KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
-SCENARIO = ['speed_profile=ramp', 'ramp_start_kmh=400', 'ramp_end_kmh=450', 'ramp_rate_kmh_s=50',
-            'gusts=true', 'sensor_mode=realistic', 'seed=7']
+SCENARIO = [
+    'speed_profile=ramp',
+    'ramp_start_kmh=400',
+    'ramp_end_kmh=450',
+    'ramp_rate_kmh_s=50',
+    'gusts=true',
+    'sensor_mode=realistic',
+    'seed=7',
+]
 SHM = 'FASTDDS_BUILTIN_TRANSPORTS'
 
 
 # --- (a) the same loop in one process or four ----------------------------------------------------
 
+
 def test_lockstep_per_node_and_composed_are_bit_identical(ros_env, tmp_path):
     assert ros_env[SHM] == 'SHM'
-    runs = {layout: run_graph(ros_env, tmp_path, layout, SCENARIO + [f'process_layout={layout}'],
-                              2.0)
-            for layout in ('per_node', 'composed')}
+    runs = {
+        layout: run_graph(ros_env, tmp_path, layout, SCENARIO + [f'process_layout={layout}'], 2.0)
+        for layout in ('per_node', 'composed')
+    }
     for layout, r in runs.items():
         assert r.rc == 0, f'{layout}: {r.stderr[-2000:]}'
         assert r.summary['steps'] == 2000 and r.summary['completed'] is True
@@ -70,23 +80,41 @@ def test_lockstep_per_node_and_composed_are_bit_identical(ros_env, tmp_path):
         assert a.shape == b.shape == (2000,), (key, a.shape, b.shape)
         assert np.array_equal(a, b, equal_nan=True), (
             f'{key} differs: first at step {int(np.argmax(a != b))}, max |diff| '
-            f'{np.nanmax(np.abs(a - b)):.3g}')
+            f'{np.nanmax(np.abs(a - b)):.3g}'
+        )
 
 
 # --- (b) bad input: nothing starts ---------------------------------------------------------------
 
-@pytest.mark.parametrize('setting,allowed', [
-    ('process_layout=bogus', ['per_node', 'composed']),
-    ('realtime_priority=200', ['0', '98']),
-    ('realtime_priority=-1', ['0', '98']),
-    ('loop_cpus=7-9', ['auto', str(sorted(os.sched_getaffinity(0)))]),
-])
+
+@pytest.mark.parametrize(
+    'setting,allowed',
+    [
+        ('process_layout=bogus', ['per_node', 'composed']),
+        ('realtime_priority=200', ['0', '98']),
+        ('realtime_priority=-1', ['0', '98']),
+        ('loop_cpus=7-9', ['auto', str(sorted(os.sched_getaffinity(0)))]),
+    ],
+)
 def test_bad_realtime_setting_exits_2_before_any_process(ros_env, tmp_path, setting, allowed):
     key, value = setting.split('=')
     summary = tmp_path / 's.json'
-    proc = subprocess.run([*MAGLEV, 'run', '--no-record', '--no-monitor', '--summary-json',
-                           str(summary), '--set', setting], env=ros_env, capture_output=True,
-                          text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            *MAGLEV,
+            'run',
+            '--no-record',
+            '--no-monitor',
+            '--summary-json',
+            str(summary),
+            '--set',
+            setting,
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -100,18 +128,37 @@ def test_bad_realtime_setting_exits_2_before_any_process(ros_env, tmp_path, sett
 
 # --- (c) realtime, composed: what the summary says first --------------------------------------
 
+
 def summary_lines(stdout: str) -> list[str]:
     lines = stdout.splitlines()
-    return lines[lines.index('maglev run summary'):]
+    return lines[lines.index('maglev run summary') :]
 
 
 def test_realtime_composed_summary(ros_env, tmp_path):
-    r = run_graph(ros_env, tmp_path, 'rt', ['process_layout=composed', 'realtime_priority=10'],
-                  2.0, mode='realtime')
+    r = run_graph(
+        ros_env,
+        tmp_path,
+        'rt',
+        ['process_layout=composed', 'realtime_priority=10'],
+        2.0,
+        mode='realtime',
+    )
     assert r.rc == 0, r.stderr[-2000:]
     rt = r.summary['realtime']
-    print(json.dumps({k: rt.get(k) for k in ('held', 'reasons', 'delay_histogram',
-                                             'critical_speed_A_kmh', 'process_policy')}))
+    print(
+        json.dumps(
+            {
+                k: rt.get(k)
+                for k in (
+                    'held',
+                    'reasons',
+                    'delay_histogram',
+                    'critical_speed_A_kmh',
+                    'process_policy',
+                )
+            }
+        )
+    )
     for key in ('held', 'reasons', 'delay_histogram', 'critical_speed_A_kmh', 'process_policy'):
         assert key in rt, key
     assert r.summary['runner']['processes'] == {'loop': list(runner.CORE_NODES)}
@@ -121,7 +168,8 @@ def test_realtime_composed_summary(ros_env, tmp_path):
     assert hist and min(hist) >= 1
     assert 0 < sum(hist.values()) <= r.summary['steps'] == 2000
     assert rt['delay_steps_mean'] == pytest.approx(
-        sum(d * n for d, n in hist.items()) / sum(hist.values()), rel=1e-9)
+        sum(d * n for d, n in hist.items()) / sum(hist.values()), rel=1e-9
+    )
     # the loop that ran has at least the designed one-step delay: v_A no higher than designed
     v_a = rt['critical_speed_A_kmh']
     assert math.isfinite(v_a) and 0 < v_a <= rt['designed_critical_speed_A_kmh'] + 1.0
@@ -130,7 +178,10 @@ def test_realtime_composed_summary(ros_env, tmp_path):
         cpu = max(os.sched_getaffinity(0))
         assert pol['scheduler'] == 'fifo' and pol['priority'] == 10, pol
         # every thread FIFO but the middleware's background ones (realtime.MIDDLEWARE_BACKGROUND_THREADS)
-        assert pol['threads'] > 1 and pol['threads_fifo'] + pol['background_threads'] == pol['threads'], pol
+        assert (
+            pol['threads'] > 1
+            and pol['threads_fifo'] + pol['background_threads'] == pol['threads']
+        ), pol
         assert pol['threads_fifo'] >= 1 and 1 <= pol['background_threads'] <= 3, pol
         assert pol['cpus'] == ([cpu] if len(os.sched_getaffinity(0)) >= 2 else pol['cpus'])
         assert pol['memory_locked'] is True and pol['warnings'] == [], pol
@@ -141,12 +192,15 @@ def test_realtime_composed_summary(ros_env, tmp_path):
     assert first.startswith('real time          held') == rt['held']
     if not rt['held']:
         assert rt['reasons'][0] in first
-    where = {name: next(i for i, ln in enumerate(lines) if ln.strip().startswith(name))
-             for name in ('mode', 'stable')}
+    where = {
+        name: next(i for i, ln in enumerate(lines) if ln.strip().startswith(name))
+        for name in ('mode', 'stable')
+    }
     assert 1 < where['mode'] < where['stable']
 
 
 # --- (d) the OS refuses the priority: the run goes on --------------------------------------------
+
 
 def _rtprio_zero() -> None:
     resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
@@ -177,19 +231,37 @@ def unprivileged_prefix() -> tuple[list[str], int | None, str]:
     if os.geteuid() != 0:
         candidates.append(([], None, f'as uid {os.geteuid()}'))
     elif shutil.which('setpriv'):
-        candidates.append((['setpriv', '--reuid=65534', '--regid=65534', '--clear-groups'],
-                           65534, 'as uid 65534 (setpriv)'))
-        candidates.append((['setpriv', '--bounding-set=-all', '--inh-caps=-all'],
-                           None, 'as uid 0 without capabilities (setpriv)'))
+        candidates.append(
+            (
+                ['setpriv', '--reuid=65534', '--regid=65534', '--clear-groups'],
+                65534,
+                'as uid 65534 (setpriv)',
+            )
+        )
+        candidates.append(
+            (
+                ['setpriv', '--bounding-set=-all', '--inh-caps=-all'],
+                None,
+                'as uid 0 without capabilities (setpriv)',
+            )
+        )
     tried = []
     for prefix, uid, how in candidates:
-        probe = subprocess.run([*prefix, sys.executable, '-c', PROBE], capture_output=True,
-                               text=True, timeout=30, preexec_fn=_rtprio_zero, cwd='/')
+        probe = subprocess.run(
+            [*prefix, sys.executable, '-c', PROBE],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            preexec_fn=_rtprio_zero,
+            cwd='/',
+        )
         if probe.returncode == 0 and probe.stdout.strip() == 'refused':
             return prefix, uid, how
         tried.append(f'{how}: {(probe.stdout + probe.stderr).strip()[-200:]}')
-    pytest.skip('no way to run without the right to SCHED_FIFO here '
-                f"({'; '.join(tried) or 'not root and no setpriv'})")
+    pytest.skip(
+        'no way to run without the right to SCHED_FIFO here '
+        f"({'; '.join(tried) or 'not root and no setpriv'})"
+    )
 
 
 def test_realtime_priority_refused_keeps_going(ros_env):
@@ -199,15 +271,40 @@ def test_realtime_priority_refused_keeps_going(ros_env):
         if uid is not None:
             os.chown(work, uid, uid)
         print('running', how)
-        env = dict(ros_env, HOME=str(work), ROS_HOME=str(work / 'ros'),
-                   ROS_LOG_DIR=str(work / 'log'), TMPDIR=str(work), PYTHONDONTWRITEBYTECODE='1')
+        env = dict(
+            ros_env,
+            HOME=str(work),
+            ROS_HOME=str(work / 'ros'),
+            ROS_LOG_DIR=str(work / 'log'),
+            TMPDIR=str(work),
+            PYTHONDONTWRITEBYTECODE='1',
+        )
         assert env[SHM] == 'SHM'
         summary = work / 's.json'
-        proc = subprocess.run([*prefix, *MAGLEV, 'run', '--mode', 'realtime', '--duration', '2',
-                               '--quiet', '--no-monitor', '--no-record', '--summary-json',
-                               str(summary), '--set', 'realtime_priority=10'],
-                              env=env, capture_output=True, text=True, timeout=120,
-                              preexec_fn=_rtprio_zero, cwd=work)
+        proc = subprocess.run(
+            [
+                *prefix,
+                *MAGLEV,
+                'run',
+                '--mode',
+                'realtime',
+                '--duration',
+                '2',
+                '--quiet',
+                '--no-monitor',
+                '--no-record',
+                '--summary-json',
+                str(summary),
+                '--set',
+                'realtime_priority=10',
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            preexec_fn=_rtprio_zero,
+            cwd=work,
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
         text = proc.stdout + proc.stderr
         warn = [ln for ln in text.splitlines() if 'WARN' in ln and 'SCHED_FIFO' in ln]
@@ -218,7 +315,9 @@ def test_realtime_priority_refused_keeps_going(ros_env):
         pol = s['realtime']['process_policy']
         assert pol['scheduler'] == 'other' and pol['threads_fifo'] == 0, pol
         assert any('SCHED_FIFO' in w for w in pol['warnings']), pol
-        assert any(ln.strip().startswith('WARN') and 'SCHED_FIFO' in ln
-                   for ln in summary_lines(proc.stdout))
+        assert any(
+            ln.strip().startswith('WARN') and 'SCHED_FIFO' in ln
+            for ln in summary_lines(proc.stdout)
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)

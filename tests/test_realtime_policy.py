@@ -18,6 +18,7 @@
 
 Wall time: about 2 s (1 s of it the 1e6-period loop, the rest the two child processes).
 """
+
 from __future__ import annotations
 
 import json
@@ -33,25 +34,31 @@ from maglev_ros import params
 from maglev_ros.params import ConfigError
 from maglev_ros.testbed import realtime
 from maglev_ros.testbed.realtime import ProcessPolicy, next_deadline, parse_cpus, policy_for
-from maglev_ros.testbed.run_summary import (REALTIME_LATE_LIMIT, REALTIME_MISS_LIMIT,
-                                            realtime_verdict)
+from maglev_ros.testbed.run_summary import (
+    REALTIME_LATE_LIMIT,
+    REALTIME_MISS_LIMIT,
+    realtime_verdict,
+)
 
 # --- parse_cpus --------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize('text,available,expected', [
-    ('', [0, 1], None),
-    ('  ', [0, 1], None),
-    ('auto', [0], None),            # one CPU: nothing to keep free for the observers
-    ('auto', [0, 1], (1,)),         # the last CPU
-    ('auto', [0, 2, 5], (5,)),
-    ('0-1', [0, 1], (0, 1)),
-    ('1,0', [0, 1], (0, 1)),        # sorted
-    ('1', [0, 1], (1,)),
-    (' 0 , 1 ', [0, 1], (0, 1)),
-    ('0-1,1', [0, 1], (0, 1)),      # overlapping parts, once each
-    ('2-3', [0, 1, 2, 3], (2, 3)),
-])
+@pytest.mark.parametrize(
+    'text,available,expected',
+    [
+        ('', [0, 1], None),
+        ('  ', [0, 1], None),
+        ('auto', [0], None),  # one CPU: nothing to keep free for the observers
+        ('auto', [0, 1], (1,)),  # the last CPU
+        ('auto', [0, 2, 5], (5,)),
+        ('0-1', [0, 1], (0, 1)),
+        ('1,0', [0, 1], (0, 1)),  # sorted
+        ('1', [0, 1], (1,)),
+        (' 0 , 1 ', [0, 1], (0, 1)),
+        ('0-1,1', [0, 1], (0, 1)),  # overlapping parts, once each
+        ('2-3', [0, 1, 2, 3], (2, 3)),
+    ],
+)
 def test_parse_cpus(text, available, expected):
     assert parse_cpus(text, available) == expected
 
@@ -62,8 +69,9 @@ def test_parse_cpus_default_is_this_process_affinity():
     assert parse_cpus('auto') == ((mine[-1],) if len(mine) >= 2 else None)
 
 
-@pytest.mark.parametrize('text', ['x', '1-', '-1', '1-x', '1,,0', '1.5', '0:1', 'auto,1', '1-0',
-                                  '0 - 1 - 2', 'none'])
+@pytest.mark.parametrize(
+    'text', ['x', '1-', '-1', '1-x', '1,,0', '1.5', '0:1', 'auto,1', '1-0', '0 - 1 - 2', 'none']
+)
 def test_parse_cpus_rejects_bad_strings(text):
     with pytest.raises(ValueError):
         parse_cpus(text, [0, 1])
@@ -78,8 +86,13 @@ def test_parse_cpus_rejects_unavailable_cpus(text, missing):
 
 # --- policy_for --------------------------------------------------------------------------------
 
-RT = {'clock_mode': 'realtime', 'realtime_priority': 50, 'loop_cpus': '3',
-      'lock_memory': True, 'observer_nice': 5}
+RT = {
+    'clock_mode': 'realtime',
+    'realtime_priority': 50,
+    'loop_cpus': '3',
+    'lock_memory': True,
+    'observer_nice': 5,
+}
 
 
 @pytest.fixture
@@ -94,15 +107,18 @@ def test_policy_lockstep_is_empty(four_cpus, role):
     assert pol == ProcessPolicy() and pol.empty
 
 
-@pytest.mark.parametrize('layout,loop_cpus,loop,observers', [
-    ('composed', '3', (3,), (0, 1, 2)),
-    ('composed', '0-1', (0, 1), (2, 3)),
-    ('composed', 'auto', (3,), (0, 1, 2)),
-    ('per_node', 'auto', None, None),   # four FIFO processes are not packed onto one CPU
-    ('per_node', '3', (3,), (0, 1, 2)),  # an explicit list holds for either layout
-    ('composed', '', None, None),       # no pinning: the observers are not pinned either
-    ('composed', '0-3', (0, 1, 2, 3), None),  # nothing left for the observers: unpinned
-])
+@pytest.mark.parametrize(
+    'layout,loop_cpus,loop,observers',
+    [
+        ('composed', '3', (3,), (0, 1, 2)),
+        ('composed', '0-1', (0, 1), (2, 3)),
+        ('composed', 'auto', (3,), (0, 1, 2)),
+        ('per_node', 'auto', None, None),  # four FIFO processes are not packed onto one CPU
+        ('per_node', '3', (3,), (0, 1, 2)),  # an explicit list holds for either layout
+        ('composed', '', None, None),  # no pinning: the observers are not pinned either
+        ('composed', '0-3', (0, 1, 2, 3), None),  # nothing left for the observers: unpinned
+    ],
+)
 def test_policy_realtime_roles(four_cpus, layout, loop_cpus, loop, observers):
     cfg = dict(RT, loop_cpus=loop_cpus, process_layout=layout)
     lp = policy_for('loop', cfg)
@@ -121,23 +137,26 @@ def test_policy_realtime_priority_zero_and_no_lock(four_cpus):
 
 # --- next_deadline -----------------------------------------------------------------------------
 
-P2 = 2.0 ** -10     # a period exact in binary: ticks are exact, so boundaries are testable
+P2 = 2.0**-10  # a period exact in binary: ticks are exact, so boundaries are testable
 
 
-@pytest.mark.parametrize('now_ticks,j', [
-    (0.0, 1),       # at the start: the first tick after it
-    (0.25, 1),
-    (0.999, 1),
-    (1.0, 2),       # exactly on a tick: strictly after it
-    (1.5, 2),
-    (7.01, 8),      # late by 6 periods: the next future tick, the missed ones are skipped
-    (1e6 + 0.5, 1_000_001),
-])
+@pytest.mark.parametrize(
+    'now_ticks,j',
+    [
+        (0.0, 1),  # at the start: the first tick after it
+        (0.25, 1),
+        (0.999, 1),
+        (1.0, 2),  # exactly on a tick: strictly after it
+        (1.5, 2),
+        (7.01, 8),  # late by 6 periods: the next future tick, the missed ones are skipped
+        (1e6 + 0.5, 1_000_001),
+    ],
+)
 def test_next_deadline_grid(now_ticks, j):
     start = 1024.0
     got_j, t = next_deadline(start, P2, start + now_ticks * P2)
     assert got_j == j
-    assert t == start + j * P2      # on the absolute grid, bit for bit
+    assert t == start + j * P2  # on the absolute grid, bit for bit
     assert t > start + now_ticks * P2
 
 
@@ -146,7 +165,7 @@ def test_next_deadline_no_drift_over_1e6_periods():
     start, period, n = 12345.678, 1e-3, 1_000_000
     late = np.random.default_rng(3).uniform(0.0, 0.4 * period, n).tolist()
     j, t = next_deadline(start, period, start)
-    relative = t                    # a timer re-armed one period after each wake-up
+    relative = t  # a timer re-armed one period after each wake-up
     for i in range(n - 1):
         now = t + late[i]
         j_next, t = next_deadline(start, period, now)
@@ -172,6 +191,7 @@ def test_next_deadline_strictly_after_now_on_float_ticks():
 
 
 # --- realtime_verdict --------------------------------------------------------------------------
+
 
 def test_verdict_thresholds_are_what_the_docs_say():
     assert REALTIME_MISS_LIMIT == 0.001 and REALTIME_LATE_LIMIT == 0.01
@@ -220,8 +240,8 @@ def test_verdict_histogram_mean_and_bias_steps():
 
 def test_verdict_design_delay_shifts_what_is_late():
     d = np.full(1000, 2)
-    assert realtime_verdict(1000, 0, d, 1)['held'] is False   # designed d = 1, ran with 2
-    assert realtime_verdict(1000, 0, d, 2)['held'] is True    # control_delay_steps = 1
+    assert realtime_verdict(1000, 0, d, 1)['held'] is False  # designed d = 1, ran with 2
+    assert realtime_verdict(1000, 0, d, 2)['held'] is True  # control_delay_steps = 1
 
 
 def test_verdict_both_reasons_and_no_commands():
@@ -267,8 +287,9 @@ CHILD_APPLY = textwrap.dedent('''
 
 def run_child(code: str) -> dict:
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE='1')
-    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                          timeout=60, env=env)
+    proc = subprocess.run(
+        [sys.executable, '-c', code], capture_output=True, text=True, timeout=60, env=env
+    )
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -277,13 +298,13 @@ def run_child(code: str) -> dict:
 def test_apply_policy_as_root_reads_back_from_the_kernel():
     out = run_child(CHILD_APPLY)
     k, a = out['kernel'], out['applied']
-    assert k['tids'] >= 4                        # main + 2 before + 1 after
+    assert k['tids'] >= 4  # main + 2 before + 1 after
     assert k['sched'] == [out['FIFO']], 'every thread SCHED_FIFO'
     assert k['prio'] == [10]
     assert k['cpus'] == [[out['cpu']]]
     assert k['vmlck_kb'] > 0, 'memory locked (VmLck in /proc/self/status)'
     assert a['scheduler'] == 'fifo' and a['priority'] == 10
-    assert a['threads'] == a['threads_fifo'] == 3   # main + 2 (the later one did not exist yet)
+    assert a['threads'] == a['threads_fifo'] == 3  # main + 2 (the later one did not exist yet)
     assert a['cpus'] == [out['cpu']] and a['memory_locked'] is True and a['warnings'] == []
     # drop_priority: every thread back to the normal scheduler
     assert out['dropped']['sched'] == [out['OTHER']] and out['dropped']['prio'] == [0]
@@ -302,8 +323,8 @@ CHILD_READ_LOCKED = textwrap.dedent('''
 @pytest.mark.skipif(os.geteuid() != 0, reason='mlockall beyond the memlock limit needs root')
 def test_read_policy_reports_locked_memory():
     out = run_child(CHILD_READ_LOCKED)
-    assert out['applied'] is True and out['vmlck_kb'] > 0    # it is locked ...
-    assert out['read'] is True                               # ... and read_policy should say so
+    assert out['applied'] is True and out['vmlck_kb'] > 0  # it is locked ...
+    assert out['read'] is True  # ... and read_policy should say so
 
 
 CHILD_REFUSED = textwrap.dedent('''
@@ -336,19 +357,24 @@ CHILD_REFUSED = textwrap.dedent('''
 ''')
 
 
-@pytest.mark.parametrize('lock,expected', [('nolock', ['SCHED_FIFO']),
-                                           ('lock', ['SCHED_FIFO', 'mlockall'])])
+@pytest.mark.parametrize(
+    'lock,expected', [('nolock', ['SCHED_FIFO']), ('lock', ['SCHED_FIFO', 'mlockall'])]
+)
 def test_apply_policy_refused_warns_and_goes_on(lock, expected):
-    proc = subprocess.run([sys.executable, '-c', CHILD_REFUSED, lock], capture_output=True,
-                          text=True, timeout=60,
-                          env=dict(os.environ, PYTHONDONTWRITEBYTECODE='1'))
-    assert proc.returncode == 0, proc.stderr       # no exception
+    proc = subprocess.run(
+        [sys.executable, '-c', CHILD_REFUSED, lock],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONDONTWRITEBYTECODE='1'),
+    )
+    assert proc.returncode == 0, proc.stderr  # no exception
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     if 'skip' in out:
         pytest.skip(out['skip'])
     a = out['applied']
     print('refused:', a['warnings'])
-    assert len(a['warnings']) == len(expected)     # one line per refused setting
+    assert len(a['warnings']) == len(expected)  # one line per refused setting
     for line, word in zip(a['warnings'], expected):
         assert word in line and '\n' not in line
     assert 'priority 10' in a['warnings'][0]
@@ -359,19 +385,25 @@ def test_apply_policy_refused_warns_and_goes_on(lock, expected):
 
 # --- parameters --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('key,value,allowed', [
-    ('process_layout', 'foo', ['per_node', 'composed']),
-    ('realtime_priority', '99', ['0', '98']),
-    ('realtime_priority', '-1', ['0', '98']),
-    ('realtime_priority', '1.5', ['0', '98']),
-    ('loop_cpus', '7-9', ['auto', str(sorted(os.sched_getaffinity(0)))]),
-    ('loop_cpus', 'x', ['auto', str(sorted(os.sched_getaffinity(0)))]),
-    ('observer_nice', '20', ['0', '19']),
-    ('spin_ahead', '0.5', ['0', '0.01']),
-])
+
+@pytest.mark.parametrize(
+    'key,value,allowed',
+    [
+        ('process_layout', 'foo', ['per_node', 'composed']),
+        ('realtime_priority', '99', ['0', '98']),
+        ('realtime_priority', '-1', ['0', '98']),
+        ('realtime_priority', '1.5', ['0', '98']),
+        ('loop_cpus', '7-9', ['auto', str(sorted(os.sched_getaffinity(0)))]),
+        ('loop_cpus', 'x', ['auto', str(sorted(os.sched_getaffinity(0)))]),
+        ('observer_nice', '20', ['0', '19']),
+        ('spin_ahead', '0.5', ['0', '0.01']),
+    ],
+)
 def test_bad_realtime_parameters(key, value, allowed):
-    for call in (lambda: params.parse_assignment(f'{key}={value}'),
-                 lambda: params.validate_value(key, value)):
+    for call in (
+        lambda: params.parse_assignment(f'{key}={value}'),
+        lambda: params.validate_value(key, value),
+    ):
         with pytest.raises(ConfigError) as err:
             call()
         msg = str(err.value)
@@ -381,11 +413,19 @@ def test_bad_realtime_parameters(key, value, allowed):
             assert word in msg.split('allowed')[-1], (word, msg)
 
 
-@pytest.mark.parametrize('key,value,expected', [
-    ('process_layout', 'composed', 'composed'), ('realtime_priority', '98', 98),
-    ('realtime_priority', '0', 0), ('loop_cpus', '', ''), ('loop_cpus', 'auto', 'auto'),
-    ('loop_cpus', '0', '0'), ('lock_memory', 'false', False), ('observer_nice', '19', 19),
-])
+@pytest.mark.parametrize(
+    'key,value,expected',
+    [
+        ('process_layout', 'composed', 'composed'),
+        ('realtime_priority', '98', 98),
+        ('realtime_priority', '0', 0),
+        ('loop_cpus', '', ''),
+        ('loop_cpus', 'auto', 'auto'),
+        ('loop_cpus', '0', '0'),
+        ('lock_memory', 'false', False),
+        ('observer_nice', '19', 19),
+    ],
+)
 def test_good_realtime_parameters(key, value, expected):
     assert params.validate_value(key, value) == expected
     assert params.load_config(overrides=[f'{key}={value}'])[key] == expected

@@ -4,6 +4,7 @@ sensor, controller and aero values checked against each other and the run's summ
 
 Wall time: about 15 s (a 2 s simulated run without the monitor, plus start-up and shutdown).
 """
+
 from __future__ import annotations
 
 import json
@@ -24,13 +25,31 @@ def run(tmp_path_factory):
     import os
     import sys
     from conftest import next_domain_id
+
     maglev_cmd = [sys.executable, '-m', 'maglev_ros.cli']
     tmp = tmp_path_factory.mktemp('e2e')
     env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='SHM', ROS_DOMAIN_ID=str(next_domain_id()))
     rec, summary = tmp / 'run.mcap', tmp / 'summary.json'
-    r = subprocess.run(maglev_cmd + ['run', '--scenario', 'scenario_constant.yaml', '--duration', str(DURATION),
-                                     '--no-monitor', '--record', str(rec), '--summary-json', str(summary), '--quiet'],
-                       env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        maglev_cmd
+        + [
+            'run',
+            '--scenario',
+            'scenario_constant.yaml',
+            '--duration',
+            str(DURATION),
+            '--no-monitor',
+            '--record',
+            str(rec),
+            '--summary-json',
+            str(summary),
+            '--quiet',
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     return rec, json.loads(summary.read_text())
 
@@ -38,6 +57,7 @@ def run(tmp_path_factory):
 def decode(path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     out = defaultdict(list)
     with open(path, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -61,7 +81,9 @@ def test_every_topic_every_step(run):
     assert steps == int(DURATION * RATE)
     want = [T.stamp_of_step(k, RATE) for k in range(steps)]
     for topic in (T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND):
-        assert [s for s, _ in data[topic]] == want, f'{topic}: a step is missing, repeated or out of order'
+        assert [
+            s for s, _ in data[topic]
+        ] == want, f'{topic}: a step is missing, repeated or out of order'
     assert data[T.CLOCK] == want
     aero = [s for s, _ in data[T.AERO_STATE]]
     assert aero == want + [T.stamp_of_step(steps, RATE)]  # aero answers each tick with t_{k+1}
@@ -70,8 +92,11 @@ def test_every_topic_every_step(run):
     assert json.loads(meta['maglev_recorder']['counts']) == {t: len(v) for t, v in data.items()}
     assert stats.message_count == sum(len(v) for v in data.values())
     from rosbags.highlevel import AnyReader
+
     with AnyReader([path]) as bag:
-        assert {c.topic: c.msgcount for c in bag.connections} == {t: len(v) for t, v in data.items()}
+        assert {c.topic: c.msgcount for c in bag.connections} == {
+            t: len(v) for t, v in data.items()
+        }
         assert {c.topic: c.msgtype for c in bag.connections} == {t: T.TOPIC_TYPES[t] for t in data}
 
 
@@ -90,7 +115,9 @@ def test_recorded_values_are_consistent(run):
     # initial state: equilibrium gap plus the configured offset
     assert plant[0]['gap'] == pytest.approx(delta0 + params['initial_gap_offset'], abs=1e-15)
     assert plant[-1]['gap'] == summary['final_gap']
-    assert max(abs(p['gap'] - delta0) for p in plant) == pytest.approx(summary['max_gap_deviation'], rel=1e-12)
+    assert max(abs(p['gap'] - delta0) for p in plant) == pytest.approx(
+        summary['max_gap_deviation'], rel=1e-12
+    )
     for k, (p, s, c) in enumerate(zip(plant, sensor, command)):
         stamp = T.stamp_of_step(k, RATE)
         # ideal sensor: the exact sampled plant values
@@ -99,8 +126,12 @@ def test_recorded_values_are_consistent(run):
         # lift of t_k from the aero node is the lift the plant used at t_k
         assert p['lift'] == aero[stamp]['lift']
         # controller law on the measurement: V = V0 + kp z + kd z' + ka z''
-        v = c['bias_voltage'] + params['kp'] * (s['gap'] - delta0) + params['kd'] * s['gap_rate'] \
+        v = (
+            c['bias_voltage']
+            + params['kp'] * (s['gap'] - delta0)
+            + params['kd'] * s['gap_rate']
             + params['ka'] * s['gap_acceleration']
+        )
         assert c['voltage'] == pytest.approx(v, abs=1e-9), k
         # lockstep, no delay: the command of step k is the voltage applied over [t_k, t_k+1)
         if k + 1 < len(plant):

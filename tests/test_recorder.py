@@ -5,6 +5,7 @@ to what was published, the embedded run metadata, finishing on SIGINT and SIGTER
 recovery after SIGKILL (loss <= 1 s). Wall time: about 15 s (three recordings of 2-3 s each
 plus process start-up).
 """
+
 from __future__ import annotations
 
 import json
@@ -22,25 +23,54 @@ HELPERS = Path(__file__).parent / 'helpers'
 sys.path.insert(0, str(HELPERS))
 import fake_publisher as fp  # noqa: E402
 
-TOPICS = {fp.STATE: 'sensor_msgs/msg/JointState', fp.CLOCK: 'rosgraph_msgs/msg/Clock',
-          fp.DIAG: 'diagnostic_msgs/msg/DiagnosticArray', fp.EXTRA: 'sensor_msgs/msg/JointState'}
+TOPICS = {
+    fp.STATE: 'sensor_msgs/msg/JointState',
+    fp.CLOCK: 'rosgraph_msgs/msg/Clock',
+    fp.DIAG: 'diagnostic_msgs/msg/DiagnosticArray',
+    fp.EXTRA: 'sensor_msgs/msg/JointState',
+}
 RATE = 1000.0
 
 
-def start_recorder(env, out: Path, params_file: Path | None = None, chunk_duration: float = 0.5,
-                   executor: str = 'events'):
-    cmd = [sys.executable, '-m', 'maglev_ros.ros.nodes.recorder_node', '--ros-args', '-p', f'output_path:={out}',
-           '-p', f'executor:={executor}',
-           '-p', 'seed:=7', '-p', 'scenario:=unit_test', '-p', f'chunk_duration:={chunk_duration}',
-           '-p', 'run_info:=\'{"mode": "test"}\'']
+def start_recorder(
+    env,
+    out: Path,
+    params_file: Path | None = None,
+    chunk_duration: float = 0.5,
+    executor: str = 'events',
+):
+    cmd = [
+        sys.executable,
+        '-m',
+        'maglev_ros.ros.nodes.recorder_node',
+        '--ros-args',
+        '-p',
+        f'output_path:={out}',
+        '-p',
+        f'executor:={executor}',
+        '-p',
+        'seed:=7',
+        '-p',
+        'scenario:=unit_test',
+        '-p',
+        f'chunk_duration:={chunk_duration}',
+        '-p',
+        'run_info:=\'{"mode": "test"}\'',
+    ]
     if params_file is not None:
         cmd += ['-p', f'params_file:={params_file}']
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 def publish(env, count: int, extra: bool = True) -> subprocess.Popen:
-    cmd = [sys.executable, str(HELPERS / 'fake_publisher.py'), str(count), str(RATE)] + (['extra'] if extra else [])
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, str(HELPERS / 'fake_publisher.py'), str(count), str(RATE)] + (
+        ['extra'] if extra else []
+    )
+    return subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def stop(proc: subprocess.Popen, sig) -> str:
@@ -58,11 +88,15 @@ def check_recording(path: Path, count: int) -> None:
     """Independent readers: mcap + mcap_ros2 (decoded values) and rosbags (counts, QoS)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     with open(path, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         assert summary is not None, 'file not finished (no summary)'
-        counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+        counts = {
+            summary.channels[c].topic: n
+            for c, n in summary.statistics.channel_message_counts.items()
+        }
         assert counts == {t: count for t in TOPICS}, 'a topic is missing or messages were dropped'
         last_log = 0
         last_stamp = {t: -1 for t in TOPICS}
@@ -73,25 +107,33 @@ def check_recording(path: Path, count: int) -> None:
             assert message.log_time >= last_log  # receive times in file order
             last_log = message.log_time
             k = per_topic[t]
-            assert message.publish_time == fp.stamp_ns(k, RATE)  # header stamp, in order, none missing
+            assert message.publish_time == fp.stamp_ns(
+                k, RATE
+            )  # header stamp, in order, none missing
             assert message.publish_time > last_stamp[t]
             last_stamp[t] = message.publish_time
             if t in (fp.STATE, fp.EXTRA):
                 assert list(msg.name) == ['gap', 'gap_rate', 'current']
                 assert list(msg.position) == fp.values(k)
             elif t == fp.DIAG:
-                assert msg.status[0].message == f'k={k}' and msg.status[0].values[0].value == str(k)
+                assert msg.status[0].message == f'k={k}' and msg.status[0].values[0].value == str(
+                    k
+                )
             per_topic[t] += 1
     from rosbags.highlevel import AnyReader
     from rosbags.interfaces import QosReliability
+
     with AnyReader([path]) as bag:
         assert {c.topic: c.msgcount for c in bag.connections} == {t: count for t in TOPICS}
         for c in bag.connections:
             assert c.ext.offered_qos_profiles[0].reliability == QosReliability.RELIABLE
 
 
-@pytest.mark.parametrize('sig, executor', [(signal.SIGINT, 'events'), (signal.SIGTERM, 'single')],
-                         ids=['SIGINT-events', 'SIGTERM-single'])
+@pytest.mark.parametrize(
+    'sig, executor',
+    [(signal.SIGINT, 'events'), (signal.SIGTERM, 'single')],
+    ids=['SIGINT-events', 'SIGTERM-single'],
+)
 def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig, executor):
     out = tmp_path / 'run.mcap'
     params = tmp_path / 'params.yaml'
@@ -144,14 +186,30 @@ def test_sigkill_loses_at_most_the_open_chunk(ros_env, tmp_path):
     got, report = mcap_io.read_messages(out)
     assert not report.complete and report.messages > 1000
     lost_s = (kill_ns - report.last_log_time) / 1e9
-    print(f'SIGKILL: {report.messages} messages recovered, last {lost_s:.3f} s before the kill lost')
+    print(
+        f'SIGKILL: {report.messages} messages recovered, last {lost_s:.3f} s before the kill lost'
+    )
     assert lost_s <= 1.0
     fixed = tmp_path / 'fixed.mcap'
-    result = subprocess.run([sys.executable, '-m', 'maglev_ros.cli', 'replay', '--recover', str(out), '-o', str(fixed)],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'maglev_ros.cli',
+            'replay',
+            '--recover',
+            str(out),
+            '-o',
+            str(fixed),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr
     assert f'recovered {report.messages} messages' in result.stdout
     from mcap.reader import make_reader
+
     with open(fixed, 'rb') as f:
         reader = make_reader(f)
         assert reader.get_summary().statistics.message_count == report.messages

@@ -12,6 +12,7 @@ stamp, level and message (189 updates; WARN first at 7.4 s, ERROR at 14.1 s). Th
 of the last update shows the monitor got all 19,000 measurements. (With the earlier timer on
 the node clock, a loaded CI machine saw WARN 0.63 s late in replay.) Wall time: ~25 s per rate.
 """
+
 from __future__ import annotations
 
 import json
@@ -49,35 +50,82 @@ def diagnostics_of(items) -> list:
 
 def critical_statuses(arrays) -> dict[int, tuple[int, str]]:
     """stamp (ns) -> (level, message) of the ``critical_speed`` status."""
-    return {d.header.stamp.sec * 10**9 + d.header.stamp.nanosec: (int(s.level), s.message)
-            for d in arrays for s in d.status if 'critical_speed' in s.name}
+    return {
+        d.header.stamp.sec * 10**9 + d.header.stamp.nanosec: (int(s.level), s.message)
+        for d in arrays
+        for s in d.status
+        if 'critical_speed' in s.name
+    }
 
 
 @pytest.mark.skipif(not BAG.exists(), reason='bags/ramp_A.mcap not present')
 @pytest.mark.parametrize('rate', [2, 4])
-def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(ros_env, tmp_path, maglev_cmd, rate):
+def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(
+    ros_env, tmp_path, maglev_cmd, rate
+):
     msgs, _report = mcap_io.read_messages(BAG, [T.DIAGNOSTICS])
     live = critical_statuses(diagnostics_of(m.data for m in msgs))
     live_levels = {ns: lv for ns, (lv, _m) in live.items()}
     assert levels_in_order(live_levels) == [0, 1, 2]  # OK -> WARN -> ERROR in the live run
-    sensor_stamps = [m.publish_time for m in mcap_io.read_messages(BAG, [T.SENSOR_MEASUREMENT])[0]]  # header stamps
+    sensor_stamps = [
+        m.publish_time for m in mcap_io.read_messages(BAG, [T.SENSOR_MEASUREMENT])[0]
+    ]  # header stamps
     params = tmp_path / 'params.yaml'
     params.write_text(mcap_io.read_metadata(BAG)['maglev_run']['parameters_yaml'])
     out = tmp_path / 'flags.json'
-    monitor = subprocess.Popen([sys.executable, '-m', 'maglev_ros.ros.nodes.monitor_node', '--ros-args',
-                                '--params-file', str(params), '-p', 'use_sim_time:=true'],
-                               env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    monitor = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'maglev_ros.ros.nodes.monitor_node',
+            '--ros-args',
+            '--params-file',
+            str(params),
+            '-p',
+            'use_sim_time:=true',
+        ],
+        env=ros_env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     # 'ready' once the monitor's publishers are matched; stop once the margins of every live
     # update have arrived (or after 120 s)
-    collector = subprocess.Popen([sys.executable, str(HELPERS / 'collector.py'), str(out), '1e9', '120',
-                                  f'{T.DIAGNOSTICS}:{T.TOPIC_TYPES[T.DIAGNOSTICS]}:0',
-                                  f'{T.MONITOR_MARGINS}:{T.TOPIC_TYPES[T.MONITOR_MARGINS]}:{len(live)}'],
-                                 env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    collector = subprocess.Popen(
+        [
+            sys.executable,
+            str(HELPERS / 'collector.py'),
+            str(out),
+            '1e9',
+            '120',
+            f'{T.DIAGNOSTICS}:{T.TOPIC_TYPES[T.DIAGNOSTICS]}:0',
+            f'{T.MONITOR_MARGINS}:{T.TOPIC_TYPES[T.MONITOR_MARGINS]}:{len(live)}',
+        ],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert collector.stdout.readline().strip() == 'ready'
-        replay = subprocess.run(maglev_cmd + ['replay', str(BAG), '--topics', *INPUTS, '--rate', str(rate),
-                                              '--wait-subscribers', '30', '--start-delay', '1'],
-                                env=ros_env, capture_output=True, text=True, timeout=300)
+        replay = subprocess.run(
+            maglev_cmd
+            + [
+                'replay',
+                str(BAG),
+                '--topics',
+                *INPUTS,
+                '--rate',
+                str(rate),
+                '--wait-subscribers',
+                '30',
+                '--start-delay',
+                '1',
+            ],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert replay.returncode == 0, replay.stderr
         collector.communicate(timeout=150)
     finally:
@@ -88,16 +136,29 @@ def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(ros_env, tmp_
     got = json.loads(out.read_text())
     arrays = diagnostics_of(bytes.fromhex(h) for topic, _ns, h in got if topic == T.DIAGNOSTICS)
     replayed = critical_statuses(arrays)
-    last_inputs = {kv.key: kv.value for kv in [s for d in arrays for s in d.status if s.name.endswith('inputs')
-                                               and d.status[0].name.endswith('critical_speed')][-1].values}
+    last_inputs = {
+        kv.key: kv.value
+        for kv in [
+            s
+            for d in arrays
+            for s in d.status
+            if s.name.endswith('inputs') and d.status[0].name.endswith('critical_speed')
+        ][-1].values
+    }
     # the last update (at 18.9 s) is over the measurements stamped up to it: were they all received?
     n_sensor = sum(1 for ns in sensor_stamps if ns <= max(live))
-    print(f'\nrate {rate}: {len(replayed)} of {len(live)} updates replayed, sensor received '
-          f"{last_inputs['sensor received']} of {n_sensor} by the last update")
+    print(
+        f'\nrate {rate}: {len(replayed)} of {len(live)} updates replayed, sensor received '
+        f"{last_inputs['sensor received']} of {n_sensor} by the last update"
+    )
     for level in (1, 2):
-        print(f'level {level}: live {first_raised(live_levels, level):.3f} s, '
-              f'replay {first_raised({ns: lv for ns, (lv, _m) in replayed.items()}, level):.3f} s')
+        print(
+            f'level {level}: live {first_raised(live_levels, level):.3f} s, '
+            f'replay {first_raised({ns: lv for ns, (lv, _m) in replayed.items()}, level):.3f} s'
+        )
     assert int(last_inputs['sensor received']) == n_sensor
     assert sorted(replayed) == sorted(live)
-    mismatch = [(ns / 1e9, live[ns], replayed[ns]) for ns in sorted(live) if replayed[ns] != live[ns]]
+    mismatch = [
+        (ns / 1e9, live[ns], replayed[ns]) for ns in sorted(live) if replayed[ns] != live[ns]
+    ]
     assert not mismatch, mismatch[:3]

@@ -4,6 +4,7 @@ entities, sample counts, the ``sim_time`` timeline from the stamps. Missing reru
 
 Wall time: about 5 s.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,9 +26,14 @@ from rerun.chunk import RrdReader  # noqa: E402
 
 HELPERS = Path(__file__).parent / 'helpers'
 TS = get_typestore(Stores.ROS2_JAZZY)
-N = 500          # control steps at 1 kHz
+N = 500  # control steps at 1 kHz
 MONITOR_EVERY = 100
-FLAGS = [(0, 'ok'), (0, 'ok'), (1, 'approaching A: 5 %'), (1, 'approaching A: 3 %')]  # + ERROR below
+FLAGS = [
+    (0, 'ok'),
+    (0, 'ok'),
+    (1, 'approaching A: 5 %'),
+    (1, 'approaching A: 3 %'),
+]  # + ERROR below
 
 
 def _cdr(obj, type_name):
@@ -37,21 +43,36 @@ def _cdr(obj, type_name):
 
 def _header(stamp):
     sec, nsec = divmod(stamp, 1_000_000_000)
-    return TS.types['std_msgs/msg/Header'](stamp=TS.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
-                                           frame_id='')
+    return TS.types['std_msgs/msg/Header'](
+        stamp=TS.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=''
+    )
 
 
 def _js(stamp, names, values):
-    return _cdr(TS.types['sensor_msgs/msg/JointState'](
-        header=_header(stamp), name=list(names), position=np.array(values, dtype=float),
-        velocity=np.array([], dtype=float), effort=np.array([], dtype=float)), 'sensor_msgs/msg/JointState')
+    return _cdr(
+        TS.types['sensor_msgs/msg/JointState'](
+            header=_header(stamp),
+            name=list(names),
+            position=np.array(values, dtype=float),
+            velocity=np.array([], dtype=float),
+            effort=np.array([], dtype=float),
+        ),
+        'sensor_msgs/msg/JointState',
+    )
 
 
 def _diag(stamp, level, message):
-    st = TS.types['diagnostic_msgs/msg/DiagnosticStatus'](level=level, name='maglev monitor: critical_speed',
-                                                         message=message, hardware_id='', values=[])
-    return _cdr(TS.types['diagnostic_msgs/msg/DiagnosticArray'](header=_header(stamp), status=[st]),
-                'diagnostic_msgs/msg/DiagnosticArray')
+    st = TS.types['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=level,
+        name='maglev monitor: critical_speed',
+        message=message,
+        hardware_id='',
+        values=[],
+    )
+    return _cdr(
+        TS.types['diagnostic_msgs/msg/DiagnosticArray'](header=_header(stamp), status=[st]),
+        'diagnostic_msgs/msg/DiagnosticArray',
+    )
 
 
 @pytest.fixture(scope='module')
@@ -59,27 +80,59 @@ def log(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp('rerun') / 'log.mcap'
     flags = FLAGS + [(2, 'past critical speed A')]
     with mcap_io.McapRecordingWriter(path) as w:
-        for topic in (T.PLANT_STATE, T.AERO_STATE, T.CONTROLLER_COMMAND, T.MONITOR_EIGENVALUES, T.MONITOR_MARGINS,
-                      T.DIAGNOSTICS):
+        for topic in (
+            T.PLANT_STATE,
+            T.AERO_STATE,
+            T.CONTROLLER_COMMAND,
+            T.MONITOR_EIGENVALUES,
+            T.MONITOR_MARGINS,
+            T.DIAGNOSTICS,
+        ):
             w.add_channel(topic, T.TOPIC_TYPES[topic])
         for k in range(N):
             stamp = T.stamp_of_step(k, 1000.0)
             log_time = 10**18 + stamp
             plant = [0.01 + 1e-4 * math.sin(0.02 * k), 0.0, 17.9, 0.0, 179.0, -5000.0]
             w.write(T.PLANT_STATE, _js(stamp, T.PLANT_STATE_FIELDS, plant), log_time, stamp)
-            w.write(T.AERO_STATE, _js(stamp, T.AERO_STATE_FIELDS, [150.0 + 0.01 * k, 10.7, -5000.0]), log_time, stamp)
-            w.write(T.CONTROLLER_COMMAND, _js(stamp, T.COMMAND_FIELDS, [179.0 + k * 1e-3, 179.0]), log_time, stamp)
+            w.write(
+                T.AERO_STATE,
+                _js(stamp, T.AERO_STATE_FIELDS, [150.0 + 0.01 * k, 10.7, -5000.0]),
+                log_time,
+                stamp,
+            )
+            w.write(
+                T.CONTROLLER_COMMAND,
+                _js(stamp, T.COMMAND_FIELDS, [179.0 + k * 1e-3, 179.0]),
+                log_time,
+                stamp,
+            )
             if k % MONITOR_EVERY == 0:
                 i = k // MONITOR_EVERY
                 eig = {n: float('nan') for n in MONITOR_EIGENVALUE_FIELDS}
-                eig.update(model_pair_real=-0.2 + 0.01 * i, model_pair_imag=6.3, model_real_root=-4.5,
-                           model_continuous_pair_real=-0.25, model_continuous_pair_imag=6.35,
-                           model_continuous_real_root=-4.4, data_pair_real=-0.19, data_pair_imag=6.31,
-                           data_pair_damping=0.03, data_real_root=-4.6, data_valid=1.0 if i >= 1 else 0.0)
-                w.write(T.MONITOR_EIGENVALUES, _js(stamp, list(eig), list(eig.values())), log_time, stamp)
+                eig.update(
+                    model_pair_real=-0.2 + 0.01 * i,
+                    model_pair_imag=6.3,
+                    model_real_root=-4.5,
+                    model_continuous_pair_real=-0.25,
+                    model_continuous_pair_imag=6.35,
+                    model_continuous_real_root=-4.4,
+                    data_pair_real=-0.19,
+                    data_pair_imag=6.31,
+                    data_pair_damping=0.03,
+                    data_real_root=-4.6,
+                    data_valid=1.0 if i >= 1 else 0.0,
+                )
+                w.write(
+                    T.MONITOR_EIGENVALUES,
+                    _js(stamp, list(eig), list(eig.values())),
+                    log_time,
+                    stamp,
+                )
                 mar = {n: 0.0 for n in MONITOR_MARGIN_FIELDS}
                 mar.update(speed_margin_fraction=0.1 - 0.02 * i)
-                w.write(T.MONITOR_MARGINS, _js(stamp, list(mar), list(mar.values())), log_time, stamp)
+                w.write(
+                    T.MONITOR_MARGINS, _js(stamp, list(mar), list(mar.values())), log_time, stamp
+                )
                 level, message = flags[i]
                 w.write(T.DIAGNOSTICS, _diag(stamp, level, message), log_time, stamp)
     return path
@@ -92,14 +145,20 @@ def rows(rrd: Path) -> tuple[dict[str, int], dict[str, list[int]]]:
         if chunk.is_static or 'sim_time' not in chunk.timeline_names:
             continue
         counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + chunk.num_rows
-        times.setdefault(chunk.entity_path, []).extend(chunk.to_record_batch().column('sim_time').cast('int64')
-                                                       .to_pylist())
+        times.setdefault(chunk.entity_path, []).extend(
+            chunk.to_record_batch().column('sim_time').cast('int64').to_pylist()
+        )
     return counts, times
 
 
 def test_log_to_rrd(tmp_path, log, maglev_cmd):
     out = tmp_path / 'log.rrd'
-    r = subprocess.run(maglev_cmd + ['view', str(log), '--rrd', str(out)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        maglev_cmd + ['view', str(log), '--rrd', str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     counts, times = rows(out)
     n_mon = N // MONITOR_EVERY
@@ -109,18 +168,25 @@ def test_log_to_rrd(tmp_path, log, maglev_cmd):
         assert counts[entity] == N
     assert counts['/monitor/eigenvalues/model'] == n_mon
     assert counts['/monitor/eigenvalues/continuous'] == n_mon
-    assert counts['/monitor/eigenvalues/data'] == n_mon - 1          # not while data_valid = 0
+    assert counts['/monitor/eigenvalues/data'] == n_mon - 1  # not while data_valid = 0
     assert counts['/monitor/damping_ratio'] == n_mon - 1
     assert counts['/monitor/margin'] == n_mon
-    assert counts['/monitor/flags'] == 4  # OK once, WARN twice (message changed), ERROR (the repeat OK is not)
-    assert counts['/monitor/eig/model_pair_real'] == n_mon              # every finite channel as a scalar
-    assert '/monitor/eig/model_current' not in counts                  # NaN channels are not logged
-    assert sorted(times['/plant/gap']) == [T.stamp_of_step(k, 1000.0) for k in range(N)]  # timeline = stamps
-    assert sorted(times['/monitor/flags']) == [T.stamp_of_step(k, 1000.0) for k in (0, 200, 300, 400)]
+    assert (
+        counts['/monitor/flags'] == 4
+    )  # OK once, WARN twice (message changed), ERROR (the repeat OK is not)
+    assert counts['/monitor/eig/model_pair_real'] == n_mon  # every finite channel as a scalar
+    assert '/monitor/eig/model_current' not in counts  # NaN channels are not logged
+    assert sorted(times['/plant/gap']) == [
+        T.stamp_of_step(k, 1000.0) for k in range(N)
+    ]  # timeline = stamps
+    assert sorted(times['/monitor/flags']) == [
+        T.stamp_of_step(k, 1000.0) for k in (0, 200, 300, 400)
+    ]
 
 
 def test_points_are_the_eigenvalues(tmp_path, log):
     from maglev_ros.io.rerun_view import convert_mcap
+
     out = tmp_path / 'b.rrd'
     counts, report = convert_mcap(log, out)
     assert report.complete and counts['plant/gap'] == N
@@ -138,11 +204,21 @@ def test_points_are_the_eigenvalues(tmp_path, log):
 
 def test_live_bridge_to_rrd(ros_env, tmp_path, maglev_cmd):
     out = tmp_path / 'live.rrd'
-    view = subprocess.Popen(maglev_cmd + ['view', '--rrd', str(out)], env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    view = subprocess.Popen(
+        maglev_cmd + ['view', '--rrd', str(out)],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
-        pub = subprocess.run([sys.executable, str(HELPERS / 'fake_publisher.py'), '500', '1000', 'nowait=/clock'],
-                             env=ros_env, capture_output=True, text=True, timeout=90)
+        pub = subprocess.run(
+            [sys.executable, str(HELPERS / 'fake_publisher.py'), '500', '1000', 'nowait=/clock'],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=90,
+        )
         assert pub.returncode == 0, pub.stderr
         assert json.loads(pub.stdout.strip().splitlines()[-1])['sent'][T.PLANT_STATE] == 500
         view.send_signal(signal.SIGINT)
@@ -158,8 +234,10 @@ def test_live_bridge_to_rrd(ros_env, tmp_path, maglev_cmd):
 
 
 def test_missing_rerun_gives_install_hint(tmp_path, log):
-    code = ('import sys; sys.modules["rerun"] = None; from maglev_ros.cli import main; '
-            f'sys.exit(main(["view", {str(log)!r}, "--rrd", {str(tmp_path / "x.rrd")!r}]))')
+    code = (
+        'import sys; sys.modules["rerun"] = None; from maglev_ros.cli import main; '
+        f'sys.exit(main(["view", {str(log)!r}, "--rrd", {str(tmp_path / "x.rrd")!r}]))'
+    )
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert 'pip install rerun-sdk==0.41.0' in r.stderr and 'Traceback' not in r.stderr

@@ -10,6 +10,7 @@ the bag's first seconds). ``/diagnostics`` is not compared: the plant's and cont
 reports and the monitor's watchdog go out on wall-clock timers. A change that alters the
 numbers on purpose must re-record the bags (``bags/README.md``). Wall time ~30 s.
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -23,8 +24,15 @@ from maglev_ros.io import mcap_io, topics as T
 
 REPO = Path(__file__).resolve().parent.parent
 TS = get_typestore(Stores.ROS2_JAZZY)
-COMPARED = [T.CLOCK, T.PLANT_STATE, T.AERO_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND,
-            T.MONITOR_EIGENVALUES, T.MONITOR_MARGINS]
+COMPARED = [
+    T.CLOCK,
+    T.PLANT_STATE,
+    T.AERO_STATE,
+    T.SENSOR_MEASUREMENT,
+    T.CONTROLLER_COMMAND,
+    T.MONITOR_EIGENVALUES,
+    T.MONITOR_MARGINS,
+]
 
 
 def _by_topic(path: Path, until_ns: int) -> dict[str, list[tuple[int, bytes]]]:
@@ -42,25 +50,49 @@ def _values(topic: str, data: bytes) -> tuple:
         c = TS.deserialize_cdr(data, 'rosgraph_msgs/msg/Clock').clock
         return c.sec * 10**9 + c.nanosec, (), np.zeros(0)
     js = TS.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
-    return js.header.stamp.sec * 10**9 + js.header.stamp.nanosec, tuple(js.name), np.asarray(js.position)
+    return (
+        js.header.stamp.sec * 10**9 + js.header.stamp.nanosec,
+        tuple(js.name),
+        np.asarray(js.position),
+    )
 
 
-@pytest.mark.parametrize('bag, scenario, seconds', [('ramp_A.mcap', 'scenario_ramp_A.yaml', 8.0),
-                                                    ('ramp_B.mcap', 'scenario_ramp_B.yaml', 6.0)])
-def test_rerun_of_the_scenario_reproduces_the_shipped_bag(ros_env, tmp_path, maglev_cmd, bag, scenario, seconds):
+@pytest.mark.parametrize(
+    'bag, scenario, seconds',
+    [('ramp_A.mcap', 'scenario_ramp_A.yaml', 8.0), ('ramp_B.mcap', 'scenario_ramp_B.yaml', 6.0)],
+)
+def test_rerun_of_the_scenario_reproduces_the_shipped_bag(
+    ros_env, tmp_path, maglev_cmd, bag, scenario, seconds
+):
     out = tmp_path / bag
-    proc = subprocess.run(maglev_cmd + ['run', '--scenario', scenario, '--duration', str(seconds), '--record',
-                                        str(out), '--quiet'], env=ros_env, capture_output=True, text=True,
-                          timeout=240)
+    proc = subprocess.run(
+        maglev_cmd
+        + [
+            'run',
+            '--scenario',
+            scenario,
+            '--duration',
+            str(seconds),
+            '--record',
+            str(out),
+            '--quiet',
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    until = int(seconds * 1e9) - 1_000_000          # the last step of the shorter run
+    until = int(seconds * 1e9) - 1_000_000  # the last step of the shorter run
     shipped, rerun = _by_topic(REPO / 'bags' / bag, until), _by_topic(out, until)
     identical = total = 0
     for topic in COMPARED:
         assert rerun[topic], f'{topic}: nothing recorded'
         # the monitor's last update of the short run may still be due; compare what both have
         n = min(len(shipped[topic]), len(rerun[topic]))
-        assert n >= len(shipped[topic]) - 1, f'{topic}: {len(rerun[topic])} of {len(shipped[topic])} messages'
+        assert (
+            n >= len(shipped[topic]) - 1
+        ), f'{topic}: {len(rerun[topic])} of {len(shipped[topic])} messages'
         rel = 1e-6 if topic.startswith('/maglev/monitor/') else 1e-9
         for (_t, a), (_t2, b) in zip(shipped[topic][:n], rerun[topic][:n]):
             total += 1
@@ -69,8 +101,14 @@ def test_rerun_of_the_scenario_reproduces_the_shipped_bag(ros_env, tmp_path, mag
                 continue
             (sa, na, va), (sb, nb, vb) = _values(topic, a), _values(topic, b)
             assert (sa, na) == (sb, nb), f'{topic}: stamp or channels differ at {sa / 1e9:.3f} s'
-            assert np.array_equal(np.isnan(va), np.isnan(vb)), f'{topic}: NaN pattern differs at {sa / 1e9:.3f} s'
+            assert np.array_equal(
+                np.isnan(va), np.isnan(vb)
+            ), f'{topic}: NaN pattern differs at {sa / 1e9:.3f} s'
             ok = np.isnan(va) | np.isclose(va, vb, rtol=rel, atol=1e-12)
-            assert ok.all(), (f'{topic} at {sa / 1e9:.3f} s: {[na[i] for i in np.flatnonzero(~ok)]} = '
-                              f'{vb[~ok]} against {va[~ok]} in bags/{bag}')
-    print(f'\n[{bag}] {total} messages over {seconds:g} s equal to the shipped bag, {identical} byte-identical')
+            assert ok.all(), (
+                f'{topic} at {sa / 1e9:.3f} s: {[na[i] for i in np.flatnonzero(~ok)]} = '
+                f'{vb[~ok]} against {va[~ok]} in bags/{bag}'
+            )
+    print(
+        f'\n[{bag}] {total} messages over {seconds:g} s equal to the shipped bag, {identical} byte-identical'
+    )

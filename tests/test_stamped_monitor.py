@@ -7,6 +7,7 @@ The messages of each step are delivered in several orders a live graph or a repl
 the same, at the same stamps, as offline -- that is what makes a replayed monitor raise the
 same flags at the same stamps as the live one.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,12 +29,23 @@ CONFIG = MonitorConfig(params=P_A)
 def ramp():
     """0.85 -> 1.02 v_A,eff at 10 km/h/s after 1 s (14 s, gusts): OK, WARN and ERROR all occur."""
     log = simulate(P_A, 14.0, ramp_profile(0.85 * V_A_EFF, 10 / 3.6, t0=1.0), seed=11)
-    offline = run_offline(CONFIG, log.t, log.gap_meas, log.current_meas, log.speed, log.wind_speed, log.lift,
-                          log.voltage, log.accel_meas)
+    offline = run_offline(
+        CONFIG,
+        log.t,
+        log.gap_meas,
+        log.current_meas,
+        log.speed,
+        log.wind_speed,
+        log.lift,
+        log.voltage,
+        log.accel_meas,
+    )
     return log, offline
 
 
-def _deliver(log, aero_offset: float, sensor_offset: float, seed: int = 0, aero_stretch: float = 0.0):
+def _deliver(
+    log, aero_offset: float, sensor_offset: float, seed: int = 0, aero_stretch: float = 0.0
+):
     """Feed every step's aero state and measurement at 'arrival times' k + offset (+ jitter < 0.4
     step); the aero state of step k at k * (1 + aero_stretch) + offset (a growing lag)."""
     rng = np.random.default_rng(seed)
@@ -50,12 +62,17 @@ def _deliver(log, aero_offset: float, sensor_offset: float, seed: int = 0, aero_
             out += feed.on_aero(now, stamps[k], log.speed[k], log.wind_speed[k], log.lift[k])
         else:
             feed.on_command(now, log.voltage[k])
-            out += feed.on_measurement(now, stamps[k], log.gap_meas[k], log.current_meas[k], log.accel_meas[k])
+            out += feed.on_measurement(
+                now, stamps[k], log.gap_meas[k], log.current_meas[k], log.accel_meas[k]
+            )
     return out, feed
 
 
-@pytest.mark.parametrize('aero_offset, sensor_offset', [(0.0, 0.5), (0.5, 0.0), (15.0, 0.0), (0.0, 2.6)],
-                         ids=['aero first', 'sensor first', 'aero 15 steps late', 'aero 2-3 steps ahead'])
+@pytest.mark.parametrize(
+    'aero_offset, sensor_offset',
+    [(0.0, 0.5), (0.5, 0.0), (15.0, 0.0), (0.0, 2.6)],
+    ids=['aero first', 'sensor first', 'aero 15 steps late', 'aero 2-3 steps ahead'],
+)
 def test_stamp_driven_reports_equal_offline_in_any_arrival_order(ramp, aero_offset, sensor_offset):
     log, offline = ramp
     live, _ = _deliver(log, aero_offset, sensor_offset)
@@ -69,7 +86,9 @@ def test_stamp_driven_reports_equal_offline_in_any_arrival_order(ramp, aero_offs
         assert rep.critical.message == ref.critical.message
         for key, x in ref.eigenvalues.items():
             y = rep.eigenvalues[key]
-            assert (math.isnan(x) and math.isnan(y)) or y == pytest.approx(x, rel=1e-12, abs=1e-15), key
+            assert (math.isnan(x) and math.isnan(y)) or y == pytest.approx(
+                x, rel=1e-12, abs=1e-15
+            ), key
         assert rep.margins['speed_margin'] == pytest.approx(ref.margins['speed_margin'], rel=1e-12)
 
 
@@ -77,9 +96,9 @@ def test_updates_are_on_the_monitor_rate_grid_of_the_stamps(ramp):
     log, _ = ramp
     live, _ = _deliver(log, 0.0, 0.5)
     stamps = np.array([ns for ns, _ in live])
-    assert stamps[0] == 100_000_000          # the first multiple of 0.1 s after the first sample (t = 0)
+    assert stamps[0] == 100_000_000  # the first multiple of 0.1 s after the first sample (t = 0)
     assert np.all(np.diff(stamps) == 100_000_000)
-    assert len(stamps) == 139                # 0.1 ... 13.9 s; the edge at the last sample waits for the next one
+    assert len(stamps) == 139  # 0.1 ... 13.9 s; the edge at the last sample waits for the next one
 
 
 def test_silent_aero_topic_does_not_stall_the_monitor(ramp):
@@ -90,12 +109,19 @@ def test_silent_aero_topic_does_not_stall_the_monitor(ramp):
     feed = StampedMonitor(CONFIG)
     out = []
     for k in range(len(log.t)):
-        out += feed.on_measurement(k * 1e-3, round(log.t[k] * 1e9), log.gap_meas[k], log.current_meas[k],
-                                   log.accel_meas[k])
+        out += feed.on_measurement(
+            k * 1e-3,
+            round(log.t[k] * 1e9),
+            log.gap_meas[k],
+            log.current_meas[k],
+            log.accel_meas[k],
+        )
     assert [ns for ns, _ in out][:3] == [100_000_000, 200_000_000, 300_000_000]
-    assert len(out) == 39                    # 0.1 ... 3.9 s: the last 10 s still wait
+    assert len(out) == 39  # 0.1 ... 3.9 s: the last 10 s still wait
     assert out[-1][1].model is None
-    assert out[-1][1].inputs.level == ERROR and 'no valid data on aero' in out[-1][1].inputs.message
+    assert (
+        out[-1][1].inputs.level == ERROR and 'no valid data on aero' in out[-1][1].inputs.message
+    )
 
 
 def test_a_lagging_aero_topic_is_waited_for(ramp):
@@ -105,8 +131,10 @@ def test_a_lagging_aero_topic_is_waited_for(ramp):
     log, offline = ramp
     live, feed = _deliver(log, 0.0, 0.5, aero_stretch=0.15)
     assert feed.monitor.health.received['aero'] == len(log.t)
-    assert [ns for ns, _ in live] == [round(r.stamp * 1e9) for r in offline][:len(live)]
-    assert [r.critical.message for _, r in live] == [r.critical.message for r in offline][:len(live)]
+    assert [ns for ns, _ in live] == [round(r.stamp * 1e9) for r in offline][: len(live)]
+    assert [r.critical.message for _, r in live] == [r.critical.message for r in offline][
+        : len(live)
+    ]
 
 
 def test_stamps_going_back_start_a_fresh_monitor(ramp):
@@ -118,28 +146,37 @@ def test_stamps_going_back_start_a_fresh_monitor(ramp):
         for k in range(1500):
             ns = round(log.t[k] * 1e9)
             target += feed.on_aero(k * 1e-3, ns, log.speed[k], log.wind_speed[k], log.lift[k])
-            target += feed.on_measurement(k * 1e-3, ns, log.gap_meas[k], log.current_meas[k], log.accel_meas[k])
+            target += feed.on_measurement(
+                k * 1e-3, ns, log.gap_meas[k], log.current_meas[k], log.accel_meas[k]
+            )
     assert feed.resets == 1
     assert [ns for ns, _ in first] == [ns for ns, _ in second]
-    assert [r.margins['speed_margin'] for _, r in first] == [r.margins['speed_margin'] for _, r in second]
-    assert feed.monitor.health.received['sensor'] == 3000   # input counts survive the reset
+    assert [r.margins['speed_margin'] for _, r in first] == [
+        r.margins['speed_margin'] for _, r in second
+    ]
+    assert feed.monitor.health.received['sensor'] == 3000  # input counts survive the reset
 
 
 def _feed_passes(logs, n, aero_lead):
     """Every log in turn over the same n stamps (as ``replay --loop``), the aero state of each
     step arriving ``aero_lead`` steps before the measurement."""
     stamps = np.round(logs[0].t[:n] * 1e9).astype(np.int64)
-    events = sorted([(j * n + k - aero_lead, 0, j, k) for j in range(len(logs)) for k in range(n)]
-                    + [(j * n + k + 0.0, 1, j, k) for j in range(len(logs)) for k in range(n)])
+    events = sorted(
+        [(j * n + k - aero_lead, 0, j, k) for j in range(len(logs)) for k in range(n)]
+        + [(j * n + k + 0.0, 1, j, k) for j in range(len(logs)) for k in range(n)]
+    )
     feed = StampedMonitor(CONFIG)
     out = []
     for arrival, topic, j, k in events:
         log = logs[j]
         if topic == 0:
-            out += feed.on_aero(arrival * 1e-3, stamps[k], log.speed[k], log.wind_speed[k], log.lift[k])
+            out += feed.on_aero(
+                arrival * 1e-3, stamps[k], log.speed[k], log.wind_speed[k], log.lift[k]
+            )
         else:
-            out += feed.on_measurement(arrival * 1e-3, stamps[k], log.gap_meas[k], log.current_meas[k],
-                                       log.accel_meas[k])
+            out += feed.on_measurement(
+                arrival * 1e-3, stamps[k], log.gap_meas[k], log.current_meas[k], log.accel_meas[k]
+            )
     return out, feed
 
 
@@ -157,11 +194,13 @@ def test_time_going_back_restarts_the_estimates(ramp, aero_lead):
     both, feed = _feed_passes([log, other], n, aero_lead)
     alone, _ = _feed_passes([other], n, aero_lead)
     assert feed.resets == 1
-    second = both[len(both) - len(alone):]
+    second = both[len(both) - len(alone) :]
     assert [ns for ns, _ in second] == [ns for ns, _ in alone]
     margins = [[r.margins['speed_margin'] for _, r in reps[1:]] for reps in (second, alone)]
-    real = [np.array([r.eigenvalues['data_pair_real'] for _, r in reps]) for reps in (second, alone)]
-    assert np.isfinite(real[1]).sum() >= 15    # valid from 10 s on (2 s warm-up + 8 s window)
+    real = [
+        np.array([r.eigenvalues['data_pair_real'] for _, r in reps]) for reps in (second, alone)
+    ]
+    assert np.isfinite(real[1]).sum() >= 15  # valid from 10 s on (2 s warm-up + 8 s window)
     if aero_lead > 0:
         assert margins[0] == margins[1]
         assert np.array_equal(real[0], real[1], equal_nan=True)

@@ -9,6 +9,7 @@ v_B = 1868.44 km/h: stable at 0.97 v_B, runs away at 1.03 v_B.
 
 Six runs, 80 s simulated in all; about 2-3 min wall on the shared 2-core machine.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,10 +23,10 @@ from _testbed import private_env, run_graph
 
 RATE = 1000.0
 V_A = {0: 668.66, 1: 548.14}  # km/h, sampled.py at 1 kHz (C_L = -0.03, ka = 50)
-V_B = 1868.44                 # km/h
-T_A = 14.0                    # s per A run: +-0.009..0.013 1/s changes the envelope by 12..20 %
+V_B = 1868.44  # km/h
+T_A = 14.0  # s per A run: +-0.009..0.013 1/s changes the envelope by 12..20 %
 T_B = 12.0
-SIGMA_TOL = 0.002             # 1/s, fitted vs sampled-data real part
+SIGMA_TOL = 0.002  # 1/s, fitted vs sampled-data real part
 
 
 @pytest.fixture(scope='module')
@@ -46,18 +47,43 @@ def runs_A(env, tmp_path_factory):
     out = {}
     for d, v in V_A.items():
         for f in (0.97, 1.03):
-            out[d, f] = run_graph(env, work, f'A_d{d}_{f}', [
-                'lift_coefficient=-0.03', 'ka=50', f'control_delay_steps={d}', 'speed_profile=constant',
-                f'speed_kmh={f * v}', 'gusts=false', 'sensor_mode=ideal'], T_A)
+            out[d, f] = run_graph(
+                env,
+                work,
+                f'A_d{d}_{f}',
+                [
+                    'lift_coefficient=-0.03',
+                    'ka=50',
+                    f'control_delay_steps={d}',
+                    'speed_profile=constant',
+                    f'speed_kmh={f * v}',
+                    'gusts=false',
+                    'sensor_mode=ideal',
+                ],
+                T_A,
+            )
     return out
 
 
 @pytest.fixture(scope='module')
 def runs_B(env, tmp_path_factory):
     work = tmp_path_factory.mktemp('bracket_B')
-    return {f: run_graph(env, work, f'B_{f}', ['lift_coefficient=0.03', 'speed_profile=constant',
-                                               f'speed_kmh={f * V_B}', 'gusts=false', 'sensor_mode=ideal'], T_B)
-            for f in (0.97, 1.03)}
+    return {
+        f: run_graph(
+            env,
+            work,
+            f'B_{f}',
+            [
+                'lift_coefficient=0.03',
+                'speed_profile=constant',
+                f'speed_kmh={f * V_B}',
+                'gusts=false',
+                'sensor_mode=ideal',
+            ],
+            T_B,
+        )
+        for f in (0.97, 1.03)
+    }
 
 
 @pytest.mark.parametrize('delay', [0, 1])
@@ -68,8 +94,10 @@ def test_critical_speed_A_bracket(runs_A, delay, factor):
     assert run.summary['completed'] and run.summary['steps'] == int(T_A * RATE)
     fit = fit_oscillation(run.log['t'], run.z(), t_start=2.0)
     expected = sampled_pair(-0.03, factor * V_A[delay], delay)
-    print(f'A d={delay} {factor:.2f} v_A,eff: fitted sigma {fit["sigma"]:+.5f} 1/s, omega {fit["omega"]:.4f} rad/s; '
-          f'sampled-data {expected.real:+.5f} {expected.imag:.4f}')
+    print(
+        f'A d={delay} {factor:.2f} v_A,eff: fitted sigma {fit["sigma"]:+.5f} 1/s, omega {fit["omega"]:.4f} rad/s; '
+        f'sampled-data {expected.real:+.5f} {expected.imag:.4f}'
+    )
     if factor < 1:
         assert fit['sigma'] < 0, 'below the sampled critical speed the oscillation must decay'
         assert run.summary['stable'] is True
@@ -89,8 +117,10 @@ def test_critical_speed_B_bracket(runs_B):
     assert above.summary['stable'] is False
     hit = [k for k in ('rail_contact', 'gap_stop') if above.summary['limits'][k]]
     dev = np.abs(above.z())
-    print(f'B 1.03 v_B: limits hit {hit}, first at step {above.summary["limits_first_step"]}; '
-          f'max deviation {dev.max() * 1e3:.2f} mm')
+    print(
+        f'B 1.03 v_B: limits hit {hit}, first at step {above.summary["limits_first_step"]}; '
+        f'max deviation {dev.max() * 1e3:.2f} mm'
+    )
     assert hit or dev.max() > 0.004, 'past v_B the gap must run away (leave +-4 mm or hit a limit)'
     # the runaway is the real root: compare its rate over the first, still linear 2 mm
     t, z = above.log['t'], above.z()
@@ -99,5 +129,7 @@ def test_critical_speed_B_bracket(runs_B):
     p = MaglevParams(lift_coefficient=0.03)
     mu = sampled.sampled_eigenvalues(p, 1.03 * V_B / 3.6, RATE, 0)
     real_root = float(np.max(sampled.s_plane(mu, RATE)[np.abs(mu.imag) < 1e-9].real))
-    print(f'B 1.03 v_B: fitted runaway rate {rate:+.4f} 1/s, sampled-data real root {real_root:+.4f} 1/s')
+    print(
+        f'B 1.03 v_B: fitted runaway rate {rate:+.4f} 1/s, sampled-data real root {real_root:+.4f} 1/s'
+    )
     assert rate == pytest.approx(real_root, rel=0.10)

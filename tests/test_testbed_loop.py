@@ -12,6 +12,7 @@ Five runs, 32 s simulated; about 1.5 min wall on the shared 2-core machine.
 * The shipped ramp through A (scenario_ramp_A.yaml, 550 -> 720 km/h): the real part of the pair fitted in
   sliding 3 s windows crosses zero within 1.5 % of v_A,eff = 668.66 km/h.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -33,9 +34,20 @@ def env():
 
 @pytest.fixture(scope='module')
 def run300(env, tmp_path_factory):
-    return run_graph(env, tmp_path_factory.mktemp('r300'), 'v300', [
-        'lift_coefficient=-0.03', 'ka=50', 'speed_profile=constant', 'speed_kmh=300', 'gusts=false',
-        'sensor_mode=ideal'], 10.0)
+    return run_graph(
+        env,
+        tmp_path_factory.mktemp('r300'),
+        'v300',
+        [
+            'lift_coefficient=-0.03',
+            'ka=50',
+            'speed_profile=constant',
+            'speed_kmh=300',
+            'gusts=false',
+            'sensor_mode=ideal',
+        ],
+        10.0,
+    )
 
 
 def pair(s):
@@ -52,9 +64,11 @@ def test_300kmh_matches_sampled_pair(run300):
     cont = pair(closed_loop_eigenvalues(p, 300 / 3.6))
     err_w = fit['omega'] / disc.imag - 1
     err_s = fit['sigma'] / disc.real - 1
-    print(f'300 km/h: fitted {fit["sigma"]:+.4f} +- {fit["omega"]:.4f}j; sampled {disc.real:+.4f} +- {disc.imag:.4f}j '
-          f'(errors {err_s:+.2%} decay, {err_w:+.2%} frequency); continuous {cont.real:+.4f} +- {cont.imag:.4f}j '
-          f'({fit["sigma"] / cont.real - 1:+.2%}, {fit["omega"] / cont.imag - 1:+.2%})')
+    print(
+        f'300 km/h: fitted {fit["sigma"]:+.4f} +- {fit["omega"]:.4f}j; sampled {disc.real:+.4f} +- {disc.imag:.4f}j '
+        f'(errors {err_s:+.2%} decay, {err_w:+.2%} frequency); continuous {cont.real:+.4f} +- {cont.imag:.4f}j '
+        f'({fit["sigma"] / cont.real - 1:+.2%}, {fit["omega"] / cont.imag - 1:+.2%})'
+    )
     assert abs(err_w) < 0.02
     assert abs(err_s) < 0.05
     # the continuous-time pair is clearly not what runs: its decay rate is ~20 % off
@@ -65,9 +79,18 @@ def test_300kmh_matches_sampled_pair(run300):
 @pytest.fixture(scope='module')
 def twins(env, tmp_path_factory):
     work = tmp_path_factory.mktemp('det')
-    sets = ['speed_profile=ramp', 'ramp_start_kmh=400', 'ramp_end_kmh=450', 'ramp_rate_kmh_s=50', 'gusts=true',
-            'sensor_mode=realistic']
-    return [run_graph(env, work, f'run{i}', sets + [f'seed={seed}'], 1.0) for i, seed in enumerate((7, 7, 8))]
+    sets = [
+        'speed_profile=ramp',
+        'ramp_start_kmh=400',
+        'ramp_end_kmh=450',
+        'ramp_rate_kmh_s=50',
+        'gusts=true',
+        'sensor_mode=realistic',
+    ]
+    return [
+        run_graph(env, work, f'run{i}', sets + [f'seed={seed}'], 1.0)
+        for i, seed in enumerate((7, 7, 8))
+    ]
 
 
 def test_lockstep_deterministic(twins):
@@ -76,7 +99,9 @@ def test_lockstep_deterministic(twins):
         assert r.rc == 0, r.stderr[-2000:]
         assert r.summary['steps'] == 1000
     for key in ('gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command'):
-        assert np.array_equal(a.log[key], b.log[key], equal_nan=True), f'{key} differs between identical runs'
+        assert np.array_equal(
+            a.log[key], b.log[key], equal_nan=True
+        ), f'{key} differs between identical runs'
     # a different seed gives a different run (the comparison above can fail)
     assert not np.array_equal(a.log['gap'], c.log['gap'])
     assert not np.array_equal(a.log['lift'], c.log['lift'])
@@ -84,8 +109,14 @@ def test_lockstep_deterministic(twins):
 
 @pytest.fixture(scope='module')
 def ramp_A(env, tmp_path_factory):
-    return run_graph(env, tmp_path_factory.mktemp('rampA'), 'rampA', [], 19.0,
-                     extra=['--scenario', 'scenario_ramp_A.yaml'])
+    return run_graph(
+        env,
+        tmp_path_factory.mktemp('rampA'),
+        'rampA',
+        [],
+        19.0,
+        extra=['--scenario', 'scenario_ramp_A.yaml'],
+    )
 
 
 def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
@@ -100,11 +131,17 @@ def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
     centres, sigmas = np.asarray(centres), np.asarray(sigmas)
     # sigma(v) is smooth and nearly linear over 565..705 km/h: a quadratic through the windows, its root
     coef = np.polyfit(centres, sigmas, 2)
-    assert np.polyval(np.polyder(coef), centres).min() > 0, 'the pair moves right as the speed grows'
+    assert (
+        np.polyval(np.polyder(coef), centres).min() > 0
+    ), 'the pair moves right as the speed grows'
     roots = np.roots(coef)
     roots = roots[np.isreal(roots)].real
     crossing = float(roots[np.argmin(np.abs(roots - centres.mean()))])
-    print(f'ramp A: windowed real part crosses zero at {crossing:.1f} km/h (sampled-data v_A,eff 668.66, '
-          f'continuous 721.7)')
+    print(
+        f'ramp A: windowed real part crosses zero at {crossing:.1f} km/h (sampled-data v_A,eff 668.66, '
+        f'continuous 721.7)'
+    )
     assert crossing == pytest.approx(668.66, rel=0.015)
-    assert ramp_A.summary['stable'] is False and ramp_A.summary['final_growth_rate'] > 0  # past v_A,eff at the end
+    assert (
+        ramp_A.summary['stable'] is False and ramp_A.summary['final_growth_rate'] > 0
+    )  # past v_A,eff at the end

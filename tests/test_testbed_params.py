@@ -2,6 +2,7 @@
 
 About 2 s wall.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,6 +18,7 @@ from maglev_ros.io import topics as T
 @pytest.fixture
 def node(ros_env, monkeypatch):
     import rclpy
+
     for k in ('FASTDDS_BUILTIN_TRANSPORTS', 'ROS_DOMAIN_ID'):
         monkeypatch.setenv(k, ros_env[k])
     rclpy.init()
@@ -39,7 +41,9 @@ def test_descriptors_follow_the_schema(node):
         assert d.read_only == (name in ros_params.READ_ONLY)
         if p.kind is float and p.low is not None:
             assert d.floating_point_range[0].from_value == pytest.approx(p.low)
-            assert d.floating_point_range[0].to_value == (math.inf if p.high is None else pytest.approx(p.high))
+            assert d.floating_point_range[0].to_value == (
+                math.inf if p.high is None else pytest.approx(p.high)
+            )
         if p.kind is int and p.low is not None:
             assert d.integer_range[0].from_value == int(p.low)
     assert node.describe_parameter('control_rate').read_only
@@ -56,12 +60,18 @@ def test_bad_change_rejected_with_schema_message(node):
         params.validate_value('voltage_limit', 0.0)
     assert not result.successful and result.reason == str(exc.value)
     assert node.set_parameters([Parameter('kp', Parameter.Type.DOUBLE, 25000.0)])[0].successful
-    assert node.set_parameters([Parameter('lift_coefficient', Parameter.Type.INTEGER, 0)])[0].successful
-    assert ros_params.read(node, ['kp', 'lift_coefficient']) == {'kp': 25000.0, 'lift_coefficient': 0.0}
+    assert node.set_parameters([Parameter('lift_coefficient', Parameter.Type.INTEGER, 0)])[
+        0
+    ].successful
+    assert ros_params.read(node, ['kp', 'lift_coefficient']) == {
+        'kp': 25000.0,
+        'lift_coefficient': 0.0,
+    }
 
 
 def test_qos_profiles_named_for_every_topic():
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
     assert set(qos.TOPIC_QOS) == set(T.TOPIC_TYPES)
     for t in (T.PLANT_STATE, T.AERO_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND):
         p = qos.qos_for_topic(t)

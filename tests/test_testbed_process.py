@@ -11,6 +11,7 @@
 
 About 40 s wall.
 """
+
 from __future__ import annotations
 
 import ast
@@ -42,9 +43,26 @@ def env():
 
 def test_killed_controller_is_detected(env, tmp_path):
     summary = tmp_path / 's.json'
-    proc = subprocess.Popen([*MAGLEV, 'run', '--duration', '120', '--no-monitor', '--no-record', '--summary-json', str(summary),
-                             '--set', 'handshake_timeout=1.0', '--set', 'process_layout=per_node'], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            *MAGLEV,
+            'run',
+            '--duration',
+            '120',
+            '--no-monitor',
+            '--no-record',
+            '--summary-json',
+            str(summary),
+            '--set',
+            'handshake_timeout=1.0',
+            '--set',
+            'process_layout=per_node',
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         pids, lines = {}, []
         deadline = time.monotonic() + 90
@@ -69,8 +87,8 @@ def test_killed_controller_is_detected(env, tmp_path):
     print(f'killed controller: maglev run exited with {proc.returncode} after {elapsed:.1f} s')
     assert proc.returncode == 3
     assert elapsed < 20.0
-    assert "node 'controller'" in text and 'SIGKILL' in text            # the runner
-    assert 'plant: stopping the run: no controller command' in text      # the plant
+    assert "node 'controller'" in text and 'SIGKILL' in text  # the runner
+    assert 'plant: stopping the run: no controller command' in text  # the plant
     s = json.loads(summary.read_text())
     assert 'controller' in s['aborted'] and s['completed'] is False
     assert 'ABORTED' in out
@@ -80,13 +98,20 @@ def test_killed_controller_is_detected(env, tmp_path):
 
 
 def test_realtime_mode_reports_delay_and_jitter(env, tmp_path):
-    run = run_graph(env, tmp_path, 'rt', ['speed_kmh=300', 'sensor_mode=ideal'], 3.0, mode='realtime')
+    run = run_graph(
+        env, tmp_path, 'rt', ['speed_kmh=300', 'sensor_mode=ideal'], 3.0, mode='realtime'
+    )
     assert run.rc == 0, run.stderr[-2000:]
     rt = run.summary['realtime']
     print('realtime 1 kHz:', json.dumps({k: v for k, v in rt.items()}, default=float))
     print(run.stdout)
     assert rt['ticks'] > 0 and rt['commands_applied'] > 0
-    for key in ('jitter_p50_s', 'jitter_p99_s', 'end_to_end_delay_p50_s', 'end_to_end_delay_p99_s'):
+    for key in (
+        'jitter_p50_s',
+        'jitter_p99_s',
+        'end_to_end_delay_p50_s',
+        'end_to_end_delay_p99_s',
+    ):
         assert rt[key] is not None and rt[key] >= 0
     d = rt['delay_steps_median']
     assert d >= 1  # a command computed from sample k can act at the earliest during step k+1
@@ -94,7 +119,9 @@ def test_realtime_mode_reports_delay_and_jitter(env, tmp_path):
     designed = sampled.sampled_critical_speeds(MaglevParams(), 1000.0, 1)
     assert rt['designed_critical_speed_A_kmh'] == pytest.approx(designed.A.speed_kmh)
     assert rt['delay_steps_mean'] >= 1.0
-    ran = LoopModel.with_delay(rt['delay_steps_mean'] / 1000.0, 1000.0).critical_speeds(MaglevParams())
+    ran = LoopModel.with_delay(rt['delay_steps_mean'] / 1000.0, 1000.0).critical_speeds(
+        MaglevParams()
+    )
     assert rt['critical_speed_A_kmh'] == pytest.approx(ran.A.speed_kmh, rel=1e-9)
     assert rt['critical_speed_A_kmh'] <= designed.A.speed_kmh + 0.01 < 668.66  # delay lowers v_A
     assert 'end-to-end delay' in run.stdout
@@ -114,7 +141,9 @@ BAD = [
 
 @pytest.mark.parametrize('args,key', BAD)
 def test_bad_input_exits_2_before_any_node(env, args, key):
-    proc = subprocess.run([*MAGLEV, 'run', *args], env=env, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [*MAGLEV, 'run', *args], env=env, capture_output=True, text=True, timeout=60
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and key in lines[0] and 'Traceback' not in proc.stderr
@@ -124,15 +153,33 @@ def test_bad_input_exits_2_before_any_node(env, args, key):
 def test_bad_scenario_file(env, tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('/**:\n  ros__parameters:\n    ramp_rate_kmh_s: 0.0\n')
-    proc = subprocess.run([*MAGLEV, 'run', '--scenario', str(bad)], env=env, capture_output=True, text=True,
-                          timeout=60)
-    assert proc.returncode == 2 and 'ramp_rate_kmh_s' in proc.stderr and 'started' not in proc.stderr
+    proc = subprocess.run(
+        [*MAGLEV, 'run', '--scenario', str(bad)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert (
+        proc.returncode == 2 and 'ramp_rate_kmh_s' in proc.stderr and 'started' not in proc.stderr
+    )
 
 
 def test_node_alone_rejects_bad_parameter(env):
-    proc = subprocess.run([MAGLEV[0].replace('maglev', 'python') if MAGLEV[0].endswith('maglev') else MAGLEV[0],
-                           '-m', 'maglev_ros.ros.nodes.plant_node', '--ros-args', '-p', 'kp:=-1.0'],
-                          env=env, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            MAGLEV[0].replace('maglev', 'python') if MAGLEV[0].endswith('maglev') else MAGLEV[0],
+            '-m',
+            'maglev_ros.ros.nodes.plant_node',
+            '--ros-args',
+            '-p',
+            'kp:=-1.0',
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     assert 'kp' in proc.stderr
 
@@ -141,8 +188,12 @@ def test_launch_file_matches_runner():
     path = REPO / 'launch' / 'testbed.launch.py'
     py_compile.compile(str(path), doraise=True)
     tree = ast.parse(path.read_text())
-    nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Assign) and any(
-        isinstance(t, ast.Name) and t.id == 'NODES' for t in n.targets)]
+    nodes = [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Assign)
+        and any(isinstance(t, ast.Name) and t.id == 'NODES' for t in n.targets)
+    ]
     assert nodes, 'launch file must define NODES'
     assert tuple(ast.literal_eval(nodes[0].value)) == runner.CORE_NODES
     assert runner.node_names() == list(runner.CORE_NODES)

@@ -1,4 +1,5 @@
 """run_summary: oscillation fits and the stability verdict on synthetic signals (no ROS; < 1 s)."""
+
 from __future__ import annotations
 
 import math
@@ -11,7 +12,9 @@ from maglev_ros.testbed.run_summary import GAP_BAND, envelope_growth, fit_oscill
 T = np.arange(14000) / 1000.0
 
 
-@pytest.mark.parametrize('sigma,omega', [(-0.18, 6.32), (-0.0126, 6.404), (0.0128, 6.417), (0.0, 6.3)])
+@pytest.mark.parametrize(
+    'sigma,omega', [(-0.18, 6.32), (-0.0126, 6.404), (0.0128, 6.417), (0.0, 6.3)]
+)
 def test_fit_recovers_damped_pair(sigma, omega):
     # plus a fast real root and an offset, as in a run
     z = 4e-4 * np.exp(sigma * T) * np.cos(omega * T + 0.3) + 2e-4 * np.exp(-4.9 * T) + 1e-6

@@ -11,6 +11,7 @@ nothing but loopback (``unshare -n``, as root), and the transport is switched to
 inside it, after checking that lo is the only link; discovery is localhost-only. Without root
 or ``unshare`` the test is skipped. About 20 s wall (two 2 s runs plus start-up).
 """
+
 from __future__ import annotations
 
 import json
@@ -23,18 +24,25 @@ import pytest
 
 from _testbed import MAGLEV
 
-SETS = ['speed_profile=constant', 'speed_kmh=500', 'gusts=true', 'sensor_mode=realistic',
-        'seed=11']
+SETS = [
+    'speed_profile=constant',
+    'speed_kmh=500',
+    'gusts=true',
+    'sensor_mode=realistic',
+    'seed=11',
+]
 DURATION = 2.0
 KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
 
 # As benchmarks/_ros_env.py: bring up lo, refuse to go on unless lo is the only link, and only
 # then switch to UDPv4 -- outside the namespace every process stays on SHM.
-NETNS_SCRIPT = ('ip link set lo up || exit 97; '
-                '[ "$(ip -o link | wc -l)" -eq 1 ] '
-                '|| { echo "netns: not loopback only" >&2; exit 97; }; '
-                'export FASTDDS_BUILTIN_TRANSPORTS=UDPv4 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; '
-                'exec "$@"')
+NETNS_SCRIPT = (
+    'ip link set lo up || exit 97; '
+    '[ "$(ip -o link | wc -l)" -eq 1 ] '
+    '|| { echo "netns: not loopback only" >&2; exit 97; }; '
+    'export FASTDDS_BUILTIN_TRANSPORTS=UDPv4 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; '
+    'exec "$@"'
+)
 
 
 def loopback_netns(cmd: list[str]) -> list[str]:
@@ -54,12 +62,24 @@ def netns_unavailable() -> str | None:
 
 def run(env, tmp_path, name, wrap=lambda cmd: cmd):
     log, summary = tmp_path / f'{name}.npz', tmp_path / f'{name}.json'
-    cmd = [*MAGLEV, 'run', '--duration', str(DURATION), '--quiet', '--no-monitor', '--no-record',
-           '--summary-json', str(summary), '--set', f'state_log_path={log}']
+    cmd = [
+        *MAGLEV,
+        'run',
+        '--duration',
+        str(DURATION),
+        '--quiet',
+        '--no-monitor',
+        '--no-record',
+        '--summary-json',
+        str(summary),
+        '--set',
+        f'state_log_path={log}',
+    ]
     for s in SETS:
         cmd += ['--set', s]
-    proc = subprocess.run(wrap(cmd), env=env, capture_output=True, text=True, timeout=240,
-                          cwd=tmp_path)
+    proc = subprocess.run(
+        wrap(cmd), env=env, capture_output=True, text=True, timeout=240, cwd=tmp_path
+    )
     assert proc.returncode == 0, f'{name}: exit {proc.returncode}\n{proc.stderr[-2000:]}'
     return proc.stderr, json.loads(summary.read_text()), dict(np.load(log))
 
@@ -81,5 +101,7 @@ def test_lockstep_udp_loopback_bit_identical_to_shm(ros_env, tmp_path):
         assert shm[key].tobytes() == udp[key].tobytes(), f'{key} differs between SHM and UDPv4'
     # gusts and sensor noise were on: the comparison could have failed
     assert np.ptp(shm['lift']) > 0 and np.ptp(shm['command']) > 0
-    print(f'SHM {s_shm["steps_per_second"]:.0f} steps/s, UDPv4 {s_udp["steps_per_second"]:.0f} '
-          f'steps/s; {len(shm["t"])} logged steps bit-identical ({", ".join(KEYS)})')
+    print(
+        f'SHM {s_shm["steps_per_second"]:.0f} steps/s, UDPv4 {s_udp["steps_per_second"]:.0f} '
+        f'steps/s; {len(shm["t"])} logged steps bit-identical ({", ".join(KEYS)})'
+    )

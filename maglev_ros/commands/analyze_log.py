@@ -15,6 +15,7 @@ Examples::
     maglev analyze log runs/ramp.mcap --out out/logs --json
     maglev analyze log runs/ramp.mcap --set warn_margin=0.15 --set monitor_estimate_lift=true
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,13 +35,24 @@ KMH = 3.6
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='maglev analyze log', description=__doc__.splitlines()[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog='\n'.join(__doc__.splitlines()[2:]))
+    p = argparse.ArgumentParser(
+        prog='maglev analyze log',
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='\n'.join(__doc__.splitlines()[2:]),
+    )
     p.add_argument('path', metavar='PATH', help='recorded run (.mcap) or arrays (.npz)')
-    p.add_argument('--out', metavar='DIR', default='out/logs', help='directory of the PNG (default: out/logs)')
-    p.add_argument('--set', dest='sets', action='append', default=[], metavar='NAME=VALUE',
-                   help='override a parameter of the log (SI units; repeatable)')
+    p.add_argument(
+        '--out', metavar='DIR', default='out/logs', help='directory of the PNG (default: out/logs)'
+    )
+    p.add_argument(
+        '--set',
+        dest='sets',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='override a parameter of the log (SI units; repeatable)',
+    )
     p.add_argument('--json', action='store_true', help='print the report as one JSON object')
     p.add_argument('--no-plot', action='store_true', help='do not write the PNG')
     return p
@@ -48,8 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 # --- reading ------------------------------------------------------------------------------------
 
+
 def _log_parameters(metadata: dict) -> dict:
     import yaml
+
     text = metadata.get('maglev_run', {}).get('parameters_yaml')
     if not text:
         return {}
@@ -76,9 +90,16 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
     from sensor_msgs.msg import JointState
 
     from maglev_ros.io import mcap_io
+
     try:
         reader = mcap_io.McapRecordingReader(path)
-        wanted = (T.SENSOR_MEASUREMENT, T.AERO_STATE, T.CONTROLLER_COMMAND, T.DIAGNOSTICS, T.PLANT_TIMING)
+        wanted = (
+            T.SENSOR_MEASUREMENT,
+            T.AERO_STATE,
+            T.CONTROLLER_COMMAND,
+            T.DIAGNOSTICS,
+            T.PLANT_TIMING,
+        )
         rows = {t: [] for t in wanted}
         for m in reader.messages(wanted):
             rows[m.topic].append(m)
@@ -96,6 +117,7 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
             stamp = js.header.stamp.sec * 1_000_000_000 + js.header.stamp.nanosec
             out[stamp] = tuple(float(d.get(n, math.nan)) for n in names)
         return out
+
     sensor = channels(rows[T.SENSOR_MEASUREMENT], ('gap', 'current', 'gap_acceleration'))
     aero = channels(rows[T.AERO_STATE], ('speed', 'wind_speed', 'lift'))
     command = channels(rows[T.CONTROLLER_COMMAND], ('voltage',))
@@ -106,8 +128,16 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
     s = np.array([sensor[k] for k in stamps])
     a = np.array([aero.get(k, nan3) for k in stamps])
     c = np.array([command.get(k, (math.nan,))[0] for k in stamps])
-    arrays = {'t': stamps * 1e-9, 'gap': s[:, 0], 'current': s[:, 1], 'gap_acceleration': s[:, 2],
-              'speed': a[:, 0], 'wind_speed': a[:, 1], 'lift': a[:, 2], 'voltage': c}
+    arrays = {
+        't': stamps * 1e-9,
+        'gap': s[:, 0],
+        'current': s[:, 1],
+        'gap_acceleration': s[:, 2],
+        'speed': a[:, 0],
+        'wind_speed': a[:, 1],
+        'lift': a[:, 2],
+        'voltage': c,
+    }
     timing = channels(rows[T.PLANT_TIMING], ('command_delay_steps',))
     if timing:  # the loop's measured command delay (recordings made before it existed have none)
         ts = np.array(sorted(timing), dtype=np.int64)
@@ -122,7 +152,11 @@ def read_mcap(path: str) -> tuple[dict, dict, list, str]:
         st = arr.header.stamp.sec + 1e-9 * arr.header.stamp.nanosec
         for status in arr.status:
             if status.name == CRITICAL_SPEED_STATUS:
-                level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+                level = (
+                    status.level[0]
+                    if isinstance(status.level, (bytes, bytearray))
+                    else int(status.level)
+                )
                 kv = {x.key: x.value for x in status.values}
                 live.append((st, int(level), status.message, kv.get('speed_kmh')))
     return arrays, _log_parameters(reader.metadata), live, reader.report.summary()
@@ -136,11 +170,14 @@ def read_npz(path: str) -> dict:
     need = ('t', 'gap', 'current', 'speed', 'wind_speed', 'lift')
     missing = [k for k in need if k not in z]
     if missing:
-        raise params.ConfigError(f"log '{path}' lacks arrays {', '.join(missing)} (need {', '.join(need)})")
+        raise params.ConfigError(
+            f"log '{path}' lacks arrays {', '.join(missing)} (need {', '.join(need)})"
+        )
     return {k: np.asarray(z[k], dtype=float) for k in z.files}
 
 
 # --- analysis -----------------------------------------------------------------------------------
+
 
 def _num(x):
     return None if x is None or not math.isfinite(x) else float(x)
@@ -149,46 +186,74 @@ def _num(x):
 def analyze(arrays: dict, values: dict):
     """Run the monitor offline; returns ``(reports, summary dict)``."""
     cfg = MonitorConfig.from_mapping(values)
-    reps = run_offline(cfg, arrays['t'], arrays['gap'], arrays['current'], arrays['speed'], arrays['wind_speed'],
-                       arrays['lift'], arrays.get('voltage'), arrays.get('gap_acceleration'),
-                       timing=(arrays['timing_t'], arrays['timing_delay_steps']) if 'timing_t' in arrays else None)
+    reps = run_offline(
+        cfg,
+        arrays['t'],
+        arrays['gap'],
+        arrays['current'],
+        arrays['speed'],
+        arrays['wind_speed'],
+        arrays['lift'],
+        arrays.get('voltage'),
+        arrays.get('gap_acceleration'),
+        timing=(
+            (arrays['timing_t'], arrays['timing_delay_steps']) if 'timing_t' in arrays else None
+        ),
+    )
     first = {}
     for r in reps:
         for lv in (1, 2):
             if r.critical.level >= lv and lv not in first:
-                first[lv] = {'stamp_s': r.stamp, 'speed_kmh': _num(r.margins['speed'] * KMH),
-                             'message': r.critical.message}
+                first[lv] = {
+                    'stamp_s': r.stamp,
+                    'speed_kmh': _num(r.margins['speed'] * KMH),
+                    'message': r.critical.message,
+                }
     last = reps[-1] if reps else None
     m = last.margins if last else {}
     valid = [r for r in reps if r.data.valid]
     summary = {
         'updates': len(reps),
         'duration_s': float(arrays['t'][-1] - arrays['t'][0]) if len(arrays['t']) else 0.0,
-        'first_warn': first.get(1), 'first_error': first.get(2),
+        'first_warn': first.get(1),
+        'first_error': first.get(2),
         'final_level': LEVEL_NAMES[last.critical.level] if last else None,
         'final_message': last.critical.message if last else None,
         'critical_speed_A_kmh': _num(m.get('critical_speed_A', math.nan) * KMH),
         'critical_speed_B_kmh': _num(m.get('critical_speed_B', math.nan) * KMH),
-        'continuous_critical_speed_A_kmh': _num(m.get('continuous_critical_speed_A', math.nan) * KMH),
-        'continuous_critical_speed_B_kmh': _num(m.get('continuous_critical_speed_B', math.nan) * KMH),
+        'continuous_critical_speed_A_kmh': _num(
+            m.get('continuous_critical_speed_A', math.nan) * KMH
+        ),
+        'continuous_critical_speed_B_kmh': _num(
+            m.get('continuous_critical_speed_B', math.nan) * KMH
+        ),
         'lift_coefficient': _num(m.get('lift_coefficient', math.nan)),
         'loop_delay_steps': _num(m.get('loop_delay_steps', math.nan)),
         'data_driven_estimates': len(valid),
         'data_prediction': None,
-        'inputs_invalid': {k.split()[0]: int(v) for k, v in (last.inputs.values.items() if last else ())
-                           if k.endswith(' invalid')},
+        'inputs_invalid': {
+            k.split()[0]: int(v)
+            for k, v in (last.inputs.values.items() if last else ())
+            if k.endswith(' invalid')
+        },
     }
     preds = [r for r in reps if r.prediction.kind is not None]
     if preds:
         p = preds[-1].prediction
-        summary['data_prediction'] = {'kind': p.kind, 'speed_kmh': _num(p.speed * KMH), 'low_kmh': _num(p.low * KMH),
-                                      'high_kmh': _num(p.high * KMH), 'at_speed_kmh': _num(preds[-1].margins['speed'] * KMH)}
+        summary['data_prediction'] = {
+            'kind': p.kind,
+            'speed_kmh': _num(p.speed * KMH),
+            'low_kmh': _num(p.low * KMH),
+            'high_kmh': _num(p.high * KMH),
+            'at_speed_kmh': _num(preds[-1].margins['speed'] * KMH),
+        }
     return reps, summary
 
 
 def plot(reps, path: Path, title: str) -> Path:
     """PNG of the eigenvalues' real parts (and the pair's frequency) vs speed."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -197,17 +262,39 @@ def plot(reps, path: Path, title: str) -> Path:
     dv = np.array([r.data.speed * KMH if r.data.valid else math.nan for r in reps])
     lv = np.array([r.critical.level for r in reps])
     fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
-    for ax, (key_m, key_c, key_d, key_s, label) in zip(axes[:2], (
-            ('model_pair_real', 'model_continuous_pair_real', 'data_pair_real', 'data_pair_real_std',
-             'complex pair, Re (1/s)'),
-            ('model_real_root', 'model_continuous_real_root', 'data_real_root', 'data_real_root_std',
-             'real root (1/s)'))):
+    for ax, (key_m, key_c, key_d, key_s, label) in zip(
+        axes[:2],
+        (
+            (
+                'model_pair_real',
+                'model_continuous_pair_real',
+                'data_pair_real',
+                'data_pair_real_std',
+                'complex pair, Re (1/s)',
+            ),
+            (
+                'model_real_root',
+                'model_continuous_real_root',
+                'data_real_root',
+                'data_real_root_std',
+                'real root (1/s)',
+            ),
+        ),
+    ):
         ax.plot(v, e[key_m], 'C0-', label='model, sampled loop (rate, delay)')
         ax.plot(v, e[key_c], 'C0:', label='model, continuous (study)')
         ok = np.isfinite(e[key_d]) & np.isfinite(dv)
         if ok.any():
-            ax.errorbar(dv[ok], e[key_d][ok], yerr=2 * np.nan_to_num(e[key_s][ok]), fmt='.', color='C1', ms=3,
-                        elinewidth=0.5, label='data-driven (ARMAX, +-2 sigma), at window speed')
+            ax.errorbar(
+                dv[ok],
+                e[key_d][ok],
+                yerr=2 * np.nan_to_num(e[key_s][ok]),
+                fmt='.',
+                color='C1',
+                ms=3,
+                elinewidth=0.5,
+                label='data-driven (ARMAX, +-2 sigma), at window speed',
+            )
         ax.axhline(0.0, color='k', lw=0.8)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -216,7 +303,14 @@ def plot(reps, path: Path, title: str) -> Path:
     ax.plot(v, e['model_pair_imag'] / (2 * math.pi), 'C0-', label='model, sampled loop')
     ok = np.isfinite(e['data_pair_imag']) & np.isfinite(dv)
     if ok.any():
-        ax.plot(dv[ok], e['data_pair_imag'][ok] / (2 * math.pi), '.', color='C1', ms=3, label='data-driven')
+        ax.plot(
+            dv[ok],
+            e['data_pair_imag'][ok] / (2 * math.pi),
+            '.',
+            color='C1',
+            ms=3,
+            label='data-driven',
+        )
     ax.set_ylabel('pair frequency (Hz)')
     ax.set_xlabel('vehicle speed (km/h)')
     ax.grid(alpha=0.3)
@@ -236,24 +330,42 @@ def plot(reps, path: Path, title: str) -> Path:
 def _text(summary: dict, live: list, read: str) -> str:
     lines = [read] if read else []
     fmt = lambda x: 'never reached' if x is None else f'{x:.1f} km/h'  # noqa: E731
-    lines.append(f"critical speeds (sampled loop): A {fmt(summary['critical_speed_A_kmh'])}, "
-                 f"B {fmt(summary['critical_speed_B_kmh'])}; continuous (study): "
-                 f"A {fmt(summary['continuous_critical_speed_A_kmh'])}, B {fmt(summary['continuous_critical_speed_B_kmh'])}")
+    lines.append(
+        f"critical speeds (sampled loop): A {fmt(summary['critical_speed_A_kmh'])}, "
+        f"B {fmt(summary['critical_speed_B_kmh'])}; continuous (study): "
+        f"A {fmt(summary['continuous_critical_speed_A_kmh'])}, B {fmt(summary['continuous_critical_speed_B_kmh'])}"
+    )
     for key, name in (('first_warn', 'WARN'), ('first_error', 'ERROR')):
         f = summary[key]
-        lines.append(f'first {name}: ' + ('none' if f is None else
-                                          f"t = {f['stamp_s']:.2f} s at {f['speed_kmh']:.1f} km/h: {f['message']}"))
+        lines.append(
+            f'first {name}: '
+            + (
+                'none'
+                if f is None
+                else f"t = {f['stamp_s']:.2f} s at {f['speed_kmh']:.1f} km/h: {f['message']}"
+            )
+        )
     p = summary['data_prediction']
-    lines.append('data-only prediction: ' + ('none' if p is None else
-                                             f"{p['kind']} at {p['speed_kmh']:.1f} km/h "
-                                             f"[{p['low_kmh']:.1f}, {p['high_kmh']:.1f}] (at {p['at_speed_kmh']:.1f} km/h)"))
-    lines.append(f"data-driven estimates: {summary['data_driven_estimates']} of {summary['updates']} updates"
-                 + ('' if summary['data_driven_estimates'] else ' (no excitation? gusts off)'))
+    lines.append(
+        'data-only prediction: '
+        + (
+            'none'
+            if p is None
+            else f"{p['kind']} at {p['speed_kmh']:.1f} km/h "
+            f"[{p['low_kmh']:.1f}, {p['high_kmh']:.1f}] (at {p['at_speed_kmh']:.1f} km/h)"
+        )
+    )
+    lines.append(
+        f"data-driven estimates: {summary['data_driven_estimates']} of {summary['updates']} updates"
+        + ('' if summary['data_driven_estimates'] else ' (no excitation? gusts off)')
+    )
     if live:
         for name, lv in (('WARN', 1), ('ERROR', 2)):
             hit = next((x for x in live if x[1] >= lv), None)
-            lines.append(f'live monitor first {name}: ' + ('none' if hit is None else
-                                                         f't = {hit[0]:.2f} s at {hit[3]} km/h: {hit[2]}'))
+            lines.append(
+                f'live monitor first {name}: '
+                + ('none' if hit is None else f't = {hit[0]:.2f} s at {hit[3]} km/h: {hit[2]}')
+            )
     return '\n'.join(lines)
 
 
@@ -277,11 +389,31 @@ def main(argv: list[str]) -> int:
         raise params.ConfigError(f"log '{path}' is too short for one monitor update")
     summary['log'] = str(path)
     summary['read'] = read
-    summary['live_first'] = {name: next(({'stamp_s': x[0], 'speed_kmh': _num(float(x[3])) if x[3] else None,
-                                          'message': x[2]} for x in live if x[1] >= lv), None)
-                             for name, lv in (('warn', 1), ('error', 2))} if live else None
+    summary['live_first'] = (
+        {
+            name: next(
+                (
+                    {
+                        'stamp_s': x[0],
+                        'speed_kmh': _num(float(x[3])) if x[3] else None,
+                        'message': x[2],
+                    }
+                    for x in live
+                    if x[1] >= lv
+                ),
+                None,
+            )
+            for name, lv in (('warn', 1), ('error', 2))
+        }
+        if live
+        else None
+    )
     if not args.no_plot:
-        png = plot(reps, Path(args.out) / f'{path.stem}_eigenvalues.png', f'{path.name}: eigenvalues vs speed')
+        png = plot(
+            reps,
+            Path(args.out) / f'{path.stem}_eigenvalues.png',
+            f'{path.name}: eigenvalues vs speed',
+        )
         summary['png'] = str(png)
     if args.json:
         print(json.dumps(summary, indent=2))

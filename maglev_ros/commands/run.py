@@ -14,6 +14,7 @@ Everything is validated before any node starts (bad input: one line, exit status
 interrupted (Ctrl-C / SIGTERM). The transport is shared memory only unless
 ``FASTDDS_BUILTIN_TRANSPORTS`` is set in the environment.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,30 +27,67 @@ from maglev_ros import runner
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='maglev run', description=__doc__.splitlines()[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog='\n'.join(__doc__.splitlines()[2:]))
-    p.add_argument('--config', metavar='FILE', help='parameter file (default: msg_config/params.yaml)')
-    p.add_argument('--scenario', metavar='FILE', help='scenario file or name in msg_config/ (applied after --config)')
-    p.add_argument('--set', dest='sets', action='append', default=[], metavar='NAME=VALUE',
-                   help='override one parameter (SI units; repeatable)')
+    p = argparse.ArgumentParser(
+        prog='maglev run',
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='\n'.join(__doc__.splitlines()[2:]),
+    )
+    p.add_argument(
+        '--config', metavar='FILE', help='parameter file (default: msg_config/params.yaml)'
+    )
+    p.add_argument(
+        '--scenario',
+        metavar='FILE',
+        help='scenario file or name in msg_config/ (applied after --config)',
+    )
+    p.add_argument(
+        '--set',
+        dest='sets',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='override one parameter (SI units; repeatable)',
+    )
     p.add_argument('--duration', type=float, metavar='S', help='simulated duration (s)')
-    p.add_argument('--mode', choices=('lockstep', 'realtime'), help='clock mode (default: lockstep)')
+    p.add_argument(
+        '--mode', choices=('lockstep', 'realtime'), help='clock mode (default: lockstep)'
+    )
     rec = p.add_mutually_exclusive_group()
-    rec.add_argument('--record', metavar='PATH.mcap',
-                     help='record every topic to this MCAP file (default: runs/run-<UTC time>.mcap)')
+    rec.add_argument(
+        '--record',
+        metavar='PATH.mcap',
+        help='record every topic to this MCAP file (default: runs/run-<UTC time>.mcap)',
+    )
     rec.add_argument('--no-record', action='store_true', help='do not record')
-    p.add_argument('--view', nargs='?', const='spawn', metavar='TARGET',
-                   help='live rerun view: spawn a viewer (no TARGET), "connect" / a rerun+http:// URL '
-                        '(a running viewer), or OUT.rrd (save for later)')
+    p.add_argument(
+        '--view',
+        nargs='?',
+        const='spawn',
+        metavar='TARGET',
+        help='live rerun view: spawn a viewer (no TARGET), "connect" / a rerun+http:// URL '
+        '(a running viewer), or OUT.rrd (save for later)',
+    )
     p.add_argument('--summary-json', metavar='PATH', help='also write the summary as JSON')
-    p.add_argument('--domain-id', type=int, metavar='N', help='ROS_DOMAIN_ID of the run (default: the environment)')
+    p.add_argument(
+        '--domain-id',
+        type=int,
+        metavar='N',
+        help='ROS_DOMAIN_ID of the run (default: the environment)',
+    )
     mon = p.add_mutually_exclusive_group()
-    mon.add_argument('--monitor', dest='monitor', action='store_true', default=None,
-                     help='start the monitor node (default: when it is installed)')
+    mon.add_argument(
+        '--monitor',
+        dest='monitor',
+        action='store_true',
+        default=None,
+        help='start the monitor node (default: when it is installed)',
+    )
     mon.add_argument('--no-monitor', dest='monitor', action='store_false')
     p.add_argument('--quiet', action='store_true', help='no progress display')
-    p.add_argument('--json', action='store_true', help='print the summary as JSON on stdout instead of text')
+    p.add_argument(
+        '--json', action='store_true', help='print the summary as JSON on stdout instead of text'
+    )
     return p
 
 
@@ -61,8 +99,18 @@ def main(argv: list[str]) -> int:
         runs = Path('runs')
         runs.mkdir(exist_ok=True)
         record = str(runs / time.strftime('run-%Y%m%d-%H%M%S.mcap', time.gmtime()))
-    plan = runner.plan(args.config, args.scenario, args.sets, args.duration, args.mode, record,
-                       args.summary_json, args.domain_id, args.monitor, view=args.view)
+    plan = runner.plan(
+        args.config,
+        args.scenario,
+        args.sets,
+        args.duration,
+        args.mode,
+        record,
+        args.summary_json,
+        args.domain_id,
+        args.monitor,
+        view=args.view,
+    )
     r = runner.Runner(plan, progress=not args.quiet)
     status = r.run()
     if args.json:

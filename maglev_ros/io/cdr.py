@@ -21,20 +21,30 @@ byte orders), learning its layout for the next ones. So a foreign publisher (a u
 bag of another program: other names, order, frame id, non-empty velocity) is read correctly,
 and malformed bytes raise :class:`CdrError`.
 """
+
 from __future__ import annotations
 
 import struct
 from operator import itemgetter
 from typing import Callable, NamedTuple, Sequence
 
-__all__ = ['CdrError', 'ENCAPSULATION_LE', 'JointStateData', 'encode_joint_state', 'decode_joint_state',
-           'JointStateLayout', 'JointStateReader', 'encode_clock', 'decode_clock']
+__all__ = [
+    'CdrError',
+    'ENCAPSULATION_LE',
+    'JointStateData',
+    'encode_joint_state',
+    'decode_joint_state',
+    'JointStateLayout',
+    'JointStateReader',
+    'encode_clock',
+    'decode_clock',
+]
 
 ENCAPSULATION_LE = b'\x00\x01\x00\x00'
 """CDR encapsulation header of little-endian plain CDR (the only one written here)."""
 
 _BE, _LE = b'\x00\x00', b'\x00\x01'
-_HEADER = 4                    # the encapsulation header; alignment counts from its end
+_HEADER = 4  # the encapsulation header; alignment counts from its end
 _NS = 1_000_000_000
 _STAMP = struct.Struct('<iI')  # builtin_interfaces/Time: sec int32, nanosec uint32
 _CLOCK = struct.Struct('<4siI')
@@ -58,13 +68,16 @@ class JointStateData(NamedTuple):
 
 def _split_stamp(stamp_ns: int) -> tuple[int, int]:
     sec, nanosec = divmod(int(stamp_ns), _NS)
-    if not -2**31 <= sec < 2**31:
-        raise CdrError(f'stamp {stamp_ns} ns out of the int32 seconds range of builtin_interfaces/Time')
+    if not -(2**31) <= sec < 2**31:
+        raise CdrError(
+            f'stamp {stamp_ns} ns out of the int32 seconds range of builtin_interfaces/Time'
+        )
     return sec, nanosec
 
 
 # --------------------------------------------------------------------------------------------
 # generic encoding / decoding
+
 
 class _Writer:
     """Little-endian CDR writer with zero padding (alignment counted after the header).
@@ -76,7 +89,9 @@ class _Writer:
     def __init__(self) -> None:
         self.buf = bytearray(ENCAPSULATION_LE)
         self.gaps: list[tuple[int, int]] = []
-        self.arrays: list[int] = []  # offset of each float64[]'s first value (or where it would be)
+        self.arrays: list[int] = (
+            []
+        )  # offset of each float64[]'s first value (or where it would be)
 
     def align(self, n: int) -> None:
         pad = -(len(self.buf) - _HEADER) % n
@@ -123,8 +138,14 @@ def _write_joint_state(stamp_ns, name, position, velocity, effort, frame_id) -> 
     return w
 
 
-def encode_joint_state(stamp_ns: int, name: Sequence[str], position: Sequence[float],
-                       velocity: Sequence[float] = (), effort: Sequence[float] = (), frame_id: str = '') -> bytes:
+def encode_joint_state(
+    stamp_ns: int,
+    name: Sequence[str],
+    position: Sequence[float],
+    velocity: Sequence[float] = (),
+    effort: Sequence[float] = (),
+    frame_id: str = '',
+) -> bytes:
     """Serialize a ``sensor_msgs/JointState`` to little-endian CDR.
 
     Parameters
@@ -156,7 +177,9 @@ class _Reader:
 
     def __init__(self, buf: bytes) -> None:
         if len(buf) < _HEADER or buf[:2] not in (_BE, _LE):
-            raise CdrError('not a plain CDR message (the encapsulation header is not 00 00 or 00 01)')
+            raise CdrError(
+                'not a plain CDR message (the encapsulation header is not 00 00 or 00 01)'
+            )
         self.buf = buf
         self.end = '<' if buf[1] == 1 else '>'
         self.pos = _HEADER
@@ -181,10 +204,12 @@ class _Reader:
             return ''
         start, stop = self.pos, self.pos + n
         if stop > len(self.buf) or self.buf[stop - 1] != 0:
-            raise CdrError(f'string at byte {start - 4} runs past the message or is not NUL-terminated')
+            raise CdrError(
+                f'string at byte {start - 4} runs past the message or is not NUL-terminated'
+            )
         self.pos = stop
         try:
-            return self.buf[start:stop - 1].decode('utf-8')
+            return self.buf[start : stop - 1].decode('utf-8')
         except UnicodeDecodeError as exc:
             raise CdrError(f'string at byte {start - 4} is not UTF-8: {exc}') from None
 
@@ -193,7 +218,9 @@ class _Reader:
         if not n:
             return ()
         if 8 * n > len(self.buf) - self.pos:
-            raise CdrError(f'float64[{n}] at byte {self.pos} runs past the message ({len(self.buf)} bytes)')
+            raise CdrError(
+                f'float64[{n}] at byte {self.pos} runs past the message ({len(self.buf)} bytes)'
+            )
         return self.take(f'{n}d', 8 * n, 8)
 
 
@@ -221,7 +248,9 @@ def decode_joint_state(buf: bytes) -> JointStateData:
     frame_id = r.string()
     n = r.u32()
     if 8 * n > len(r.buf) - r.pos:  # every name takes at least 4 + 1 bytes
-        raise CdrError(f'string[{n}] at byte {r.pos - 4} runs past the message ({len(r.buf)} bytes)')
+        raise CdrError(
+            f'string[{n}] at byte {r.pos - 4} runs past the message ({len(r.buf)} bytes)'
+        )
     names = tuple(r.string() for _ in range(n))
     position = r.doubles()
     velocity = r.doubles()
@@ -231,6 +260,7 @@ def decode_joint_state(buf: bytes) -> JointStateData:
 
 # --------------------------------------------------------------------------------------------
 # fixed layouts
+
 
 class JointStateLayout:
     """A ``JointState`` with fixed ``frame_id``, ``name`` and array lengths: bytes at fixed offsets.
@@ -251,13 +281,17 @@ class JointStateLayout:
     precomputed template; :meth:`matches` compares every other byte of a message with it.
     """
 
-    def __init__(self, name: Sequence[str], frame_id: str = '', n_velocity: int = 0, n_effort: int = 0) -> None:
+    def __init__(
+        self, name: Sequence[str], frame_id: str = '', n_velocity: int = 0, n_effort: int = 0
+    ) -> None:
         self._names = tuple(str(n) for n in name)
         self._frame_id = str(frame_id)
         n = len(self._names)
         if n_velocity < 0 or n_effort < 0:
             raise CdrError(f'negative array length: velocity {n_velocity}, effort {n_effort}')
-        w = _write_joint_state(0, self._names, [0.0] * n, [0.0] * n_velocity, [0.0] * n_effort, self._frame_id)
+        w = _write_joint_state(
+            0, self._names, [0.0] * n, [0.0] * n_velocity, [0.0] * n_effort, self._frame_id
+        )
         template = bytes(w.buf)
         self._template = bytearray(template)
         self._size = len(template)
@@ -269,8 +303,8 @@ class JointStateLayout:
         # position values, as this module writes them (zero padding; for the testbed's messages
         # the tail is the two zero counts)
         self._tail_off = self._pos_off + 8 * n
-        self._head = template[12:self._pos_off]
-        self._tail = template[self._tail_off:]
+        self._head = template[12 : self._pos_off]
+        self._tail = template[self._tail_off :]
         # full check for writers that leave padding non-zero: the runs of bytes outside padding,
         # stamp and values
         runs, pos = [], 0
@@ -329,8 +363,10 @@ class JointStateLayout:
             _STAMP.pack_into(t, 4, *divmod(stamp_ns, _NS))
             self._values.pack_into(t, self._pos_off, *position)
         except struct.error as exc:
-            raise CdrError(f'{len(self._names)} float64 values and a stamp with int32 seconds expected for '
-                           f'{list(self._names)}: {exc}') from None
+            raise CdrError(
+                f'{len(self._names)} float64 values and a stamp with int32 seconds expected for '
+                f'{list(self._names)}: {exc}'
+            ) from None
         return bytes(t)
 
     def matches(self, buf: bytes) -> bool:
@@ -357,8 +393,14 @@ class JointStateLayout:
     def decode(self, buf: bytes) -> JointStateData:
         """All fields of a message that :meth:`matches`."""
         (vo, vs), (eo, es) = self._vel, self._eff
-        return JointStateData(self.stamp_ns(buf), self._frame_id, self._names, self.position(buf),
-                              vs.unpack_from(buf, vo), es.unpack_from(buf, eo))
+        return JointStateData(
+            self.stamp_ns(buf),
+            self._frame_id,
+            self._names,
+            self.position(buf),
+            vs.unpack_from(buf, vo),
+            es.unpack_from(buf, eo),
+        )
 
 
 class JointStateReader:
@@ -398,7 +440,9 @@ class JointStateReader:
             return None
         missing = [f for f in self._fields if f not in names]
         if missing:
-            raise CdrError(f"JointState without the channel(s) {', '.join(missing)} (names: {', '.join(names)})")
+            raise CdrError(
+                f"JointState without the channel(s) {', '.join(missing)} (names: {', '.join(names)})"
+            )
         idx = [names.index(f) for f in self._fields]
         if len(idx) == 1:
             i = idx[0]
@@ -429,7 +473,9 @@ class JointStateReader:
         self.decoded += 1
         msg = decode_joint_state(buf)
         if len(msg.position) != len(msg.name):
-            raise CdrError(f'JointState with {len(msg.name)} name(s) but {len(msg.position)} position value(s)')
+            raise CdrError(
+                f'JointState with {len(msg.name)} name(s) but {len(msg.position)} position value(s)'
+            )
         pick = self._picker(msg.name)
         if len(self._known) < self._max:
             lay = JointStateLayout(msg.name, msg.frame_id, len(msg.velocity), len(msg.effort))
@@ -441,6 +487,7 @@ class JointStateReader:
 
 # --------------------------------------------------------------------------------------------
 # rosgraph_msgs/Clock
+
 
 def encode_clock(stamp_ns: int) -> bytes:
     """``rosgraph_msgs/Clock`` with ``clock`` = ``stamp_ns`` (integer ns), little-endian CDR."""

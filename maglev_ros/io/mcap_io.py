@@ -19,6 +19,7 @@ Crash safety: a chunk is closed and handed to the operating system as soon as it
 so after ``SIGKILL`` at most one open chunk is lost. :func:`recover` (``maglev replay --recover``)
 rewrites the readable part of a truncated or damaged file as a finished MCAP file.
 """
+
 from __future__ import annotations
 
 import io
@@ -31,18 +32,50 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator, Mapping, NamedTuple, Sequence
 
-__all__ = ['McapError', 'QosSpec', 'DEFAULT_QOS', 'SEPARATOR', 'message_definition', 'msg_search_paths',
-           'qos_profiles_yaml', 'parse_qos_profiles_yaml', 'stamp_reader', 'McapRecordingWriter',
-           'RecordedMessage', 'ReadReport', 'McapRecordingReader', 'read_messages', 'read_metadata',
-           'recover', 'RUN_METADATA_NAME']
+__all__ = [
+    'McapError',
+    'QosSpec',
+    'DEFAULT_QOS',
+    'SEPARATOR',
+    'message_definition',
+    'msg_search_paths',
+    'qos_profiles_yaml',
+    'parse_qos_profiles_yaml',
+    'stamp_reader',
+    'McapRecordingWriter',
+    'RecordedMessage',
+    'ReadReport',
+    'McapRecordingReader',
+    'read_messages',
+    'read_metadata',
+    'recover',
+    'RUN_METADATA_NAME',
+]
 
 SEPARATOR = '=' * 80
 RUN_METADATA_NAME = 'maglev_run'
 ROSBAG2_METADATA_NAME = 'rosbag2'
 ROSBAG2_METADATA_VERSION = 9  # Jazzy
 
-_PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
-                         'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
+_PRIMITIVES = frozenset(
+    {
+        'bool',
+        'byte',
+        'char',
+        'float32',
+        'float64',
+        'int8',
+        'uint8',
+        'int16',
+        'uint16',
+        'int32',
+        'uint32',
+        'int64',
+        'uint64',
+        'string',
+        'wstring',
+    }
+)
 _TYPE_NAME = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)$')
 # rmw's "infinite" duration (RMW_DURATION_INFINITE) as rosbag2 records it
 _INFINITE = (9223372036, 854775807)
@@ -54,6 +87,7 @@ class McapError(Exception):
 
 # --------------------------------------------------------------------------------------------
 # message definitions
+
 
 def msg_search_paths() -> list[Path]:
     """Share directories searched for ``<pkg>/msg/<Type>.msg``, most specific first.
@@ -83,6 +117,7 @@ def _find_msg_file(package: str, kind: str, name: str, search: Sequence[Path]) -
             return candidate
     try:  # a ROS install whose prefix is not on AMENT_PREFIX_PATH
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
         try:
             candidate = Path(get_package_share_directory(package)) / kind / f'{name}.msg'
         except (PackageNotFoundError, OSError, ValueError):  # OSError: AMENT_PREFIX_PATH unset
@@ -91,8 +126,10 @@ def _find_msg_file(package: str, kind: str, name: str, search: Sequence[Path]) -
             return candidate
     except ImportError:
         pass
-    raise McapError(f'no .msg definition for {package}/{kind}/{name} '
-                    f'(searched {", ".join(str(s) for s in search)})')
+    raise McapError(
+        f'no .msg definition for {package}/{kind}/{name} '
+        f'(searched {", ".join(str(s) for s in search)})'
+    )
 
 
 def _msg_dependencies(text: str, package: str) -> list[str]:
@@ -105,11 +142,11 @@ def _msg_dependencies(text: str, package: str) -> list[str]:
         parts = line.split()
         if len(parts) < 2:
             continue
-        ftype = re.sub(r'\[.*?\]$', '', parts[0])          # arrays: T[], T[3], T[<=3]
-        ftype = re.sub(r'<=\d+$', '', ftype)                # bounded strings: string<=10
+        ftype = re.sub(r'\[.*?\]$', '', parts[0])  # arrays: T[], T[3], T[<=3]
+        ftype = re.sub(r'<=\d+$', '', ftype)  # bounded strings: string<=10
         if '=' in parts[0] or ftype in _PRIMITIVES:
             continue
-        if '=' in line.split(None, 1)[1].split()[0]:        # constant NAME=VALUE of a primitive
+        if '=' in line.split(None, 1)[1].split()[0]:  # constant NAME=VALUE of a primitive
             continue
         if ftype == 'Header':
             deps.add('std_msgs/Header')
@@ -166,7 +203,9 @@ def message_definition(type_name: str, search: Sequence[Path] | None = None) -> 
     return text_of(type_name, 0)
 
 
-def stamp_reader(type_name: str, search: Sequence[Path] | None = None) -> Callable[[bytes], int | None] | None:
+def stamp_reader(
+    type_name: str, search: Sequence[Path] | None = None
+) -> Callable[[bytes], int | None] | None:
     """A function reading the stamp (integer ns) from a CDR message of ``type_name``, or None.
 
     Types whose first field is ``std_msgs/Header`` (``header.stamp``) or ``builtin_interfaces/Time``
@@ -175,8 +214,9 @@ def stamp_reader(type_name: str, search: Sequence[Path] | None = None) -> Callab
     """
     try:
         package, kind, short = _split_type_name(type_name)
-        text = _find_msg_file(package, kind, short, list(search) if search is not None else msg_search_paths()
-                              ).read_text(encoding='utf-8')
+        text = _find_msg_file(
+            package, kind, short, list(search) if search is not None else msg_search_paths()
+        ).read_text(encoding='utf-8')
     except McapError:
         return None
     first = None
@@ -196,11 +236,13 @@ def stamp_reader(type_name: str, search: Sequence[Path] | None = None) -> Callab
             return None
         sec, nsec = (le if data[1] & 1 else be).unpack_from(data, 4)
         return sec * 1_000_000_000 + nsec
+
     return read
 
 
 # --------------------------------------------------------------------------------------------
 # QoS metadata
+
 
 @dataclass(frozen=True)
 class QosSpec:
@@ -208,13 +250,14 @@ class QosSpec:
 
     Durations are ``(sec, nsec)``; :data:`_INFINITE` is rmw's infinite duration.
     """
-    history: str = 'keep_last'          # keep_last | keep_all | system_default | unknown
+
+    history: str = 'keep_last'  # keep_last | keep_all | system_default | unknown
     depth: int = 1000
-    reliability: str = 'reliable'       # reliable | best_effort | system_default | best_available
-    durability: str = 'volatile'        # volatile | transient_local | system_default
+    reliability: str = 'reliable'  # reliable | best_effort | system_default | best_available
+    durability: str = 'volatile'  # volatile | transient_local | system_default
     deadline: tuple[int, int] = _INFINITE
     lifespan: tuple[int, int] = _INFINITE
-    liveliness: str = 'automatic'       # automatic | manual_by_topic | system_default
+    liveliness: str = 'automatic'  # automatic | manual_by_topic | system_default
     liveliness_lease_duration: tuple[int, int] = _INFINITE
     avoid_ros_namespace_conventions: bool = False
 
@@ -236,18 +279,41 @@ def qos_profiles_yaml(profiles: Iterable[QosSpec]) -> str:
         lines.append(f'  liveliness: {p.liveliness}')
         sec, nsec = p.liveliness_lease_duration
         lines += ['  liveliness_lease_duration:', f'    sec: {int(sec)}', f'    nsec: {int(nsec)}']
-        lines.append(f'  avoid_ros_namespace_conventions: {"true" if p.avoid_ros_namespace_conventions else "false"}')
+        lines.append(
+            f'  avoid_ros_namespace_conventions: {"true" if p.avoid_ros_namespace_conventions else "false"}'
+        )
     return '\n'.join(lines)
 
 
 def parse_qos_profiles_yaml(text: str) -> list[QosSpec]:
     """Inverse of :func:`qos_profiles_yaml` (also accepts rosbag2 v8 integer policies)."""
     import yaml
+
     items = yaml.safe_load(text) or []
-    v8 = {'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
-          'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown', 4: 'best_available'},
-          'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown', 4: 'best_available'},
-          'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown', 5: 'best_available'}}
+    v8 = {
+        'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+        'reliability': {
+            0: 'system_default',
+            1: 'reliable',
+            2: 'best_effort',
+            3: 'unknown',
+            4: 'best_available',
+        },
+        'durability': {
+            0: 'system_default',
+            1: 'transient_local',
+            2: 'volatile',
+            3: 'unknown',
+            4: 'best_available',
+        },
+        'liveliness': {
+            0: 'system_default',
+            1: 'automatic',
+            3: 'manual_by_topic',
+            4: 'unknown',
+            5: 'best_available',
+        },
+    }
     out = []
     for item in items:
         kw: dict[str, Any] = {}
@@ -256,14 +322,25 @@ def parse_qos_profiles_yaml(text: str) -> list[QosSpec]:
             kw[key] = table.get(value, 'unknown') if isinstance(value, int) else str(value)
         for key in ('deadline', 'lifespan', 'liveliness_lease_duration'):
             kw[key] = (int(item[key]['sec']), int(item[key]['nsec']))
-        out.append(QosSpec(depth=int(item['depth']),
-                           avoid_ros_namespace_conventions=bool(item['avoid_ros_namespace_conventions']), **kw))
+        out.append(
+            QosSpec(
+                depth=int(item['depth']),
+                avoid_ros_namespace_conventions=bool(item['avoid_ros_namespace_conventions']),
+                **kw,
+            )
+        )
     return out
 
 
-def _rosbag2_serialized_metadata(*, message_count: int,
-                                 start_ns: int, duration_ns: int, file_name: str,
-                                 custom: Mapping[str, str], ros_distro: str) -> str:
+def _rosbag2_serialized_metadata(
+    *,
+    message_count: int,
+    start_ns: int,
+    duration_ns: int,
+    file_name: str,
+    custom: Mapping[str, str],
+    ros_distro: str,
+) -> str:
     """``serialized_metadata`` of the ``rosbag2`` metadata record (BagMetadata, version 9).
 
     Same keys as rosbag2's ``YAML::convert<BagMetadata>`` writes for version 9. The topic list is
@@ -273,6 +350,7 @@ def _rosbag2_serialized_metadata(*, message_count: int,
     list decodes with every one of them. Per-topic counts are in the ``maglev_recorder`` record.
     """
     import yaml
+
     meta = {
         'version': ROSBAG2_METADATA_VERSION,
         'storage_identifier': 'mcap',
@@ -283,8 +361,14 @@ def _rosbag2_serialized_metadata(*, message_count: int,
         'compression_format': '',
         'compression_mode': '',
         'relative_file_paths': [file_name],
-        'files': [{'path': file_name, 'starting_time': {'nanoseconds_since_epoch': int(start_ns)},
-                   'duration': {'nanoseconds': int(duration_ns)}, 'message_count': int(message_count)}],
+        'files': [
+            {
+                'path': file_name,
+                'starting_time': {'nanoseconds_since_epoch': int(start_ns)},
+                'duration': {'nanoseconds': int(duration_ns)},
+                'message_count': int(message_count),
+            }
+        ],
         'custom_data': {str(k): str(v) for k, v in custom.items()},
         'ros_distro': ros_distro,
     }
@@ -293,6 +377,7 @@ def _rosbag2_serialized_metadata(*, message_count: int,
 
 # --------------------------------------------------------------------------------------------
 # writer
+
 
 class _DirectStream:
     """Unbuffered binary sink: every write goes to the OS at once (survives SIGKILL)."""
@@ -349,13 +434,25 @@ class McapRecordingWriter:
     ``__exit__``; after it, ``write`` raises :class:`McapError`.
     """
 
-    def __init__(self, output: str | os.PathLike | IO[bytes], *, compression: str = 'zstd',
-                 chunk_size: int = 1 << 20, chunk_duration: float = 0.5,
-                 run_metadata: Mapping[str, str] | None = None, ros_distro: str = 'jazzy',
-                 library: str | None = None):
+    def __init__(
+        self,
+        output: str | os.PathLike | IO[bytes],
+        *,
+        compression: str = 'zstd',
+        chunk_size: int = 1 << 20,
+        chunk_duration: float = 0.5,
+        run_metadata: Mapping[str, str] | None = None,
+        ros_distro: str = 'jazzy',
+        library: str | None = None,
+    ):
         from mcap.writer import CompressionType, Writer
         from maglev_ros import __version__
-        comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+
+        comp = {
+            'zstd': CompressionType.ZSTD,
+            'lz4': CompressionType.LZ4,
+            'none': CompressionType.NONE,
+        }
         if compression not in comp:
             raise McapError(f"compression '{compression}' not supported (zstd, lz4, none)")
         if chunk_duration <= 0 or chunk_size <= 0:
@@ -372,24 +469,37 @@ class McapRecordingWriter:
             self._stream = _DirectStream(output, close=False)
         self._compression = compression
         self._chunk_duration_ns = int(round(chunk_duration * 1e9))
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=comp[compression],
-                              enable_crcs=True, use_chunking=True)
-        self._writer.start(profile='ros2', library=library or f'maglev_ros/{__version__} mcap-python')
+        self._writer = Writer(
+            self._stream,
+            chunk_size=chunk_size,
+            compression=comp[compression],
+            enable_crcs=True,
+            use_chunking=True,
+        )
+        self._writer.start(
+            profile='ros2', library=library or f'maglev_ros/{__version__} mcap-python'
+        )
         self._ros_distro = ros_distro
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._topic_info: dict[str, tuple[str, str, tuple[QosSpec, ...]]] = {}  # topic -> (type, qos yaml, qos)
+        self._topic_info: dict[str, tuple[str, str, tuple[QosSpec, ...]]] = (
+            {}
+        )  # topic -> (type, qos yaml, qos)
         self._counts: dict[str, int] = {}
         self._bytes = 0
         self._first_log: int | None = None
         self._last_log: int | None = None
         self._chunk_log0: int | None = None
-        self._chunk_pub: dict[int, list[int]] = {}   # channel -> [min, max] publish time in the open chunk
+        self._chunk_pub: dict[int, list[int]] = (
+            {}
+        )  # channel -> [min, max] publish time in the open chunk
         self._chunks = 0
         self._finished = False
         self._run_metadata = {str(k): str(v) for k, v in (run_metadata or {}).items()}
         # written first, so that a crashed and recovered file still has them
-        self._writer.add_metadata(ROSBAG2_METADATA_NAME, {'serialized_metadata': self._rosbag2_metadata()})
+        self._writer.add_metadata(
+            ROSBAG2_METADATA_NAME, {'serialized_metadata': self._rosbag2_metadata()}
+        )
         if self._run_metadata:
             self._writer.add_metadata(RUN_METADATA_NAME, self._run_metadata)
         self._stream.flush()
@@ -427,8 +537,13 @@ class McapRecordingWriter:
         if self._finished:
             raise McapError('writer already finished')
 
-    def add_channel(self, topic: str, type_name: str, qos: Sequence[QosSpec] = (DEFAULT_QOS,),
-                    definition: str | None = None) -> int:
+    def add_channel(
+        self,
+        topic: str,
+        type_name: str,
+        qos: Sequence[QosSpec] = (DEFAULT_QOS,),
+        definition: str | None = None,
+    ) -> int:
         """Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns the channel id.
 
         The schema text is resolved with :func:`message_definition` unless given. Registering the
@@ -437,21 +552,35 @@ class McapRecordingWriter:
         self._check_open()
         if topic in self._channels:
             if self._topic_info[topic][0] != type_name:
-                raise McapError(f'topic {topic} already registered with type {self._topic_info[topic][0]}')
+                raise McapError(
+                    f'topic {topic} already registered with type {self._topic_info[topic][0]}'
+                )
             return self._channels[topic]
         if type_name not in self._schemas:
             text = definition if definition is not None else message_definition(type_name)
-            self._schemas[type_name] = self._writer.register_schema(type_name, 'ros2msg', text.encode())
+            self._schemas[type_name] = self._writer.register_schema(
+                type_name, 'ros2msg', text.encode()
+            )
         qos_yaml = qos_profiles_yaml(qos)
-        cid = self._writer.register_channel(topic, 'cdr', self._schemas[type_name],
-                                            {'offered_qos_profiles': qos_yaml, 'topic_type_hash': ''})
+        cid = self._writer.register_channel(
+            topic,
+            'cdr',
+            self._schemas[type_name],
+            {'offered_qos_profiles': qos_yaml, 'topic_type_hash': ''},
+        )
         self._channels[topic] = cid
         self._topic_info[topic] = (type_name, qos_yaml, tuple(qos))
         self._counts[topic] = 0
         return cid
 
-    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None,
-              sequence: int = 0) -> None:
+    def write(
+        self,
+        topic: str,
+        data: bytes,
+        log_time: int,
+        publish_time: int | None = None,
+        sequence: int = 0,
+    ) -> None:
         """Append one serialized message (CDR bytes) on a registered ``topic``.
 
         ``log_time`` is the receive time, ``publish_time`` the header stamp (or send time);
@@ -466,9 +595,13 @@ class McapRecordingWriter:
         publish_time = log_time if publish_time is None else int(publish_time)
         span = self._chunk_pub.get(cid)
         if self._chunk_log0 is not None and (
-                log_time - self._chunk_log0 >= self._chunk_duration_ns
-                or (span is not None and max(publish_time, span[1]) - min(publish_time, span[0])
-                    >= self._chunk_duration_ns)):
+            log_time - self._chunk_log0 >= self._chunk_duration_ns
+            or (
+                span is not None
+                and max(publish_time, span[1]) - min(publish_time, span[0])
+                >= self._chunk_duration_ns
+            )
+        ):
             self.flush()
             span = None
         if self._chunk_log0 is None:
@@ -500,7 +633,11 @@ class McapRecordingWriter:
 
         Call it from a periodic timer so that a quiet topic does not keep data in memory.
         """
-        if not self._finished and self._chunk_log0 is not None and now_ns - self._chunk_log0 >= self._chunk_duration_ns:
+        if (
+            not self._finished
+            and self._chunk_log0 is not None
+            and now_ns - self._chunk_log0 >= self._chunk_duration_ns
+        ):
             self.flush()
             return True
         return False
@@ -516,17 +653,24 @@ class McapRecordingWriter:
         start = self._first_log or 0
         dur = (self._last_log - self._first_log) if self._first_log is not None else 0
         return _rosbag2_serialized_metadata(
-            message_count=self.message_count, start_ns=start, duration_ns=dur,
+            message_count=self.message_count,
+            start_ns=start,
+            duration_ns=dur,
             file_name=self._path.name if self._path else 'stream.mcap',
-            custom={f'maglev.{k}': v for k, v in self._run_metadata.items() if k != 'parameters_yaml'},
-            ros_distro=self._ros_distro)
+            custom={
+                f'maglev.{k}': v for k, v in self._run_metadata.items() if k != 'parameters_yaml'
+            },
+            ros_distro=self._ros_distro,
+        )
 
     def finish(self) -> None:
         """Close the last chunk, write the final ``rosbag2`` metadata, summary and footer. Idempotent."""
         if self._finished:
             return
         self.flush()
-        self._writer.add_metadata(ROSBAG2_METADATA_NAME, {'serialized_metadata': self._rosbag2_metadata()})
+        self._writer.add_metadata(
+            ROSBAG2_METADATA_NAME, {'serialized_metadata': self._rosbag2_metadata()}
+        )
         self._writer.finish()
         self._stream.flush()
         if self._path is not None:
@@ -547,8 +691,10 @@ class McapRecordingWriter:
 # --------------------------------------------------------------------------------------------
 # reader
 
+
 class RecordedMessage(NamedTuple):
     """One message of a log: topic, ROS type, receive time (ns), header stamp (ns), CDR bytes."""
+
     topic: str
     type: str
     log_time: int
@@ -559,13 +705,14 @@ class RecordedMessage(NamedTuple):
 @dataclass
 class ReadReport:
     """What reading a file found: complete or not, how much was readable, what was wrong."""
+
     path: str
     file_size: int = 0
-    complete: bool = False          # footer reached, nothing damaged
+    complete: bool = False  # footer reached, nothing damaged
     messages: int = 0
     chunks: int = 0
     corrupt_chunks: int = 0
-    bytes_readable: int = 0         # offset up to which records could be parsed
+    bytes_readable: int = 0  # offset up to which records could be parsed
     first_log_time: int | None = None
     last_log_time: int | None = None
     counts: dict[str, int] = field(default_factory=dict)
@@ -580,9 +727,11 @@ class ReadReport:
 
     def summary(self) -> str:
         state = 'complete' if self.complete else 'DAMAGED'
-        text = (f'{self.path}: {state}; {self.messages} messages readable over {self.duration:.3f} s '
-                f'({self.bytes_readable} of {self.file_size} bytes parsed, {self.chunks} chunks'
-                f'{f", {self.corrupt_chunks} corrupt chunks skipped" if self.corrupt_chunks else ""})')
+        text = (
+            f'{self.path}: {state}; {self.messages} messages readable over {self.duration:.3f} s '
+            f'({self.bytes_readable} of {self.file_size} bytes parsed, {self.chunks} chunks'
+            f'{f", {self.corrupt_chunks} corrupt chunks skipped" if self.corrupt_chunks else ""})'
+        )
         if self.errors:
             text += '; ' + '; '.join(self.errors)
         return text
@@ -618,18 +767,23 @@ class McapRecordingReader:
             self._data = source.read()
             self.path = getattr(source, 'name', '<stream>')
         self.report = ReadReport(path=self.path, file_size=len(self._data))
-        self.schemas: dict[int, tuple[str, str, bytes]] = {}        # id -> (name, encoding, data)
-        self.channels: dict[int, tuple[str, int, str, dict[str, str]]] = {}  # id -> (topic, schema, enc, meta)
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
+        self.channels: dict[int, tuple[str, int, str, dict[str, str]]] = (
+            {}
+        )  # id -> (topic, schema, enc, meta)
         self.metadata: dict[str, dict[str, str]] = {}
         self.header_profile: str | None = None
         from mcap.stream_reader import read_magic
         from mcap.data_stream import ReadDataStream
+
         if len(self._data) < 8:
             raise McapError(f'{self.path}: not an MCAP file (only {len(self._data)} bytes)')
         try:
             read_magic(ReadDataStream(io.BytesIO(self._data[:8])))
         except Exception:
-            raise McapError(f'{self.path}: not an MCAP file (bad magic {self._data[:8]!r})') from None
+            raise McapError(
+                f'{self.path}: not an MCAP file (bad magic {self._data[:8]!r})'
+            ) from None
 
     def _damage(self, message: str) -> None:
         self.report.errors.append(message)
@@ -638,6 +792,7 @@ class McapRecordingReader:
 
     def _handle(self, record, topics: frozenset[str] | None) -> Iterator[RecordedMessage]:
         from mcap.records import Channel, Header, Message, Metadata, Schema
+
         if isinstance(record, Message):
             ch = self.channels.get(record.channel_id)
             if ch is None:
@@ -652,14 +807,27 @@ class McapRecordingReader:
             r.counts[topic] = r.counts.get(topic, 0) + 1
             if r.first_log_time is None:
                 r.first_log_time = record.log_time
-            r.last_log_time = record.log_time if r.last_log_time is None else max(r.last_log_time, record.log_time)
-            yield RecordedMessage(topic, schema[0] if schema else '', record.log_time, record.publish_time,
-                                  bytes(record.data))
+            r.last_log_time = (
+                record.log_time
+                if r.last_log_time is None
+                else max(r.last_log_time, record.log_time)
+            )
+            yield RecordedMessage(
+                topic,
+                schema[0] if schema else '',
+                record.log_time,
+                record.publish_time,
+                bytes(record.data),
+            )
         elif isinstance(record, Schema):
             self.schemas[record.id] = (record.name, record.encoding, bytes(record.data))
         elif isinstance(record, Channel):
-            self.channels[record.id] = (record.topic, record.schema_id, record.message_encoding,
-                                        dict(record.metadata))
+            self.channels[record.id] = (
+                record.topic,
+                record.schema_id,
+                record.message_encoding,
+                dict(record.metadata),
+            )
         elif isinstance(record, Metadata):
             self.metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Header):
@@ -669,10 +837,15 @@ class McapRecordingReader:
         """Yield every readable message in file order (optionally only ``topics``)."""
         from mcap.records import Chunk, Footer
         from mcap.stream_reader import StreamReader, breakup_chunk
+
         wanted = frozenset(topics) if topics is not None else None
         stream = io.BytesIO(self._data)
-        reader = StreamReader(stream, emit_chunks=True, validate_crcs=False,
-                              record_size_limit=max(len(self._data), 1024))
+        reader = StreamReader(
+            stream,
+            emit_chunks=True,
+            validate_crcs=False,
+            record_size_limit=max(len(self._data), 1024),
+        )
         records = reader.records
         saw_footer = False
         while True:
@@ -683,16 +856,23 @@ class McapRecordingReader:
                 break
             except Exception as exc:  # truncated or garbled record stream: the rest is unreadable
                 self.report.bytes_readable = before
-                kind = 'truncated' if stream.tell() >= len(self._data) or 'EndOfFile' in type(exc).__name__ \
+                kind = (
+                    'truncated'
+                    if stream.tell() >= len(self._data) or 'EndOfFile' in type(exc).__name__
                     else 'corrupt record'
+                )
                 if before >= len(self._data):
-                    self._damage(f'no footer: the file ends after the record at byte {before} '
-                                 f'(the writer did not finish: killed?)')
+                    self._damage(
+                        f'no footer: the file ends after the record at byte {before} '
+                        f'(the writer did not finish: killed?)'
+                    )
                 elif kind == 'truncated':
                     self._damage(f'truncated: records end at byte {before} of {len(self._data)}')
                 else:
                     detail = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
-                    self._damage(f'corrupt record at byte {before} of {len(self._data)} ({detail})')
+                    self._damage(
+                        f'corrupt record at byte {before} of {len(self._data)} ({detail})'
+                    )
                 break
             self.report.bytes_readable = stream.tell()
             if isinstance(record, Chunk):
@@ -710,19 +890,23 @@ class McapRecordingReader:
             else:
                 yield from self._handle(record, wanted)
         self.report.complete = saw_footer and not self.report.errors
-        if not saw_footer and not any(e.startswith(('truncated', 'corrupt record', 'no footer'))
-                                      for e in self.report.errors):
+        if not saw_footer and not any(
+            e.startswith(('truncated', 'corrupt record', 'no footer')) for e in self.report.errors
+        ):
             self._damage('no footer (file not finished)')
         if self.report.messages == 0 and not self.report.complete and wanted is None:
             if not self.schemas and not self.channels:
-                raise McapError(f'{self.path}: no readable MCAP data ({"; ".join(self.report.errors)})')
+                raise McapError(
+                    f'{self.path}: no readable MCAP data ({"; ".join(self.report.errors)})'
+                )
 
     def __iter__(self) -> Iterator[RecordedMessage]:
         return self.messages()
 
 
-def read_messages(source, topics: Iterable[str] | None = None, *, strict: bool = False
-                  ) -> tuple[list[RecordedMessage], ReadReport]:
+def read_messages(
+    source, topics: Iterable[str] | None = None, *, strict: bool = False
+) -> tuple[list[RecordedMessage], ReadReport]:
     """Read every readable message of a file into a list; returns ``(messages, report)``."""
     reader = McapRecordingReader(source, strict=strict)
     msgs = list(reader.messages(topics))
@@ -737,7 +921,9 @@ def read_metadata(source) -> dict[str, dict[str, str]]:
     return reader.metadata
 
 
-def recover(source: str | os.PathLike, output: str | os.PathLike, *, compression: str = 'zstd') -> ReadReport:
+def recover(
+    source: str | os.PathLike, output: str | os.PathLike, *, compression: str = 'zstd'
+) -> ReadReport:
     """Rewrite the readable part of a truncated or damaged MCAP file as a finished file.
 
     The equivalent of ``mcap recover``; the command line is ``maglev replay --recover PATH``.
@@ -753,11 +939,20 @@ def recover(source: str | os.PathLike, output: str | os.PathLike, *, compression
     with McapRecordingWriter(output, compression=compression, run_metadata=run_meta) as out:
         for cid, (topic, sid, _enc, meta) in reader.channels.items():
             name, _encoding, data = reader.schemas.get(sid, ('', '', b''))
-            qos = parse_qos_profiles_yaml(meta['offered_qos_profiles']) if meta.get('offered_qos_profiles') \
+            qos = (
+                parse_qos_profiles_yaml(meta['offered_qos_profiles'])
+                if meta.get('offered_qos_profiles')
                 else [DEFAULT_QOS]
+            )
             out.add_channel(topic, name, qos, definition=data.decode())
         for m in msgs:
             out.write(m.topic, m.data, m.log_time, m.publish_time)
-        out.add_metadata('recovery', {'source': str(source), 'source_report': reader.report.summary(),
-                                      'recovered_at_ns': str(time.time_ns())})
+        out.add_metadata(
+            'recovery',
+            {
+                'source': str(source),
+                'source_report': reader.report.summary(),
+                'recovered_at_ns': str(time.time_ns()),
+            },
+        )
     return reader.report

@@ -18,6 +18,7 @@ Scalars are buffered and sent in columns (``rr.send_columns``), so 1 kHz topics 
 :class:`RerunView` takes plain values (live bridge) or CDR bytes with the schema (offline
 conversion of an MCAP log, :func:`convert_mcap`).
 """
+
 from __future__ import annotations
 
 import math
@@ -26,7 +27,15 @@ from typing import Iterable, Mapping, Sequence
 
 from maglev_ros.io import topics as T
 
-__all__ = ['RerunMissing', 'RerunSinkError', 'RerunView', 'entity_prefix', 'convert_mcap', 'require_rerun', 'INSTALL_HINT']
+__all__ = [
+    'RerunMissing',
+    'RerunSinkError',
+    'RerunView',
+    'entity_prefix',
+    'convert_mcap',
+    'require_rerun',
+    'INSTALL_HINT',
+]
 
 INSTALL_HINT = 'rerun-sdk is not installed; install it with: pip install rerun-sdk==0.41.0'
 TIMELINE = 'sim_time'
@@ -90,10 +99,19 @@ class RerunView:
         rerun-sdk is not installed.
     """
 
-    def __init__(self, sink: str = 'rrd', *, path: str | Path | None = None, url: str | None = None,
-                 flush_samples: int = 2000, application_id: str = 'maglev_ros', recording_id: str | None = None):
+    def __init__(
+        self,
+        sink: str = 'rrd',
+        *,
+        path: str | Path | None = None,
+        url: str | None = None,
+        flush_samples: int = 2000,
+        application_id: str = 'maglev_ros',
+        recording_id: str | None = None,
+    ):
         rr = require_rerun()
         import numpy as np
+
         self._rr = rr
         self._np = np
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
@@ -107,6 +125,7 @@ class RerunView:
             elif sink == 'spawn':
                 import os
                 import sys
+
                 venv_bin = str(Path(sys.executable).parent)  # the viewer of the pinned rerun-sdk
                 if venv_bin not in os.environ.get('PATH', '').split(os.pathsep):
                     os.environ['PATH'] = venv_bin + os.pathsep + os.environ.get('PATH', '')
@@ -145,10 +164,12 @@ class RerunView:
         if not times:
             return
         rr, np = self._rr, self._np
-        rr.send_columns(entity,
-                        indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times, dtype='timedelta64[ns]'))],
-                        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
-                        recording=self.rec)
+        rr.send_columns(
+            entity,
+            indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times, dtype='timedelta64[ns]'))],
+            columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+            recording=self.rec,
+        )
         self._buf[entity] = ([], [])
 
     def flush(self) -> None:
@@ -157,7 +178,9 @@ class RerunView:
             self._send(entity)
 
     # -- typed inputs
-    def joint_state(self, topic: str, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
+    def joint_state(
+        self, topic: str, stamp_ns: int, names: Sequence[str], positions: Sequence[float]
+    ) -> None:
         """One JointState message: each ``name[i]`` becomes the scalar ``<prefix>/<name>``."""
         prefix = entity_prefix(topic)
         values = dict(zip(names, positions))
@@ -188,7 +211,11 @@ class RerunView:
                 points.append((root, 0.0))
             if points:
                 self.rec.set_time(TIMELINE, duration=self._np.timedelta64(int(stamp_ns), 'ns'))
-                rr.log(f'monitor/eigenvalues/{label}', rr.Points2D(points, radii=0.05), recording=self.rec)
+                rr.log(
+                    f'monitor/eigenvalues/{label}',
+                    rr.Points2D(points, radii=0.05),
+                    recording=self.rec,
+                )
                 entity = f'monitor/eigenvalues/{label}'
                 self.counts[entity] = self.counts.get(entity, 0) + 1
 
@@ -207,8 +234,11 @@ class RerunView:
                 continue
             self._flags[name] = (level, message)
             self.rec.set_time(TIMELINE, duration=self._np.timedelta64(int(stamp_ns), 'ns'))
-            rr.log('monitor/flags', rr.TextLog(f'{name}: {message}', level=levels.get(level, 'INFO')),
-                   recording=self.rec)
+            rr.log(
+                'monitor/flags',
+                rr.TextLog(f'{name}: {message}', level=levels.get(level, 'INFO')),
+                recording=self.rec,
+            )
             self.counts['monitor/flags'] = self.counts.get('monitor/flags', 0) + 1
 
     # -- serialized input (offline)
@@ -220,16 +250,23 @@ class RerunView:
         if decode is None:
             from mcap.records import Schema
             from mcap_ros2.decoder import DecoderFactory
-            decode = DecoderFactory().decoder_for('cdr', Schema(id=1, name=type_name, encoding='ros2msg',
-                                                                data=schema_text.encode()))
+
+            decode = DecoderFactory().decoder_for(
+                'cdr', Schema(id=1, name=type_name, encoding='ros2msg', data=schema_text.encode())
+            )
             self._decoders[type_name] = decode
         msg = decode(data)
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if type_name == 'sensor_msgs/msg/JointState':
             self.joint_state(topic, stamp, list(msg.name), list(msg.position))
         else:
-            self.diagnostics(stamp, [(s.level if isinstance(s.level, int) else ord(s.level), s.name, s.message)
-                                     for s in msg.status])
+            self.diagnostics(
+                stamp,
+                [
+                    (s.level if isinstance(s.level, int) else ord(s.level), s.name, s.message)
+                    for s in msg.status
+                ],
+            )
 
     def close(self) -> None:
         """Send what is buffered and flush the sink (idempotent)."""
@@ -255,12 +292,15 @@ class RerunView:
         self.close()
 
 
-def convert_mcap(mcap_path: str | Path, rrd_path: str | Path, *, topics: Iterable[str] | None = None):
+def convert_mcap(
+    mcap_path: str | Path, rrd_path: str | Path, *, topics: Iterable[str] | None = None
+):
     """Convert an MCAP log to an ``.rrd`` file; returns ``(entity counts, read report)``.
 
     A damaged log is converted as far as it is readable (see the report).
     """
     from maglev_ros.io import mcap_io
+
     reader = mcap_io.McapRecordingReader(mcap_path)
     with RerunView('rrd', path=rrd_path) as view:
         schema_by_topic: dict[str, str] = {}

@@ -27,12 +27,33 @@ in which messages arrive. Realtime mode (``clock_mode = realtime``) uses the sam
 tick and applies the newest command it has (from a sample at least one step old). QoS profiles
 are named in :mod:`maglev_ros.ros.qos`.
 """
+
 from __future__ import annotations
 
-__all__ = ['CLOCK', 'PLANT_STATE', 'AERO_STATE', 'SENSOR_MEASUREMENT', 'CONTROLLER_COMMAND', 'DIAGNOSTICS',
-           'MONITOR_EIGENVALUES', 'MONITOR_MARGINS', 'PLANT_TIMING', 'PLANT_TIMING_FIELDS', 'TIMING_PERIOD', 'TOPIC_TYPES', 'PLANT_STATE_FIELDS', 'AERO_STATE_FIELDS',
-           'SENSOR_FIELDS_IDEAL', 'SENSOR_FIELDS_REALISTIC', 'COMMAND_FIELDS', 'LOCKSTEP_SUBSCRIBERS',
-           'OBSERVER_SUBSCRIPTIONS', 'required_subscribers', 'stamp_of_step', 'channels']
+__all__ = [
+    'CLOCK',
+    'PLANT_STATE',
+    'AERO_STATE',
+    'SENSOR_MEASUREMENT',
+    'CONTROLLER_COMMAND',
+    'DIAGNOSTICS',
+    'MONITOR_EIGENVALUES',
+    'MONITOR_MARGINS',
+    'PLANT_TIMING',
+    'PLANT_TIMING_FIELDS',
+    'TIMING_PERIOD',
+    'TOPIC_TYPES',
+    'PLANT_STATE_FIELDS',
+    'AERO_STATE_FIELDS',
+    'SENSOR_FIELDS_IDEAL',
+    'SENSOR_FIELDS_REALISTIC',
+    'COMMAND_FIELDS',
+    'LOCKSTEP_SUBSCRIBERS',
+    'OBSERVER_SUBSCRIPTIONS',
+    'required_subscribers',
+    'stamp_of_step',
+    'channels',
+]
 
 CLOCK = '/clock'
 PLANT_STATE = '/maglev/plant/state'
@@ -74,7 +95,12 @@ COMMAND_FIELDS = ('voltage', 'bias_voltage')
 # (lockstep: control_delay_steps exactly; realtime: >= 1); command_delay_max_steps its maximum;
 # deadline_misses = steps integrated without their own tick; tick_lateness_max (s) = the latest
 # wake-up after a deadline (realtime; 0 in lockstep)
-PLANT_TIMING_FIELDS = ('command_delay_steps', 'command_delay_max_steps', 'deadline_misses', 'tick_lateness_max')
+PLANT_TIMING_FIELDS = (
+    'command_delay_steps',
+    'command_delay_max_steps',
+    'deadline_misses',
+    'tick_lateness_max',
+)
 TIMING_PERIOD = 0.1
 """s of stamps per ``PLANT_TIMING`` message."""
 
@@ -93,7 +119,11 @@ LOCKSTEP_SUBSCRIBERS: dict[str, tuple[str, ...]] = {
 }
 OBSERVER_SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
     'recorder': (CLOCK, PLANT_STATE, AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
-    'monitor': (AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),  # + PLANT_TIMING, not waited for
+    'monitor': (
+        AERO_STATE,
+        SENSOR_MEASUREMENT,
+        CONTROLLER_COMMAND,
+    ),  # + PLANT_TIMING, not waited for
     'rerun_bridge': (PLANT_STATE, AERO_STATE, SENSOR_MEASUREMENT, CONTROLLER_COMMAND),
 }
 
@@ -107,7 +137,11 @@ def required_subscribers(topic: str, run_nodes) -> frozenset[str]:
     if isinstance(run_nodes, str):
         run_nodes = [n.strip() for n in run_nodes.split(',')]
     present = {n for n in run_nodes if n}
-    observers = {n for n, subscribed in OBSERVER_SUBSCRIPTIONS.items() if n in present and topic in subscribed}
+    observers = {
+        n
+        for n, subscribed in OBSERVER_SUBSCRIPTIONS.items()
+        if n in present and topic in subscribed
+    }
     return frozenset(LOCKSTEP_SUBSCRIBERS.get(topic, ())) | observers
 
 

@@ -8,6 +8,7 @@ Fig 14 is beyond the study: the sampled loop's critical speed A against the cont
 
 Every curve is one vectorised call over speeds (and |C_L|, gains) of :mod:`maglev_ros.model.physics`.
 """
+
 from __future__ import annotations
 
 import os
@@ -38,8 +39,10 @@ FIGURES = (
 
 def _pyplot():
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -48,9 +51,11 @@ def _eigen_vs_speed(plt, path: Path, which: str, direction: str, ka: float) -> N
     speeds_kmh = np.linspace(0.0, top, 1401)
     sign = -1.0 if direction == 'up' else 1.0
     p = ph.MaglevParams(ka=ka, lift_coefficient=sign * LIFT[:, None])
-    eig = ph.closed_loop_eigenvalues(p, speeds_kmh[None, :] / 3.6)      # one call: (6 C_L, speeds, 3)
+    eig = ph.closed_loop_eigenvalues(p, speeds_kmh[None, :] / 3.6)  # one call: (6 C_L, speeds, 3)
     osc, sta = ph.split_eigenvalues(eig)
-    y = np.where(np.isfinite(osc if which == 'pair' else sta), osc if which == 'pair' else sta, np.nan)
+    y = np.where(
+        np.isfinite(osc if which == 'pair' else sta), osc if which == 'pair' else sta, np.nan
+    )
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for j, cl in enumerate(LIFT):
         ax.plot(speeds_kmh, y[j], label=f'C_L = {sign * cl:+.2f}')
@@ -58,7 +63,9 @@ def _eigen_vs_speed(plt, path: Path, which: str, direction: str, ka: float) -> N
     kind = 'real part of the complex pair' if which == 'pair' else 'real eigenvalue'
     ax.set_title(f"{kind}, {'upward' if direction == 'up' else 'downward'} lift, ka = {ka:g}")
     ax.set_xlabel('vehicle speed v (km/h)')
-    ax.set_ylabel(f"{'Re(lambda) of the pair' if which == 'pair' else 'real eigenvalue lambda'} (1/s)")
+    ax.set_ylabel(
+        f"{'Re(lambda) of the pair' if which == 'pair' else 'real eigenvalue lambda'} (1/s)"
+    )
     _finish(plt, fig, ax, path)
 
 
@@ -74,11 +81,17 @@ def _finish(plt, fig, ax, path: Path) -> None:
 def _speed_vs_gain(plt, path: Path, kind: str, gain: str, values: np.ndarray, unit: str) -> None:
     sign = -1.0 if kind == 'A' else 1.0
     p = ph.MaglevParams(**{gain: values[None, :]}, lift_coefficient=sign * LIFT[:, None])
-    speed, reached = (ph.critical_speed_A if kind == 'A' else ph.critical_speed_B)(p)  # one call: (6, gains)
+    speed, reached = (ph.critical_speed_A if kind == 'A' else ph.critical_speed_B)(
+        p
+    )  # one call: (6, gains)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for j, cl in enumerate(LIFT):
-        ax.plot(values, np.where(reached[j], speed[j] * 3.6, np.nan), label=f'C_L = {sign * cl:+.2f}')
-    ax.set_title(f"critical speed {kind} vs {gain} ({'upward' if kind == 'A' else 'downward'} lift)")
+        ax.plot(
+            values, np.where(reached[j], speed[j] * 3.6, np.nan), label=f'C_L = {sign * cl:+.2f}'
+        )
+    ax.set_title(
+        f"critical speed {kind} vs {gain} ({'upward' if kind == 'A' else 'downward'} lift)"
+    )
     ax.set_xlabel(f'{gain} ({unit})')
     ax.set_ylabel(f'critical speed {kind} (km/h)')
     _finish(plt, fig, ax, path)
@@ -88,7 +101,7 @@ def _sampled_vs_rate(plt, path: Path) -> None:
     p = ph.MaglevParams()
     rates = np.geomspace(150.0, 1.0e5, 25)
     va_cont = float(ph.critical_speed_A(p)[0]) * 3.6
-    top = 1.05 * va_cont / 3.6   # sampling only lowers v_A here: scan 0 .. 1.05 v_A (5 km/h grid)
+    top = 1.05 * va_cont / 3.6  # sampling only lowers v_A here: scan 0 .. 1.05 v_A (5 km/h grid)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for d in (0, 1, 2):
         va = []
@@ -119,11 +132,15 @@ def write_figures(out: str | os.PathLike) -> list[Path]:
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise ConfigError(f"invalid value for '--out': '{out}' exists and is not a directory; allowed: a directory")
+        raise ConfigError(
+            f"invalid value for '--out': '{out}' exists and is not a directory; allowed: a directory"
+        )
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(f"invalid value for '--out': '{out}' cannot be created ({exc.strerror})") from None
+        raise ConfigError(
+            f"invalid value for '--out': '{out}' cannot be created ({exc.strerror})"
+        ) from None
     plt = _pyplot()
     written = []
     for name, which, direction, ka in FIGURES:
@@ -131,10 +148,12 @@ def write_figures(out: str | os.PathLike) -> list[Path]:
         written.append(out / name)
     # gain ranges around the defaults; where a curve ends the loop is already unstable at rest
     # (e.g. kp > 20.4e3: F_A > m*g) or the boundary is never reached
-    sweeps = (('fig10_critical_speed_A_vs_kp.png', 'A', 'kp', np.linspace(10000.0, 21000.0, 441), 'V/m'),
-              ('fig11_critical_speed_A_vs_kd.png', 'A', 'kd', np.linspace(450.0, 1000.0, 441), 'V s/m'),
-              ('fig12_critical_speed_A_vs_ka.png', 'A', 'ka', np.linspace(45.0, 100.0, 441), 'V s^2/m'),
-              ('fig13_critical_speed_B_vs_kp.png', 'B', 'kp', np.linspace(17000.0, 30000.0, 441), 'V/m'))
+    sweeps = (
+        ('fig10_critical_speed_A_vs_kp.png', 'A', 'kp', np.linspace(10000.0, 21000.0, 441), 'V/m'),
+        ('fig11_critical_speed_A_vs_kd.png', 'A', 'kd', np.linspace(450.0, 1000.0, 441), 'V s/m'),
+        ('fig12_critical_speed_A_vs_ka.png', 'A', 'ka', np.linspace(45.0, 100.0, 441), 'V s^2/m'),
+        ('fig13_critical_speed_B_vs_kp.png', 'B', 'kp', np.linspace(17000.0, 30000.0, 441), 'V/m'),
+    )
     for name, kind, gain, values, unit in sweeps:
         _speed_vs_gain(plt, out / name, kind, gain, values, unit)
         written.append(out / name)

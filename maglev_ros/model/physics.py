@@ -12,6 +12,7 @@ Conventions: gap ``Z`` grows when the magnet drops; lift ``F_lift > 0`` pushes t
 (adds to the weight); deviations from the operating point are ``z, dz, i``; the linear state is
 ``x = [z, dz, i]`` and the control ``u`` is the coil-voltage deviation from ``V0``.
 """
+
 from __future__ import annotations
 
 import math
@@ -21,12 +22,36 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 __all__ = [
-    'MaglevParams', 'Equilibrium', 'LinearModel', 'CriticalSpeed', 'Instability',
-    'lift_force', 'inductance', 'equilibrium', 'linearize', 'state_space', 'characteristic_coefficients',
-    'closed_loop_eigenvalues', 'routh_hurwitz_margins', 'is_stable', 'split_eigenvalues',
-    'critical_load_A', 'critical_load_B', 'critical_speed_A', 'critical_speed_B', 'critical_speeds',
-    'speed_for_load', 'max_holdable_speed', 'scan_first_instability', 'magnet_force',
-    'gap_acceleration', 'dynamics', 'PlantLimits', 'StepFlags', 'plant_start', 'rk4_step',
+    'MaglevParams',
+    'Equilibrium',
+    'LinearModel',
+    'CriticalSpeed',
+    'Instability',
+    'lift_force',
+    'inductance',
+    'equilibrium',
+    'linearize',
+    'state_space',
+    'characteristic_coefficients',
+    'closed_loop_eigenvalues',
+    'routh_hurwitz_margins',
+    'is_stable',
+    'split_eigenvalues',
+    'critical_load_A',
+    'critical_load_B',
+    'critical_speed_A',
+    'critical_speed_B',
+    'critical_speeds',
+    'speed_for_load',
+    'max_holdable_speed',
+    'scan_first_instability',
+    'magnet_force',
+    'gap_acceleration',
+    'dynamics',
+    'PlantLimits',
+    'StepFlags',
+    'plant_start',
+    'rk4_step',
 ]
 
 ArrayLike = Any
@@ -73,8 +98,13 @@ class MaglevParams:
     def from_mapping(cls, values: Mapping[str, Any]) -> 'MaglevParams':
         """Build from a (validated) parameter mapping; unrelated keys are ignored."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: (float(v) if np.isscalar(v) else np.asarray(v, dtype=float))
-                      for k, v in values.items() if k in names})
+        return cls(
+            **{
+                k: (float(v) if np.isscalar(v) else np.asarray(v, dtype=float))
+                for k, v in values.items()
+                if k in names
+            }
+        )
 
     def with_(self, **changes: Any) -> 'MaglevParams':
         """Copy with some fields changed."""
@@ -102,18 +132,20 @@ class Equilibrium(NamedTuple):
     ``exists`` is False where ``m*g + F_lift <= 0`` (the magnet cannot be held); there current
     and voltage are NaN.
     """
-    load: np.ndarray      # N, m*g + F_lift
-    current: np.ndarray   # A, I0
-    voltage: np.ndarray   # V, V0 = R*I0
-    exists: np.ndarray    # bool
+
+    load: np.ndarray  # N, m*g + F_lift
+    current: np.ndarray  # A, I0
+    voltage: np.ndarray  # V, V0 = R*I0
+    exists: np.ndarray  # bool
 
 
 class LinearModel(NamedTuple):
     """Linearisation coefficients at an operating point (docs/model.md section 2)."""
-    inductance: np.ndarray      # H, L0
-    current: np.ndarray         # A, I0
-    current_gain: np.ndarray    # N/A, ki
-    gap_stiffness: np.ndarray   # N/m, kc (negative stiffness: force grows as gap grows)
+
+    inductance: np.ndarray  # H, L0
+    current: np.ndarray  # A, I0
+    current_gain: np.ndarray  # N/A, ki
+    gap_stiffness: np.ndarray  # N/m, kc (negative stiffness: force grows as gap grows)
 
 
 def lift_force(p: MaglevParams, speed: ArrayLike) -> np.ndarray:
@@ -134,7 +166,9 @@ def inductance(p: MaglevParams, gap: ArrayLike | None = None) -> np.ndarray:
     return 2.0 * p.force_constant / np.asarray(gap, dtype=float)
 
 
-def equilibrium(p: MaglevParams, speed: ArrayLike = 0.0, lift: ArrayLike | None = None) -> Equilibrium:
+def equilibrium(
+    p: MaglevParams, speed: ArrayLike = 0.0, lift: ArrayLike | None = None
+) -> Equilibrium:
     """Current and voltage that hold the nominal gap against weight plus lift.
 
     Parameters
@@ -154,7 +188,11 @@ def equilibrium(p: MaglevParams, speed: ArrayLike = 0.0, lift: ArrayLike | None 
     load = np.asarray(p.weight + f_lift, dtype=float)
     exists = load > 0.0
     with np.errstate(invalid='ignore'):
-        current = np.where(exists, p.nominal_gap * np.sqrt(np.where(exists, load, np.nan) / p.force_constant), np.nan)
+        current = np.where(
+            exists,
+            p.nominal_gap * np.sqrt(np.where(exists, load, np.nan) / p.force_constant),
+            np.nan,
+        )
     return Equilibrium(load, current, p.resistance * current, exists)
 
 
@@ -180,8 +218,14 @@ def state_space(p: MaglevParams, current: ArrayLike) -> tuple[np.ndarray, np.nda
     K : ndarray (..., 3)
     """
     lin = linearize(p, current)
-    shape = np.broadcast_shapes(np.shape(lin.current_gain), np.shape(p.mass), np.shape(p.resistance),
-                                np.shape(p.kp), np.shape(p.kd), np.shape(p.ka))
+    shape = np.broadcast_shapes(
+        np.shape(lin.current_gain),
+        np.shape(p.mass),
+        np.shape(p.resistance),
+        np.shape(p.kp),
+        np.shape(p.kd),
+        np.shape(p.ka),
+    )
     m = np.broadcast_to(p.mass, shape)
     l0 = np.broadcast_to(lin.inductance, shape)
     ki = np.broadcast_to(lin.current_gain, shape)
@@ -202,7 +246,9 @@ def state_space(p: MaglevParams, current: ArrayLike) -> tuple[np.ndarray, np.nda
     return a, b, k
 
 
-def characteristic_coefficients(p: MaglevParams, current: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def characteristic_coefficients(
+    p: MaglevParams, current: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Coefficients of ``lambda^3 + a1*lambda^2 + a2*lambda + a3`` of the closed loop at ``I0``.
 
     ``a1 = R/L0 + ka*I0/(delta0*m)``, ``a2 = kd*I0/(delta0*m)``,
@@ -216,8 +262,9 @@ def characteristic_coefficients(p: MaglevParams, current: ArrayLike) -> tuple[np
     return a1, a2, a3
 
 
-def closed_loop_eigenvalues(p: MaglevParams, speed: ArrayLike = 0.0, *, current: ArrayLike | None = None
-                            ) -> np.ndarray:
+def closed_loop_eigenvalues(
+    p: MaglevParams, speed: ArrayLike = 0.0, *, current: ArrayLike | None = None
+) -> np.ndarray:
     """Continuous closed-loop eigenvalues (1/s), shape ``(..., 3)``.
 
     Sorted as ``[pair with Im > 0, pair with Im < 0, real root]`` when there is a complex pair,
@@ -269,8 +316,9 @@ def split_eigenvalues(eig: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, n
     return osc, sta
 
 
-def routh_hurwitz_margins(p: MaglevParams, speed: ArrayLike = 0.0, *, current: ArrayLike | None = None
-                          ) -> dict[str, np.ndarray]:
+def routh_hurwitz_margins(
+    p: MaglevParams, speed: ArrayLike = 0.0, *, current: ArrayLike | None = None
+) -> dict[str, np.ndarray]:
     """Routh-Hurwitz quantities: stable iff ``a1 > 0``, ``a3 > 0`` and ``a1*a2 - a3 > 0``.
 
     Returns
@@ -297,13 +345,25 @@ def critical_load_A(p: MaglevParams) -> np.ndarray:
     docs/model.md section 4.
     """
     l0 = inductance(p)
-    return (p.vacuum_permeability * p.pole_area * np.square(p.turns) * np.square(p.mass)
-            * np.square(p.kp - p.resistance * p.kd / l0) / (4.0 * np.square(p.mass * p.resistance + p.ka * p.kd)))
+    return (
+        p.vacuum_permeability
+        * p.pole_area
+        * np.square(p.turns)
+        * np.square(p.mass)
+        * np.square(p.kp - p.resistance * p.kd / l0)
+        / (4.0 * np.square(p.mass * p.resistance + p.ka * p.kd))
+    )
 
 
 def critical_load_B(p: MaglevParams) -> np.ndarray:
     """Total load (N) at the static boundary ``a3 = 0``: ``mu0*A*N^2*kp^2/(4*R^2)``."""
-    return p.vacuum_permeability * p.pole_area * np.square(p.turns) * np.square(p.kp) / (4.0 * np.square(p.resistance))
+    return (
+        p.vacuum_permeability
+        * p.pole_area
+        * np.square(p.turns)
+        * np.square(p.kp)
+        / (4.0 * np.square(p.resistance))
+    )
 
 
 def speed_for_load(p: MaglevParams, load: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -355,8 +415,9 @@ def critical_speed_B(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True)
 class CriticalSpeed:
     """A scalar critical speed for reports: ``speed`` is None when never reached."""
-    kind: str                 # 'A' (Hopf, oscillatory) or 'B' (static)
-    speed: float | None       # m/s
+
+    kind: str  # 'A' (Hopf, oscillatory) or 'B' (static)
+    speed: float | None  # m/s
     load: float | None = None  # N, total load at the boundary (closed form)
 
     @property
@@ -372,8 +433,10 @@ def critical_speeds(p: MaglevParams) -> dict[str, CriticalSpeed]:
     """Closed-form critical speeds A and B of a scalar parameter set."""
     va, ra = critical_speed_A(p)
     vb, rb = critical_speed_B(p)
-    return {'A': CriticalSpeed('A', _scalar(va, ra), float(critical_load_A(p))),
-            'B': CriticalSpeed('B', _scalar(vb, rb), float(critical_load_B(p)))}
+    return {
+        'A': CriticalSpeed('A', _scalar(va, ra), float(critical_load_A(p))),
+        'B': CriticalSpeed('B', _scalar(vb, rb), float(critical_load_B(p))),
+    }
 
 
 def max_holdable_speed(p: MaglevParams) -> float:
@@ -389,12 +452,18 @@ def max_holdable_speed(p: MaglevParams) -> float:
 
 class Instability(NamedTuple):
     """First loss of stability found by a scan: ``kind`` None when stable over the whole range."""
-    kind: str | None      # 'A' oscillatory, 'B' static, 'hold' (lift exceeds weight), None
-    speed: float | None   # m/s
+
+    kind: str | None  # 'A' oscillatory, 'B' static, 'hold' (lift exceeds weight), None
+    speed: float | None  # m/s
 
 
-def scan_first_instability(p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 2001,
-                           abscissa=None, xtol: float = 1e-7) -> Instability:
+def scan_first_instability(
+    p: MaglevParams,
+    max_speed: float = 10000 / 3.6,
+    points: int = 2001,
+    abscissa=None,
+    xtol: float = 1e-7,
+) -> Instability:
     """Find the first speed at which the loop loses stability, by an eigenvalue scan.
 
     The spectral abscissa (largest real part, or for a sampled loop ``log`` of the spectral
@@ -425,8 +494,10 @@ def scan_first_instability(p: MaglevParams, max_speed: float = 10000 / 3.6, poin
     from scipy.optimize import brentq
 
     if abscissa is None:
+
         def abscissa(v):
             return split_eigenvalues(closed_loop_eigenvalues(p, v))
+
     hold = max_holdable_speed(p)
     top = min(max_speed, hold * (1.0 - 1e-9)) if math.isfinite(hold) else max_speed
     grid = np.linspace(0.0, top, points)
@@ -438,11 +509,16 @@ def scan_first_instability(p: MaglevParams, max_speed: float = 10000 / 3.6, poin
     j = int(unstable[0])
     if j == 0:
         return Instability('A' if osc[0] >= sta[0] else 'B', 0.0)
-    kind = 'A' if osc[j] >= 0.0 and (sta[j] < 0.0 or osc[j] - osc[j - 1] >= sta[j] - sta[j - 1]) else 'B'
+    kind = (
+        'A'
+        if osc[j] >= 0.0 and (sta[j] < 0.0 or osc[j] - osc[j - 1] >= sta[j] - sta[j - 1])
+        else 'B'
+    )
 
     def f(v: float) -> float:
         o, s = abscissa(np.array([v]))
         return float((o if kind == 'A' else s)[0])
+
     speed = brentq(f, grid[j - 1], grid[j], xtol=xtol)
     return Instability(kind, float(speed))
 
@@ -450,6 +526,7 @@ def scan_first_instability(p: MaglevParams, max_speed: float = 10000 / 3.6, poin
 # ---------------------------------------------------------------------------------------------
 # Nonlinear plant (docs/model.md section 1) -- plain floats: it runs once per step in a node.
 # ---------------------------------------------------------------------------------------------
+
 
 def magnet_force(p: MaglevParams, current: float, gap: float) -> float:
     """Attraction ``F(I, Z) = mu0*A*N^2*I^2/(4*Z^2)`` (N, pulls the magnet up)."""
@@ -502,12 +579,16 @@ class _PlantConstants(NamedTuple):
     def gap_acceleration(self, gap: float, current: float, lift: float) -> float:
         """``Z''`` (m/s^2) in plain floats, the same operations as the integrator's right-hand side
         (the plant publishes it with each state)."""
-        return (self.gravity - self.force_constant * current * current / (gap * gap * self.mass)
-                + lift / self.mass)
+        return (
+            self.gravity
+            - self.force_constant * current * current / (gap * gap * self.mass)
+            + lift / self.mass
+        )
 
 
-def _rhs(c: _PlantConstants, gap: float, rate: float, current: float, voltage: float, lift: float
-         ) -> tuple[float, float, float]:
+def _rhs(
+    c: _PlantConstants, gap: float, rate: float, current: float, voltage: float, lift: float
+) -> tuple[float, float, float]:
     """Fast private right-hand side used inside the integrator (no checks)."""
     accel = c.gravity - c.force_constant * current * current / (gap * gap * c.mass) + lift / c.mass
     inductance_ = 2.0 * c.force_constant / gap
@@ -518,8 +599,9 @@ def _rhs(c: _PlantConstants, gap: float, rate: float, current: float, voltage: f
 @dataclass(frozen=True)
 class PlantLimits:
     """Limits a real plant has and the linear study ignores (docs/model.md section 1)."""
-    contact_gap: float = 0.002     # m, rail contact (magnet rests on its skids)
-    stop_gap: float = 0.03         # m, lower mechanical stop
+
+    contact_gap: float = 0.002  # m, rail contact (magnet rests on its skids)
+    stop_gap: float = 0.03  # m, lower mechanical stop
     voltage_limit: float = 1000.0  # V, amplifier saturation |V| <= limit
     unipolar_current: bool = True  # chopper cannot reverse the current
 
@@ -531,14 +613,16 @@ class PlantLimits:
 
 class StepFlags(NamedTuple):
     """Which limits were active during a step."""
+
     rail_contact: bool
     gap_stop: bool
     voltage_saturated: bool
     current_clamped: bool
 
 
-def plant_start(p: MaglevParams, lift: float, gap_offset: float = 0.0
-                ) -> tuple[tuple[float, float, float], float, bool]:
+def plant_start(
+    p: MaglevParams, lift: float, gap_offset: float = 0.0
+) -> tuple[tuple[float, float, float], float, bool]:
     """Where the plant starts: at rest at ``delta0 + gap_offset``, carrying the load there.
 
     The magnet displaced statically, with the current that carries the load at that gap
@@ -573,8 +657,15 @@ def plant_start(p: MaglevParams, lift: float, gap_offset: float = 0.0
     return (gap0, 0.0, i0 * gap0 / nominal), v0, exists
 
 
-def rk4_step(p: MaglevParams, limits: PlantLimits, state: tuple[float, float, float], voltage: float,
-             lift: float, dt: float, substeps: int = 10) -> tuple[tuple[float, float, float], StepFlags]:
+def rk4_step(
+    p: MaglevParams,
+    limits: PlantLimits,
+    state: tuple[float, float, float],
+    voltage: float,
+    lift: float,
+    dt: float,
+    substeps: int = 10,
+) -> tuple[tuple[float, float, float], StepFlags]:
     """Advance the nonlinear plant by ``dt`` with fixed-step RK4, voltage and lift held.
 
     Limits are applied after every sub-step: voltage saturated, gap clamped to

@@ -10,6 +10,7 @@ augmented state ``[x_k, u_{k-1}, ..., u_{k-d}]``, and the suspension is stable w
 spectral radius is below 1. As ``control_rate`` grows the results converge to the continuous
 ones of :mod:`maglev_ros.model.physics`.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,12 +19,29 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm
 
-from maglev_ros.model.physics import (CriticalSpeed, Instability, MaglevParams, equilibrium,
-                      max_holdable_speed, scan_first_instability, state_space)
+from maglev_ros.model.physics import (
+    CriticalSpeed,
+    Instability,
+    MaglevParams,
+    equilibrium,
+    max_holdable_speed,
+    scan_first_instability,
+    state_space,
+)
 
-__all__ = ['discretize', 'closed_loop_matrix', 'sampled_eigenvalues', 's_plane', 'spectral_radius',
-           'split_multipliers', 'sampled_abscissa', 'sampled_first_instability', 'sampled_critical_speeds',
-           'critical_speeds_from_abscissa', 'SampledCriticalSpeeds']
+__all__ = [
+    'discretize',
+    'closed_loop_matrix',
+    'sampled_eigenvalues',
+    's_plane',
+    'spectral_radius',
+    'split_multipliers',
+    'sampled_abscissa',
+    'sampled_first_instability',
+    'sampled_critical_speeds',
+    'critical_speeds_from_abscissa',
+    'SampledCriticalSpeeds',
+]
 
 
 def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +68,9 @@ def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray,
     return e[..., :n, :n], e[..., :n, n]
 
 
-def closed_loop_matrix(p: MaglevParams, current, control_rate: float, delay_steps: int = 0) -> np.ndarray:
+def closed_loop_matrix(
+    p: MaglevParams, current, control_rate: float, delay_steps: int = 0
+) -> np.ndarray:
     """One-step transition matrix of the sampled loop at operating current ``I0``.
 
     ``d = 0``: ``x_{k+1} = (Phi + Gamma K) x_k``. ``d >= 1``: state ``[x_k, u_{k-1}, ..., u_{k-d}]``,
@@ -72,15 +92,16 @@ def closed_loop_matrix(p: MaglevParams, current, control_rate: float, delay_step
     n = 3 + d
     m = np.zeros(a.shape[:-2] + (n, n))
     m[..., :3, :3] = phi
-    m[..., :3, n - 1] = gamma           # u_{k-d} is the oldest entry of the delay line
-    m[..., 3, :3] = k                   # u_k = K x_k becomes u_{(k+1)-1}
+    m[..., :3, n - 1] = gamma  # u_{k-d} is the oldest entry of the delay line
+    m[..., 3, :3] = k  # u_k = K x_k becomes u_{(k+1)-1}
     for j in range(1, d):
         m[..., 3 + j, 3 + j - 1] = 1.0  # shift the delay line
     return m
 
 
-def sampled_eigenvalues(p: MaglevParams, speed=0.0, control_rate: float = 1000.0, delay_steps: int = 0, *,
-                        current=None) -> np.ndarray:
+def sampled_eigenvalues(
+    p: MaglevParams, speed=0.0, control_rate: float = 1000.0, delay_steps: int = 0, *, current=None
+) -> np.ndarray:
     """Eigenvalues (multipliers ``mu``) of the sampled loop, shape ``(..., 3 + d)``, by descending modulus.
 
     NaN where no equilibrium exists.
@@ -99,7 +120,9 @@ def s_plane(mu: np.ndarray, control_rate: float) -> np.ndarray:
         return np.log(mu.astype(complex)) * control_rate
 
 
-def spectral_radius(p: MaglevParams, speed=0.0, control_rate: float = 1000.0, delay_steps: int = 0) -> np.ndarray:
+def spectral_radius(
+    p: MaglevParams, speed=0.0, control_rate: float = 1000.0, delay_steps: int = 0
+) -> np.ndarray:
     """Largest multiplier modulus; the loop is stable while it is < 1."""
     return np.abs(sampled_eigenvalues(p, speed, control_rate, delay_steps)).max(axis=-1)
 
@@ -122,26 +145,41 @@ def split_multipliers(mu: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np
 
 def sampled_abscissa(p: MaglevParams, control_rate: float, delay_steps: int = 0):
     """``abscissa(speeds) -> (oscillatory, static)`` of the sampled loop for the scans."""
+
     def abscissa(speeds):
         return split_multipliers(sampled_eigenvalues(p, speeds, control_rate, delay_steps))
+
     return abscissa
 
 
-def sampled_first_instability(p: MaglevParams, control_rate: float, delay_steps: int = 0,
-                              max_speed: float = 10000 / 3.6, points: int = 1001) -> Instability:
+def sampled_first_instability(
+    p: MaglevParams,
+    control_rate: float,
+    delay_steps: int = 0,
+    max_speed: float = 10000 / 3.6,
+    points: int = 1001,
+) -> Instability:
     """First loss of stability of the sampled loop as speed grows (see ``scan_first_instability``)."""
-    return scan_first_instability(p, max_speed, points, abscissa=sampled_abscissa(p, control_rate, delay_steps))
+    return scan_first_instability(
+        p, max_speed, points, abscissa=sampled_abscissa(p, control_rate, delay_steps)
+    )
 
 
 class SampledCriticalSpeeds(NamedTuple):
     """Critical speeds of the sampled loop; ``speed`` None when never reached in the range."""
+
     A: CriticalSpeed
     B: CriticalSpeed
     stable_at_rest: bool
 
 
-def sampled_critical_speeds(p: MaglevParams, control_rate: float, delay_steps: int = 0,
-                            max_speed: float = 10000 / 3.6, points: int = 1001) -> SampledCriticalSpeeds:
+def sampled_critical_speeds(
+    p: MaglevParams,
+    control_rate: float,
+    delay_steps: int = 0,
+    max_speed: float = 10000 / 3.6,
+    points: int = 1001,
+) -> SampledCriticalSpeeds:
     """Speeds at which the sampled loop's oscillatory (A) and static (B) multipliers reach modulus 1.
 
     Each kind is located separately: the first grid speed where its measure becomes >= 0,
@@ -160,11 +198,14 @@ def sampled_critical_speeds(p: MaglevParams, control_rate: float, delay_steps: i
     points : int
         Coarse-grid size.
     """
-    return critical_speeds_from_abscissa(p, sampled_abscissa(p, control_rate, delay_steps), max_speed, points)
+    return critical_speeds_from_abscissa(
+        p, sampled_abscissa(p, control_rate, delay_steps), max_speed, points
+    )
 
 
-def critical_speeds_from_abscissa(p: MaglevParams, abscissa, max_speed: float = 10000 / 3.6, points: int = 1001
-                                  ) -> SampledCriticalSpeeds:
+def critical_speeds_from_abscissa(
+    p: MaglevParams, abscissa, max_speed: float = 10000 / 3.6, points: int = 1001
+) -> SampledCriticalSpeeds:
     """Critical speeds A and B of any discrete loop given its ``abscissa(speeds) -> (osc, static)``.
 
     The scan of :func:`sampled_critical_speeds`, shared with loop models that add an estimator or
@@ -189,5 +230,6 @@ def critical_speeds_from_abscissa(p: MaglevParams, abscissa, max_speed: float = 
 
         def f(v: float, index=index) -> float:
             return float(abscissa(np.array([v]))[index][0])
+
         result[kind] = CriticalSpeed(kind, float(brentq(f, grid[j - 1], grid[j], xtol=1e-7)))
     return SampledCriticalSpeeds(result['A'], result['B'], bool(osc[0] < 0 and sta[0] < 0))

@@ -5,6 +5,7 @@ in SI units; :meth:`MonitorConfig.from_mapping` builds it from a validated param
 :data:`RUNTIME_FIELDS` are the fields a running monitor takes over without restarting its
 estimates (:meth:`maglev_ros.monitor.monitor.Monitor.reconfigure`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -54,6 +55,7 @@ class MonitorConfig:
         ``clock_mode = realtime``: a command acts at the earliest in the step after its sample
         (see :attr:`designed_delay_steps`).
     """
+
     params: MaglevParams = field(default_factory=MaglevParams)
     estimate_lift_coefficient: bool = False
     control_rate: float = 1000.0
@@ -78,8 +80,14 @@ class MonitorConfig:
     def from_mapping(cls, values: Mapping[str, Any]) -> 'MonitorConfig':
         """From a validated parameter mapping (``params.load_config``); unrelated keys ignored."""
         p = MaglevParams.from_mapping(values)
-        keys = {'control_rate', 'monitor_rate', 'warn_margin', 'warn_real_part',
-                'identification_window', 'current_filter_tau'}
+        keys = {
+            'control_rate',
+            'monitor_rate',
+            'warn_margin',
+            'warn_real_part',
+            'identification_window',
+            'current_filter_tau',
+        }
         kw: dict[str, Any] = {k: float(values[k]) for k in keys if k in values}
         if 'control_delay_steps' in values:
             kw['control_delay_steps'] = int(values['control_delay_steps'])
@@ -93,6 +101,6 @@ class MonitorConfig:
             kw['realtime'] = values['clock_mode'] == 'realtime'
         if values.get('monitor_model') == 'loop':
             from maglev_ros.testbed.control import LoopModel
+
             kw['loop_model'] = LoopModel.from_config(values)
         return cls(params=p, **kw)
-

@@ -5,6 +5,7 @@ lowers it only after as many updates no longer do, with a hysteresis band;
 :func:`critical_message` is the status's human one-liner. :class:`Status` and the levels are
 shared with the input health (:mod:`maglev_ros.monitor.health`).
 """
+
 from __future__ import annotations
 
 import math
@@ -23,6 +24,7 @@ LEVEL_NAMES = ('OK', 'WARN', 'ERROR')
 
 class Status(NamedTuple):
     """A diagnostic status: level (OK/WARN/ERROR), one-line message, key/values (strings)."""
+
     name: str
     level: int
     message: str
@@ -48,15 +50,21 @@ class FlagLogic:
     ``warn_real_part - hysteresis_real``.
     """
 
-    def __init__(self, warn_margin: float = 0.10, warn_real_part: float = -0.05,
-                 persistence: int = 3, hysteresis_margin: float = 0.01,
-                 hysteresis_real: float = 0.01, max_std: float = 0.1):
+    def __init__(
+        self,
+        warn_margin: float = 0.10,
+        warn_real_part: float = -0.05,
+        persistence: int = 3,
+        hysteresis_margin: float = 0.01,
+        hysteresis_real: float = 0.01,
+        max_std: float = 0.1,
+    ):
         self.set_thresholds(warn_margin, warn_real_part, persistence)
         self.hm, self.hr, self.max_std = hysteresis_margin, hysteresis_real, max_std
         self.level = OK
         self._up = 0
         self._down = 0
-        self.first = {WARN: None, ERROR: None}   # (stamp, speed) when first raised
+        self.first = {WARN: None, ERROR: None}  # (stamp, speed) when first raised
         self.reasons: list[str] = []
 
     def set_thresholds(self, warn_margin: float, warn_real_part: float, persistence: int) -> None:
@@ -74,8 +82,13 @@ class FlagLogic:
         self.warn_margin, self.warn_real_part = warn_margin, warn_real_part
         self.persistence = max(1, int(persistence))
 
-    def _asked(self, model: ModelEstimate | None, data: DataEstimate | None, relaxed: bool,
-               pred: Prediction | None = None) -> tuple[int, list[str]]:
+    def _asked(
+        self,
+        model: ModelEstimate | None,
+        data: DataEstimate | None,
+        relaxed: bool,
+        pred: Prediction | None = None,
+    ) -> tuple[int, list[str]]:
         wm = self.warn_margin + (self.hm if relaxed else 0.0)
         wr = self.warn_real_part - (self.hr if relaxed else 0.0)
         level, why = OK, []
@@ -85,11 +98,15 @@ class FlagLogic:
                 why.append(f'past critical speed {model.nearest_kind} (model)')
             elif model.speed_margin_fraction < wm:
                 level = max(level, WARN)
-                why.append(f'margin to critical speed {model.nearest_kind} below '
-                           f'{100 * self.warn_margin:g} % (model)')
+                why.append(
+                    f'margin to critical speed {model.nearest_kind} below '
+                    f'{100 * self.warn_margin:g} % (model)'
+                )
         if data is not None and data.valid:
-            for label, re, sd in (('pair', data.pair.real, data.pair_real_std),
-                                  ('real root', data.real_root, data.real_root_std)):
+            for label, re, sd in (
+                ('pair', data.pair.real, data.pair_real_std),
+                ('real root', data.real_root, data.real_root_std),
+            ):
                 if not (math.isfinite(re) and math.isfinite(sd)):
                     continue
                 if re - 2.0 * sd > 0.0:
@@ -97,18 +114,31 @@ class FlagLogic:
                     why.append(f'identified {label} in the right half plane (Re {re:+.3f} 1/s)')
                 elif re - 2.0 * sd > wr:
                     level = max(level, WARN)
-                    why.append(f'identified {label} real part {re:+.3f} 1/s above '
-                               f'{self.warn_real_part:g}')
-        if pred is not None and math.isfinite(pred.real_now) and pred.real_now_std < self.max_std \
-                and pred.real_now > wr:
+                    why.append(
+                        f'identified {label} real part {re:+.3f} 1/s above '
+                        f'{self.warn_real_part:g}'
+                    )
+        if (
+            pred is not None
+            and math.isfinite(pred.real_now)
+            and pred.real_now_std < self.max_std
+            and pred.real_now > wr
+        ):
             level = max(level, WARN)
-            why.append(f'trend of identified real part {pred.real_now:+.3f} 1/s at this speed '
-                       f'above {self.warn_real_part:g}')
+            why.append(
+                f'trend of identified real part {pred.real_now:+.3f} 1/s at this speed '
+                f'above {self.warn_real_part:g}'
+            )
         return level, why
 
-    def update(self, model: ModelEstimate | None, data: DataEstimate | None,
-               stamp: float = math.nan, speed: float = math.nan,
-               pred: Prediction | None = None) -> int:
+    def update(
+        self,
+        model: ModelEstimate | None,
+        data: DataEstimate | None,
+        stamp: float = math.nan,
+        speed: float = math.nan,
+        pred: Prediction | None = None,
+    ) -> int:
         """Feed one update; returns the (persistent) level."""
         asked, why = self._asked(model, data, False, pred)
         if asked > self.level:
@@ -134,8 +164,14 @@ class FlagLogic:
         return self.level
 
 
-def critical_message(level: int, speed: float, model: ModelEstimate | None, pred: Prediction,
-                     reasons: list[str], loop_delay_steps: float | None = None) -> str:
+def critical_message(
+    level: int,
+    speed: float,
+    model: ModelEstimate | None,
+    pred: Prediction,
+    reasons: list[str],
+    loop_delay_steps: float | None = None,
+) -> str:
     """Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go (loop delay
     1.00 steps)``; the delay (measured, sample to command acting) is that of the modelled loop."""
     data_driven = bool(reasons) and all('identified' in r for r in reasons)
@@ -143,17 +179,23 @@ def critical_message(level: int, speed: float, model: ModelEstimate | None, pred
         k = model.nearest_kind
         vc = model.critical_speeds[k]
         if model.speed_margin <= 0:
-            head = (f'past critical speed {k} ({vc * KMH:.1f} km/h) by '
-                    f'{-model.speed_margin * KMH:.1f} km/h')
+            head = (
+                f'past critical speed {k} ({vc * KMH:.1f} km/h) by '
+                f'{-model.speed_margin * KMH:.1f} km/h'
+            )
         elif level >= WARN and data_driven:
             # the data see the loop closer to instability than the model does (unmodelled lag?)
-            head = (f'approaching instability (data-driven); model: critical speed {k} '
-                    f'{model.speed_margin * KMH:.0f} km/h '
-                    f'({100 * model.speed_margin_fraction:.1f} %) to go')
+            head = (
+                f'approaching instability (data-driven); model: critical speed {k} '
+                f'{model.speed_margin * KMH:.0f} km/h '
+                f'({100 * model.speed_margin_fraction:.1f} %) to go'
+            )
         else:
             verb = 'approaching' if level >= WARN else 'OK,'
-            head = (f'{verb} critical speed {k}: {model.speed_margin * KMH:.0f} km/h '
-                    f'({100 * model.speed_margin_fraction:.1f} %) to go')
+            head = (
+                f'{verb} critical speed {k}: {model.speed_margin * KMH:.0f} km/h '
+                f'({100 * model.speed_margin_fraction:.1f} %) to go'
+            )
     elif model is not None:
         head = 'no critical speed ahead (model)'
     else:

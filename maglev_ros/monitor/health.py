@@ -5,6 +5,7 @@ watchdog, a test) may ask for it. The "invalid since the last report" count is c
 :meth:`InputHealth.mark_reported`, which the monitor calls once per update
 (:meth:`InputHealth.report` is the two together).
 """
+
 from __future__ import annotations
 
 import math

@@ -8,6 +8,7 @@ order at the suspension's time scale; fast extra poles of sampling, delay or est
 vanish after decimation), reported as s-plane equivalents with standard deviations propagated
 from the least-squares covariance.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,6 +27,7 @@ class DataEstimate(NamedTuple):
     ``pair`` is NaN when the model has no complex pair; ``real_root`` NaN when it has no real
     pole. Standard deviations from the least-squares covariance (first order).
     """
+
     valid: bool
     eigenvalues: np.ndarray
     pair: complex
@@ -34,24 +36,42 @@ class DataEstimate(NamedTuple):
     damping_ratio: float
     real_root: float
     real_root_std: float
-    speed: float          # m/s, mean over the window
-    air_speed_sq: float   # m^2/s^2, mean of (U + v)^2 over the window
+    speed: float  # m/s, mean over the window
+    air_speed_sq: float  # m^2/s^2, mean of (U + v)^2 over the window
     samples: int
-    fit: float            # 1 - residual variance / output variance
+    fit: float  # 1 - residual variance / output variance
 
 
-_INVALID = DataEstimate(False, np.full(3, complex(math.nan, math.nan)),
-                        complex(math.nan, math.nan), math.nan, math.nan, math.nan, math.nan,
-                        math.nan, math.nan, math.nan, 0, math.nan)
+_INVALID = DataEstimate(
+    False,
+    np.full(3, complex(math.nan, math.nan)),
+    complex(math.nan, math.nan),
+    math.nan,
+    math.nan,
+    math.nan,
+    math.nan,
+    math.nan,
+    math.nan,
+    math.nan,
+    0,
+    math.nan,
+)
 
 
 def _lagged(x: np.ndarray, lags, n0: int) -> list[np.ndarray]:
     n = len(x)
-    return [x[n0 - j:n - j] for j in lags]
+    return [x[n0 - j : n - j] for j in lags]
 
 
-def identify_armax(y: np.ndarray, u: np.ndarray, fs: float, na: int = 3, nb: int = 4, nc: int = 3,
-                   iterations: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def identify_armax(
+    y: np.ndarray,
+    u: np.ndarray,
+    fs: float,
+    na: int = 3,
+    nb: int = 4,
+    nc: int = 3,
+    iterations: int = 3,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """ARMAX ``A(q) y = B(q) u + C(q) e`` by pseudo-linear regression (extended least squares).
 
     Both signals are first differenced (the same LTI filter on input and output keeps their
@@ -108,8 +128,12 @@ def identify_armax(y: np.ndarray, u: np.ndarray, fs: float, na: int = 3, nb: int
         s = np.log(z) * fs
         # dz_i/da_j = -z_i^(na-j)/P'(z_i); ds = dz/z * fs
         dp = np.polyval(np.polyder(np.r_[1.0, a]), z)
-        jac = (-np.stack([z ** (na - j) for j in range(1, na + 1)], axis=1)
-               / dp[:, None] / z[:, None] * fs)
+        jac = (
+            -np.stack([z ** (na - j) for j in range(1, na + 1)], axis=1)
+            / dp[:, None]
+            / z[:, None]
+            * fs
+        )
     ca = cov[:na, :na]
     cov_s = np.empty((na, 2, 2))
     with np.errstate(invalid='ignore', over='ignore'):
@@ -144,14 +168,21 @@ class DataDrivenEstimator:
         realistic-sensor run the first windows read +0.01..+0.06 1/s against a true -0.07).
     """
 
-    def __init__(self, sample_rate: float = 1000.0, window: float = 8.0, ident_rate: float = 25.0,
-                 cutoff: float = 3.0, warmup: float = 2.0):
+    def __init__(
+        self,
+        sample_rate: float = 1000.0,
+        window: float = 8.0,
+        ident_rate: float = 25.0,
+        cutoff: float = 3.0,
+        warmup: float = 2.0,
+    ):
         self.sample_rate = float(sample_rate)
         self.decimation = max(1, int(round(sample_rate / ident_rate)))
         self.ident_rate = self.sample_rate / self.decimation
         self.window = float(window)
-        self._sos = signal.butter(4, min(cutoff, 0.4 * self.ident_rate), fs=self.sample_rate,
-                                  output='sos')
+        self._sos = signal.butter(
+            4, min(cutoff, 0.4 * self.ident_rate), fs=self.sample_rate, output='sos'
+        )
         self._zi_y = None
         self._zi_u = None
         self._phase = 0
@@ -163,8 +194,12 @@ class DataDrivenEstimator:
 
     def add(self, gap: float, lift: float, speed: float, air_speed: float) -> None:
         """Queue one sample (m, N, m/s, m/s); non-finite samples are counted and dropped."""
-        if not (math.isfinite(gap) and math.isfinite(lift) and math.isfinite(speed)
-                and math.isfinite(air_speed)):
+        if not (
+            math.isfinite(gap)
+            and math.isfinite(lift)
+            and math.isfinite(speed)
+            and math.isfinite(air_speed)
+        ):
             self.rejected += 1
             return
         self._pending.append((gap, lift, speed, air_speed))
@@ -179,8 +214,8 @@ class DataDrivenEstimator:
     def _process(self, arr: np.ndarray) -> None:
         if arr.size == 0:
             return
-        if self._skip > 0:      # start-up: run the filters, keep nothing
-            head, arr = arr[:self._skip], arr[self._skip:]
+        if self._skip > 0:  # start-up: run the filters, keep nothing
+            head, arr = arr[: self._skip], arr[self._skip :]
             self._skip -= len(head)
             self._filter(head[:, 0], head[:, 1])
             if arr.size == 0:
@@ -251,7 +286,17 @@ class DataDrivenEstimator:
         w = np.square(np.diff(y))
         w = np.r_[w[0], w] if w.sum() > 0 else np.ones_like(y)
         w = np.convolve(w, np.ones(25) / 25, mode='same')
-        return DataEstimate(True, s, pair, prs, pis, damping, root, rs,
-                            float(np.average(v, weights=w)), float(np.average(q, weights=w)),
-                            len(y), fit)
-
+        return DataEstimate(
+            True,
+            s,
+            pair,
+            prs,
+            pis,
+            damping,
+            root,
+            rs,
+            float(np.average(v, weights=w)),
+            float(np.average(q, weights=w)),
+            len(y),
+            fit,
+        )

@@ -11,6 +11,7 @@ continuous critical speeds and the speed margin to the nearest one. Without a li
 it is estimated by least squares of the measured lift against ``(U + v)^2``
 (:class:`LiftCoefficientEstimator`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,17 +26,37 @@ from maglev_ros.model import physics, sampled
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.monitor.config import MonitorConfig
 
-__all__ = ['critical_speeds_cached', 'LiftCoefficientEstimator', 'ModelEstimate',
-           'ModelBasedEstimator', 'pair_of', 'real_root_of']
+__all__ = [
+    'critical_speeds_cached',
+    'LiftCoefficientEstimator',
+    'ModelEstimate',
+    'ModelBasedEstimator',
+    'pair_of',
+    'real_root_of',
+]
 
-_P_FIELDS = ('mass', 'gravity', 'turns', 'pole_area', 'resistance', 'nominal_gap',
-             'vacuum_permeability', 'air_density', 'reference_area', 'wind_speed',
-             'lift_coefficient', 'kp', 'kd', 'ka')
+_P_FIELDS = (
+    'mass',
+    'gravity',
+    'turns',
+    'pole_area',
+    'resistance',
+    'nominal_gap',
+    'vacuum_permeability',
+    'air_density',
+    'reference_area',
+    'wind_speed',
+    'lift_coefficient',
+    'kp',
+    'kd',
+    'ka',
+)
 
 
 @lru_cache(maxsize=256)
-def _critical_speeds_key(values: tuple, control_rate: float, delay_steps: int,
-                         loop_model=None) -> tuple:
+def _critical_speeds_key(
+    values: tuple, control_rate: float, delay_steps: int, loop_model=None
+) -> tuple:
     p = MaglevParams(**dict(zip(_P_FIELDS, values)))
     if loop_model is None:
         s = sampled.sampled_critical_speeds(p, control_rate, delay_steps)
@@ -45,8 +66,9 @@ def _critical_speeds_key(values: tuple, control_rate: float, delay_steps: int,
     return (s.A.speed, s.B.speed, c['A'].speed, c['B'].speed)
 
 
-def critical_speeds_cached(p: MaglevParams, control_rate: float, delay_steps: int = 0,
-                           loop_model=None) -> dict[str, float | None]:
+def critical_speeds_cached(
+    p: MaglevParams, control_rate: float, delay_steps: int = 0, loop_model=None
+) -> dict[str, float | None]:
     """Critical speeds of the loop model and the continuous ones (m/s, None if never reached).
 
     Memoised.
@@ -95,13 +117,14 @@ class ModelEstimate(NamedTuple):
     ``nearest_kind`` is the first critical state met as speed grows ('A', 'B' or None);
     margins are ``v_crit - v`` (negative past it) and that divided by ``v_crit``.
     """
+
     current: float
     lift_coefficient: float
-    sampled_eigenvalues: np.ndarray      # s-plane equivalents, (3 + d,), pair first
+    sampled_eigenvalues: np.ndarray  # s-plane equivalents, (3 + d,), pair first
     spectral_radius: float
-    continuous_eigenvalues: np.ndarray   # (3,), pair first
+    continuous_eigenvalues: np.ndarray  # (3,), pair first
     routh_hurwitz: dict
-    critical_speeds: dict                # A, B, A_continuous, B_continuous (m/s or None)
+    critical_speeds: dict  # A, B, A_continuous, B_continuous (m/s or None)
     nearest_kind: str | None
     speed_margin: float
     speed_margin_fraction: float
@@ -132,8 +155,9 @@ def real_root_of(eig: np.ndarray) -> float:
     return float(r.real.max()) if r.size else math.nan
 
 
-def _nearest(speed: float, crit: Mapping[str, float | None], kinds: tuple[str, str]
-             ) -> tuple[str | None, float, float]:
+def _nearest(
+    speed: float, crit: Mapping[str, float | None], kinds: tuple[str, str]
+) -> tuple[str | None, float, float]:
     best = None
     for kind, key in zip(('A', 'B'), kinds):
         v = crit.get(key)
@@ -157,8 +181,9 @@ class ModelBasedEstimator:
         self.config = config
         self.p = config.params
         self._current = math.nan
-        self._lift = LiftCoefficientEstimator(float(self.p.air_density),
-                                              float(self.p.reference_area))
+        self._lift = LiftCoefficientEstimator(
+            float(self.p.air_density), float(self.p.reference_area)
+        )
         self.loop_delay_steps = float(config.control_delay_steps)
         self._loop_model, self._delay_steps = config.loop_model, config.control_delay_steps
         self.set_loop_delay(config.designed_delay_steps)
@@ -181,11 +206,16 @@ class ModelBasedEstimator:
             self._loop_model, self._delay_steps = cfg.loop_model, cfg.control_delay_steps
             return
         from maglev_ros.testbed.control import LoopModel
-        base = (cfg.loop_model if cfg.loop_model is not None
-                else LoopModel(control_rate=cfg.control_rate))
+
+        base = (
+            cfg.loop_model
+            if cfg.loop_model is not None
+            else LoopModel(control_rate=cfg.control_rate)
+        )
         whole = int(math.floor(d + 1e-9))
-        self._loop_model = dataclasses.replace(base, delay_steps=whole,
-                                               delay_fraction=max(0.0, d - whole))
+        self._loop_model = dataclasses.replace(
+            base, delay_steps=whole, delay_fraction=max(0.0, d - whole)
+        )
         self._delay_steps = whole
 
     @property
@@ -209,8 +239,9 @@ class ModelBasedEstimator:
         a = np.asarray(gap_acceleration, dtype=float)
         with np.errstate(invalid='ignore', divide='ignore'):
             load = c * np.square(i / z) + float(self.p.mass) * a
-            return np.where((z > 0) & (load > 0), float(self.p.nominal_gap) * np.sqrt(load / c),
-                            np.nan)
+            return np.where(
+                (z > 0) & (load > 0), float(self.p.nominal_gap) * np.sqrt(load / c), np.nan
+            )
 
     def add_current(self, current, dt: float | None = None) -> None:
         """Filter operating-current samples (scalar or array, spaced ``dt``, default the period).
@@ -258,11 +289,12 @@ class ModelBasedEstimator:
         p = self.p.with_(lift_coefficient=cl)
         loop_model = self._loop_model
         if loop_model is None:
-            mu = sampled.sampled_eigenvalues(p, current=i0, control_rate=cfg.control_rate,
-                                             delay_steps=self._delay_steps)
+            mu = sampled.sampled_eigenvalues(
+                p, current=i0, control_rate=cfg.control_rate, delay_steps=self._delay_steps
+            )
         else:
             mu = loop_model.multipliers(p, current=i0)
-            mu = mu[np.abs(mu) > 1e-12]   # pure delays (mu = 0) have no s-plane equivalent
+            mu = mu[np.abs(mu) > 1e-12]  # pure delays (mu = 0) have no s-plane equivalent
         s = sampled.s_plane(mu, cfg.control_rate)
         s = s[np.isfinite(s)]
         group = np.where(s.imag > 1e-9, 0, np.where(s.imag < -1e-9, 1, 2))
@@ -273,6 +305,6 @@ class ModelBasedEstimator:
         crit = critical_speeds_cached(p, cfg.control_rate, self._delay_steps, loop_model)
         k, m, mf = _nearest(speed, crit, ('A', 'B'))
         kc, mc, mfc = _nearest(speed, crit, ('A_continuous', 'B_continuous'))
-        return ModelEstimate(i0, cl, s, float(np.abs(mu).max()), cont, rh, crit, k, m, mf,
-                             kc, mc, mfc)
-
+        return ModelEstimate(
+            i0, cl, s, float(np.abs(mu).max()), cont, rh, crit, k, m, mf, kc, mc, mfc
+        )

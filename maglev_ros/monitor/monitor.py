@@ -13,6 +13,7 @@ The parts: :mod:`~maglev_ros.monitor.config`, :mod:`~maglev_ros.monitor.model_es
 :mod:`~maglev_ros.monitor.flags` (4), :mod:`~maglev_ros.monitor.health`. Their public names
 are re-exported here, so that a user of the monitor needs one import.
 """
+
 from __future__ import annotations
 
 import math
@@ -22,24 +23,64 @@ from typing import NamedTuple
 import numpy as np
 
 from maglev_ros.monitor.config import KMH, RUNTIME_FIELDS, MonitorConfig
-from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS, KIND_CODES, \
-    MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
-from maglev_ros.monitor.flags import ERROR, LEVEL_NAMES, OK, WARN, FlagLogic, Status, \
-    critical_message
+from maglev_ros.monitor.fields import (
+    CRITICAL_SPEED_STATUS,
+    KIND_CODES,
+    MONITOR_EIGENVALUE_FIELDS,
+    MONITOR_MARGIN_FIELDS,
+)
+from maglev_ros.monitor.flags import (
+    ERROR,
+    LEVEL_NAMES,
+    OK,
+    WARN,
+    FlagLogic,
+    Status,
+    critical_message,
+)
 from maglev_ros.monitor.health import AERO, COMMAND, SENSOR, InputHealth
 from maglev_ros.monitor.identification import DataDrivenEstimator, DataEstimate, identify_armax
-from maglev_ros.monitor.model_estimate import LiftCoefficientEstimator, ModelBasedEstimator, \
-    ModelEstimate, critical_speeds_cached, pair_of, real_root_of
+from maglev_ros.monitor.model_estimate import (
+    LiftCoefficientEstimator,
+    ModelBasedEstimator,
+    ModelEstimate,
+    critical_speeds_cached,
+    pair_of,
+    real_root_of,
+)
 from maglev_ros.monitor.prediction import CriticalSpeedPredictor, Prediction
 
-__all__ = ['MonitorReport', 'Monitor', 'StampedMonitor', 'run_offline', 'loop_delay_at',
-           'DELAY_WINDOW',
-           # re-exported from the parts
-           'MonitorConfig', 'RUNTIME_FIELDS', 'ModelEstimate', 'ModelBasedEstimator',
-           'LiftCoefficientEstimator', 'critical_speeds_cached', 'DataEstimate', 'identify_armax',
-           'DataDrivenEstimator', 'Prediction', 'CriticalSpeedPredictor', 'Status', 'FlagLogic',
-           'critical_message', 'InputHealth', 'SENSOR', 'COMMAND', 'AERO',
-           'OK', 'WARN', 'ERROR', 'LEVEL_NAMES']
+__all__ = [
+    'MonitorReport',
+    'Monitor',
+    'StampedMonitor',
+    'run_offline',
+    'loop_delay_at',
+    'DELAY_WINDOW',
+    # re-exported from the parts
+    'MonitorConfig',
+    'RUNTIME_FIELDS',
+    'ModelEstimate',
+    'ModelBasedEstimator',
+    'LiftCoefficientEstimator',
+    'critical_speeds_cached',
+    'DataEstimate',
+    'identify_armax',
+    'DataDrivenEstimator',
+    'Prediction',
+    'CriticalSpeedPredictor',
+    'Status',
+    'FlagLogic',
+    'critical_message',
+    'InputHealth',
+    'SENSOR',
+    'COMMAND',
+    'AERO',
+    'OK',
+    'WARN',
+    'ERROR',
+    'LEVEL_NAMES',
+]
 
 
 class MonitorReport(NamedTuple):
@@ -47,6 +88,7 @@ class MonitorReport(NamedTuple):
 
     Channel names: :mod:`maglev_ros.monitor.fields`.
     """
+
     stamp: float
     critical: Status
     inputs: Status
@@ -76,8 +118,8 @@ class Monitor:
         if health is None:
             health = InputHealth((SENSOR, COMMAND, AERO), config.stale_timeout)
         self.health = health
-        self._aero = (math.nan, math.nan, math.nan)   # speed, wind, lift (latest valid)
-        self._sample_speed = math.nan                  # speed paired with the latest measurement
+        self._aero = (math.nan, math.nan, math.nan)  # speed, wind, lift (latest valid)
+        self._sample_speed = math.nan  # speed paired with the latest measurement
         self._currents: list[tuple[float, float, float]] = []
         self._lifts: list[tuple[float, float]] = []
         self.voltage = math.nan
@@ -90,8 +132,14 @@ class Monitor:
         if ok:
             self._aero = (speed, wind_speed, lift)
 
-    def on_measurement(self, now: float, gap: float, current: float, gap_acceleration: float = 0.0,
-                       aero: tuple[float, float, float] | None = None) -> None:
+    def on_measurement(
+        self,
+        now: float,
+        gap: float,
+        current: float,
+        gap_acceleration: float = 0.0,
+        aero: tuple[float, float, float] | None = None,
+    ) -> None:
         """Sensor measurement (m, A, m/s^2) at node time ``now``.
 
         Paired with ``aero`` = (speed, wind speed, lift) of the same step when given (the node
@@ -120,15 +168,26 @@ class Monitor:
         if ok:
             self.voltage = voltage
 
-    def feed_arrays(self, now: float, gap, current, speed, wind_speed, lift, voltage=None,
-                    gap_acceleration=None) -> None:
+    def feed_arrays(
+        self,
+        now: float,
+        gap,
+        current,
+        speed,
+        wind_speed,
+        lift,
+        voltage=None,
+        gap_acceleration=None,
+    ) -> None:
         """Feed a chunk of aligned per-step samples at once (offline analysis; vectorised).
 
         Equivalent to calling :meth:`on_aero` then :meth:`on_measurement` (and :meth:`on_command`)
         for each step; ``now`` (s) is the node time of the chunk's last sample.
         """
-        gap, current, speed, wind_speed, lift = (np.atleast_1d(np.asarray(a, dtype=float))
-                                                 for a in (gap, current, speed, wind_speed, lift))
+        gap, current, speed, wind_speed, lift = (
+            np.atleast_1d(np.asarray(a, dtype=float))
+            for a in (gap, current, speed, wind_speed, lift)
+        )
         if gap.size == 0:
             return
         ok_a = np.isfinite(speed) & np.isfinite(wind_speed) & np.isfinite(lift)
@@ -146,8 +205,11 @@ class Monitor:
         if ok_a.any():
             j = np.flatnonzero(ok_a)[-1]
             self._aero = (float(speed[j]), float(wind_speed[j]), float(lift[j]))
-        acc = (np.zeros_like(gap) if gap_acceleration is None
-               else np.atleast_1d(np.asarray(gap_acceleration, float)))
+        acc = (
+            np.zeros_like(gap)
+            if gap_acceleration is None
+            else np.atleast_1d(np.asarray(gap_acceleration, float))
+        )
         ok_s &= np.isfinite(acc)
         self.model.add_current(self.model.operating_current(gap[ok_s], current[ok_s], acc[ok_s]))
         both = ok_a & ok_s
@@ -206,12 +268,23 @@ class Monitor:
         msg = critical_message(level, speed, model, pred, self.flags.reasons, delay)
         eig = self._eigen_fields(model, data)
         mar = self._margin_fields(speed, model, pred, level, delay)
-        shown = ('data_pair_real', 'data_pair_damping', 'model_pair_real', 'model_real_root',
-                 'data_real_root')
+        shown = (
+            'data_pair_real',
+            'data_pair_damping',
+            'model_pair_real',
+            'model_real_root',
+            'data_real_root',
+        )
         values = {k: _fmt(v) for k, v in {**mar, **{k: eig[k] for k in shown}}.items()}
         values['speed_kmh'] = _fmt(speed * KMH)
-        for k in ('critical_speed_A', 'critical_speed_B', 'continuous_critical_speed_A',
-                  'continuous_critical_speed_B', 'speed_margin', 'data_critical_speed'):
+        for k in (
+            'critical_speed_A',
+            'critical_speed_B',
+            'continuous_critical_speed_A',
+            'continuous_critical_speed_B',
+            'speed_margin',
+            'data_critical_speed',
+        ):
             values[k + '_kmh'] = _fmt(mar[k] * KMH)
         values['nearest_kind'] = str(model.nearest_kind) if model is not None else 'None'
         values['loop_delay_steps'] = _fmt(delay)
@@ -225,46 +298,72 @@ class Monitor:
         out = dict.fromkeys(MONITOR_EIGENVALUE_FIELDS, nan)
         if model is not None:
             pr, cp = model.pair(), pair_of(model.continuous_eigenvalues)
-            out.update(model_pair_real=pr.real, model_pair_imag=pr.imag,
-                       model_real_root=model.real_root(),
-                       model_spectral_radius=model.spectral_radius,
-                       model_continuous_pair_real=cp.real, model_continuous_pair_imag=cp.imag,
-                       model_continuous_real_root=real_root_of(model.continuous_eigenvalues),
-                       model_current=model.current)
+            out.update(
+                model_pair_real=pr.real,
+                model_pair_imag=pr.imag,
+                model_real_root=model.real_root(),
+                model_spectral_radius=model.spectral_radius,
+                model_continuous_pair_real=cp.real,
+                model_continuous_pair_imag=cp.imag,
+                model_continuous_real_root=real_root_of(model.continuous_eigenvalues),
+                model_current=model.current,
+            )
         if data.valid:
-            out.update(data_pair_real=data.pair.real, data_pair_real_std=data.pair_real_std,
-                       data_pair_imag=data.pair.imag, data_pair_imag_std=data.pair_imag_std,
-                       data_pair_damping=data.damping_ratio, data_real_root=data.real_root,
-                       data_real_root_std=data.real_root_std)
+            out.update(
+                data_pair_real=data.pair.real,
+                data_pair_real_std=data.pair_real_std,
+                data_pair_imag=data.pair.imag,
+                data_pair_imag_std=data.pair_imag_std,
+                data_pair_damping=data.damping_ratio,
+                data_real_root=data.real_root,
+                data_real_root_std=data.real_root_std,
+            )
         out['data_valid'] = 1.0 if data.valid else 0.0
         return out
 
     @staticmethod
-    def _margin_fields(speed: float, model: ModelEstimate | None, pred: Prediction, level: int,
-                       loop_delay: float) -> dict:
+    def _margin_fields(
+        speed: float, model: ModelEstimate | None, pred: Prediction, level: int, loop_delay: float
+    ) -> dict:
         nan = math.nan
         out = dict.fromkeys(MONITOR_MARGIN_FIELDS, nan)
         out['speed'] = speed
         if model is not None:
             c = model.critical_speeds
             f = lambda x: nan if x is None else x  # noqa: E731
-            out.update(critical_speed_A=f(c['A']), critical_speed_B=f(c['B']),
-                       continuous_critical_speed_A=f(c['A_continuous']),
-                       continuous_critical_speed_B=f(c['B_continuous']),
-                       speed_margin=model.speed_margin
-                       if math.isfinite(model.speed_margin) else nan,
-                       speed_margin_fraction=model.speed_margin_fraction
-                       if math.isfinite(model.speed_margin_fraction) else nan,
-                       continuous_speed_margin=model.continuous_speed_margin
-                       if math.isfinite(model.continuous_speed_margin) else nan,
-                       continuous_speed_margin_fraction=model.continuous_speed_margin_fraction
-                       if math.isfinite(model.continuous_speed_margin_fraction) else nan,
-                       hopf_margin=model.routh_hurwitz['hopf_margin'],
-                       static_margin=model.routh_hurwitz['static_margin'],
-                       lift_coefficient=model.lift_coefficient)
-        out.update(data_critical_speed=pred.speed, data_critical_speed_low=pred.low,
-                   data_critical_speed_high=pred.high, data_critical_kind=KIND_CODES[pred.kind],
-                   level=float(level), loop_delay_steps=loop_delay)
+            out.update(
+                critical_speed_A=f(c['A']),
+                critical_speed_B=f(c['B']),
+                continuous_critical_speed_A=f(c['A_continuous']),
+                continuous_critical_speed_B=f(c['B_continuous']),
+                speed_margin=model.speed_margin if math.isfinite(model.speed_margin) else nan,
+                speed_margin_fraction=(
+                    model.speed_margin_fraction
+                    if math.isfinite(model.speed_margin_fraction)
+                    else nan
+                ),
+                continuous_speed_margin=(
+                    model.continuous_speed_margin
+                    if math.isfinite(model.continuous_speed_margin)
+                    else nan
+                ),
+                continuous_speed_margin_fraction=(
+                    model.continuous_speed_margin_fraction
+                    if math.isfinite(model.continuous_speed_margin_fraction)
+                    else nan
+                ),
+                hopf_margin=model.routh_hurwitz['hopf_margin'],
+                static_margin=model.routh_hurwitz['static_margin'],
+                lift_coefficient=model.lift_coefficient,
+            )
+        out.update(
+            data_critical_speed=pred.speed,
+            data_critical_speed_low=pred.low,
+            data_critical_speed_high=pred.high,
+            data_critical_kind=KIND_CODES[pred.kind],
+            level=float(level),
+            loop_delay_steps=loop_delay,
+        )
         return out
 
 
@@ -302,8 +401,9 @@ class StampedMonitor:
     aero state of their stamp from before the jump, if any (the same values when a log is looped).
     """
 
-    def __init__(self, config: MonitorConfig, pairing_wait: float = 10.0,
-                 pairing_history: int = 20_000):
+    def __init__(
+        self, config: MonitorConfig, pairing_wait: float = 10.0, pairing_history: int = 20_000
+    ):
         self.config = config
         self.period_ns = int(round(1e9 / config.monitor_rate))
         self.pairing_wait_ns = int(round(pairing_wait * 1e9))
@@ -340,8 +440,9 @@ class StampedMonitor:
         self._last_ns = None
         self._next_tick_ns = None
 
-    def on_aero(self, now: float, stamp_ns: int, speed: float, wind_speed: float, lift: float
-                ) -> list[tuple[int, MonitorReport]]:
+    def on_aero(
+        self, now: float, stamp_ns: int, speed: float, wind_speed: float, lift: float
+    ) -> list[tuple[int, MonitorReport]]:
         """Aero state stamped ``stamp_ns`` (integer ns) received at node time ``now`` (s).
 
         Returns the updates that became due (``(stamp_ns, report)``, usually none).
@@ -357,11 +458,12 @@ class StampedMonitor:
             self._aero_by_stamp.pop(self._aero_order.popleft(), None)
         latest = self._latest_aero_ns
         if latest is None or stamp_ns > latest or stamp_ns < latest - self.period_ns:
-            self._latest_aero_ns = stamp_ns   # (the last: time went back, e.g. replay --loop)
+            self._latest_aero_ns = stamp_ns  # (the last: time went back, e.g. replay --loop)
         return self._release()
 
-    def on_measurement(self, now: float, stamp_ns: int, gap: float, current: float,
-                       gap_acceleration: float = 0.0) -> list[tuple[int, MonitorReport]]:
+    def on_measurement(
+        self, now: float, stamp_ns: int, gap: float, current: float, gap_acceleration: float = 0.0
+    ) -> list[tuple[int, MonitorReport]]:
         """Sensor measurement stamped ``stamp_ns`` received at ``now``.
 
         Returns the updates that became due (``(stamp_ns, report)``).
@@ -399,8 +501,10 @@ class StampedMonitor:
         out: list[tuple[int, MonitorReport]] = []
         latest = self._latest_aero_ns
         pending = self._pending
-        while pending and ((latest is not None and pending[0][0] <= latest)
-                           or pending[-1][0] - pending[0][0] > self.pairing_wait_ns):
+        while pending and (
+            (latest is not None and pending[0][0] <= latest)
+            or pending[-1][0] - pending[0][0] > self.pairing_wait_ns
+        ):
             stamp_ns, now, gap, current, acc = self._pending.popleft()
             aero = self._aero_by_stamp.get(stamp_ns)
             out.extend(self._sample(stamp_ns, now, gap, current, acc, aero))
@@ -453,8 +557,19 @@ def loop_delay_at(tick_ns: int, stamps_ns: np.ndarray, delays: np.ndarray) -> fl
     return float(np.mean(delays[sel])) if np.any(sel) else None
 
 
-def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift, voltage=None,
-                gap_acceleration=None, stride: int = 1, timing=None) -> list[MonitorReport]:
+def run_offline(
+    config: MonitorConfig,
+    t,
+    gap,
+    current,
+    speed,
+    wind_speed,
+    lift,
+    voltage=None,
+    gap_acceleration=None,
+    stride: int = 1,
+    timing=None,
+) -> list[MonitorReport]:
     """Re-run the monitor on aligned per-step arrays (a log or synthetic data).
 
     Updates at the multiples of ``1/config.monitor_rate`` of the stamps ``t`` (s) after the
@@ -483,8 +598,11 @@ def run_offline(config: MonitorConfig, t, gap, current, speed, wind_speed, lift,
     reports = []
     start = 0
     for i, (edge, stop) in enumerate(zip(edges, cut)):
-        mon.feed_arrays(edge, *(a[start:stop] for a in arrays),
-                        **{k: (None if v is None else v[start:stop]) for k, v in opt.items()})
+        mon.feed_arrays(
+            edge,
+            *(a[start:stop] for a in arrays),
+            **{k: (None if v is None else v[start:stop]) for k, v in opt.items()},
+        )
         start = stop
         if timing_ns is not None:
             d = loop_delay_at(int(round(edge * 1e9)), timing_ns, timing_d)
@@ -501,8 +619,13 @@ def _fmt(x: float) -> str:
 
 
 def _check_runtime_change(old: MonitorConfig, new: MonitorConfig) -> None:
-    changed = [f for f in old.__dataclass_fields__
-               if f not in RUNTIME_FIELDS and getattr(old, f) != getattr(new, f)]
+    changed = [
+        f
+        for f in old.__dataclass_fields__
+        if f not in RUNTIME_FIELDS and getattr(old, f) != getattr(new, f)
+    ]
     if changed:
-        raise ValueError(f'a running monitor cannot change {", ".join(changed)}: '
-                         f'only {", ".join(RUNTIME_FIELDS)}')
+        raise ValueError(
+            f'a running monitor cannot change {", ".join(changed)}: '
+            f'only {", ".join(RUNTIME_FIELDS)}'
+        )

@@ -5,6 +5,7 @@ The identified real part of the pair (A) and of the real root (B) against ``q = 
 weighted linear fit over the recent history, extrapolated to zero, flutter-boundary style
 (:class:`CriticalSpeedPredictor`); the confidence interval from a parametric bootstrap of the fit.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,11 +27,12 @@ class Prediction(NamedTuple):
     kind closest to instability (NaN without a fit): it pools many windows and removes the
     half-window lag of a single window estimate along a ramp.
     """
+
     kind: str | None
     speed: float
     low: float
     high: float
-    slope_per_kmh: float   # 1/s per km/h of the extrapolated real part at the present speed
+    slope_per_kmh: float  # 1/s per km/h of the extrapolated real part at the present speed
     real_now: float = math.nan
     real_now_std: float = math.nan
 
@@ -60,8 +62,14 @@ class CriticalSpeedPredictor:
     confidence : float
     """
 
-    def __init__(self, span: float = 0.25, min_spread: float = 0.03, min_points: int = 8,
-                 confidence: float = 0.9, seed: int = 0):
+    def __init__(
+        self,
+        span: float = 0.25,
+        min_spread: float = 0.03,
+        min_points: int = 8,
+        confidence: float = 0.9,
+        seed: int = 0,
+    ):
         self.span, self.min_spread, self.min_points = span, min_spread, min_points
         self.confidence = confidence
         self._hist: deque = deque(maxlen=2000)
@@ -70,8 +78,16 @@ class CriticalSpeedPredictor:
     def add(self, est: DataEstimate) -> None:
         """Add a valid data-driven estimate to the history."""
         if est.valid and math.isfinite(est.speed):
-            self._hist.append((est.speed, est.air_speed_sq, est.pair.real, est.pair_real_std,
-                               est.real_root, est.real_root_std))
+            self._hist.append(
+                (
+                    est.speed,
+                    est.air_speed_sq,
+                    est.pair.real,
+                    est.pair_real_std,
+                    est.real_root,
+                    est.real_root_std,
+                )
+            )
 
     def _fit(self, v, x, re, sd, v_now, to_speed, to_x, dxdv) -> Prediction:
         ok = np.isfinite(re) & np.isfinite(sd) & (sd > 0)
@@ -95,12 +111,13 @@ class CriticalSpeedPredictor:
         xnow = np.array([1.0, float(to_x(v_now)) / xs - 1.0])
         real_now = float(xnow @ c)
         real_now_std = float(math.sqrt(max(xnow @ cov @ xnow, 0.0)))
-        if not c[1] > 2.0 * math.sqrt(max(cov[1, 1], 0.0)):   # no significantly rising trend
+        if not c[1] > 2.0 * math.sqrt(max(cov[1, 1], 0.0)):  # no significantly rising trend
             return _NO_PREDICTION._replace(real_now=real_now, real_now_std=real_now_std)
 
         def speed_of(c0, c1):
             with np.errstate(invalid='ignore', divide='ignore'):
                 return to_speed(xs * (1.0 - c0 / c1))
+
         vc = float(speed_of(c[0], c[1]))
         if vc < max(v[-1], v_now) and re[-1] + 2.0 * sd[-1] < 0.0:
             # a crossing "behind" while the latest window is confidently stable: not a prediction
@@ -111,7 +128,7 @@ class CriticalSpeedPredictor:
         vs = np.where(np.isnan(vs), np.inf, vs)
         alpha = (1.0 - self.confidence) / 2.0
         lo, hi = np.quantile(vs, [alpha, 1.0 - alpha], method='nearest')
-        slope = float(c[1] / xs * dxdv(v_now) / KMH)   # 1/s per km/h at the present speed
+        slope = float(c[1] / xs * dxdv(v_now) / KMH)  # 1/s per km/h at the present speed
         return Prediction(None, vc, float(lo), float(hi), slope, real_now, real_now_std)
 
     def predict(self, speed_now: float | None = None) -> Prediction:
@@ -126,18 +143,18 @@ class CriticalSpeedPredictor:
 
         def from_q(qq):
             return np.where(qq > 0, np.sqrt(np.maximum(qq, 0.0)) - wind, np.nan)
+
         best = _NO_PREDICTION
         # A: the pair against q (lift-proportional; the Hopf margin is nearly linear in the load);
         # B: the real root against v (nearly linear in v near the static crossing)
         real_now, real_now_std = math.nan, math.nan
         for kind, ci, si, x, to_speed, to_x, dxdv in (
-                ('A', 2, 3, q, from_q, lambda vv: np.square(wind + vv),
-                 lambda vv: 2.0 * (wind + vv)),
-                ('B', 4, 5, v, lambda vv: vv, lambda vv: vv, lambda vv: 1.0)):
+            ('A', 2, 3, q, from_q, lambda vv: np.square(wind + vv), lambda vv: 2.0 * (wind + vv)),
+            ('B', 4, 5, v, lambda vv: vv, lambda vv: vv, lambda vv: 1.0),
+        ):
             pr = self._fit(v[sel], x[sel], h[sel, ci], h[sel, si], v_now, to_speed, to_x, dxdv)
             if math.isfinite(pr.real_now) and not pr.real_now <= real_now:
                 real_now, real_now_std = pr.real_now, pr.real_now_std
             if math.isfinite(pr.speed) and (best.kind is None or pr.speed < best.speed):
                 best = pr._replace(kind=kind)
         return best._replace(real_now=real_now, real_now_std=real_now_std)
-

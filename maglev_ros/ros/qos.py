@@ -14,39 +14,71 @@
 This module imports rclpy's QoS types only (no node), so the recorder and tools can use
 :func:`qos_for_topic` to subscribe with the profile each topic is published with.
 """
+
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from maglev_ros.io import topics as T
 
-__all__ = ['LOCKSTEP_DEPTH', 'LOCKSTEP', 'CLOCK', 'CLOCK_HANDSHAKE', 'DIAGNOSTICS', 'LATCHED', 'MONITOR',
-           'TOPIC_QOS', 'qos_for_topic', 'recorder_qos', 'describe']
+__all__ = [
+    'LOCKSTEP_DEPTH',
+    'LOCKSTEP',
+    'CLOCK',
+    'CLOCK_HANDSHAKE',
+    'DIAGNOSTICS',
+    'LATCHED',
+    'MONITOR',
+    'TOPIC_QOS',
+    'qos_for_topic',
+    'recorder_qos',
+    'describe',
+]
 
 LOCKSTEP_DEPTH = 5000
 """Messages kept per lockstep topic (5 s at 1 kHz)."""
 
-LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LOCKSTEP = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=LOCKSTEP_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 """Per-step handshake topics: nothing may be lost, at any subscriber."""
 
-CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
-                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+CLOCK = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=LOCKSTEP_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 """``/clock`` as published by the plant (matches reliable and best-effort subscribers)."""
 
 CLOCK_HANDSHAKE = CLOCK
 """``/clock`` as subscribed by a node that answers every tick (aero): every tick counts."""
 
-DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 """``/diagnostics``."""
 
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 """Latched information topics (last value delivered to late joiners)."""
 
-MONITOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+MONITOR = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 """Monitor outputs (eigenvalues, margins) at ~10 Hz."""
 
 TOPIC_QOS: dict[str, QoSProfile] = {

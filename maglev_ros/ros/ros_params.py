@@ -9,27 +9,59 @@ the plant model, seeds, file paths). :func:`read` returns the validated values a
 the callback installed by :func:`declare` rejects an invalid change with the schema's one-line
 ``ConfigError`` text.
 """
+
 from __future__ import annotations
 
 import math
 from typing import Any, Callable, Iterable
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, \
-    SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 
 from maglev_ros import params
 
 __all__ = ['READ_ONLY', 'descriptor', 'declare', 'read', 'validate_change']
 
 READ_ONLY = frozenset(
-    {'control_rate', 'control_delay_steps', 'clock_mode', 'duration', 'plant_substeps', 'seed', 'sensor_mode',
-     'sensor_latency', 'speed_profile', 'speed_csv', 'gusts', 'summary_path', 'state_log_path', 'wait_for_nodes',
-     'initial_gap_offset', 'mass', 'gravity', 'turns', 'pole_area', 'resistance', 'nominal_gap',
-     'vacuum_permeability', 'bias_mode'})
+    {
+        'control_rate',
+        'control_delay_steps',
+        'clock_mode',
+        'duration',
+        'plant_substeps',
+        'seed',
+        'sensor_mode',
+        'sensor_latency',
+        'speed_profile',
+        'speed_csv',
+        'gusts',
+        'summary_path',
+        'state_log_path',
+        'wait_for_nodes',
+        'initial_gap_offset',
+        'mass',
+        'gravity',
+        'turns',
+        'pole_area',
+        'resistance',
+        'nominal_gap',
+        'vacuum_permeability',
+        'bias_mode',
+    }
+)
 """Parameters that cannot change mid-run: the loop's timing, the model, the random streams, files."""
 
-_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+}
 
 
 def descriptor(name: str) -> ParameterDescriptor:
@@ -37,16 +69,29 @@ def descriptor(name: str) -> ParameterDescriptor:
     p = params.SCHEMA[name]
     unit = f' [{p.unit}]' if p.unit else ''
     extra = f' ({p.allowed()})' if p.choices else ''
-    d = ParameterDescriptor(name=name, type=_TYPES[p.kind], description=p.description + unit + extra,
-                            additional_constraints=p.allowed(), read_only=name in READ_ONLY)
+    d = ParameterDescriptor(
+        name=name,
+        type=_TYPES[p.kind],
+        description=p.description + unit + extra,
+        additional_constraints=p.allowed(),
+        read_only=name in READ_ONLY,
+    )
     if p.kind is float and (p.low is not None or p.high is not None):
-        d.floating_point_range = [FloatingPointRange(
-            from_value=float(p.low) if p.low is not None else -math.inf,
-            to_value=float(p.high) if p.high is not None else math.inf, step=0.0)]
+        d.floating_point_range = [
+            FloatingPointRange(
+                from_value=float(p.low) if p.low is not None else -math.inf,
+                to_value=float(p.high) if p.high is not None else math.inf,
+                step=0.0,
+            )
+        ]
     elif p.kind is int and (p.low is not None or p.high is not None):
-        d.integer_range = [IntegerRange(
-            from_value=int(p.low) if p.low is not None else -2**63,
-            to_value=int(p.high) if p.high is not None else 2**63 - 1, step=1)]
+        d.integer_range = [
+            IntegerRange(
+                from_value=int(p.low) if p.low is not None else -(2**63),
+                to_value=int(p.high) if p.high is not None else 2**63 - 1,
+                step=1,
+            )
+        ]
     return d
 
 
@@ -67,8 +112,9 @@ def validate_change(parameters: Iterable[Any], keys: Iterable[str]) -> SetParame
     return SetParametersResult(successful=True)
 
 
-def declare(node: Any, keys: Iterable[str], on_change: Callable[[dict[str, Any]], None] | None = None
-            ) -> dict[str, Any]:
+def declare(
+    node: Any, keys: Iterable[str], on_change: Callable[[dict[str, Any]], None] | None = None
+) -> dict[str, Any]:
     """Declare ``keys`` on ``node`` with schema defaults and descriptors; return the validated values.
 
     Parameters
@@ -90,7 +136,9 @@ def declare(node: Any, keys: Iterable[str], on_change: Callable[[dict[str, Any]]
         default = float(p.default) if p.kind is float else p.default
         d = descriptor(k)
         if p.kind is float:
-            d.dynamic_typing = True  # accept ``mass: 21000`` (an integer in YAML); read() coerces and checks
+            d.dynamic_typing = (
+                True  # accept ``mass: 21000`` (an integer in YAML); read() coerces and checks
+            )
         try:
             node.declare_parameter(k, default, d)
         except Exception as exc:  # rclpy's ParameterException family: wrong type or out of range
@@ -99,7 +147,13 @@ def declare(node: Any, keys: Iterable[str], on_change: Callable[[dict[str, Any]]
     def callback(parameters):
         result = validate_change(parameters, keys)
         if result.successful and on_change is not None:
-            on_change({prm.name: params.validate_value(prm.name, prm.value) for prm in parameters if prm.name in keys})
+            on_change(
+                {
+                    prm.name: params.validate_value(prm.name, prm.value)
+                    for prm in parameters
+                    if prm.name in keys
+                }
+            )
         return result
 
     values = read(node, keys)
@@ -112,7 +166,11 @@ def read(node: Any, keys: Iterable[str]) -> dict[str, Any]:
     out = {}
     for k in keys:
         value = node.get_parameter(k).value
-        if params.SCHEMA[k].kind is float and isinstance(value, int) and not isinstance(value, bool):
+        if (
+            params.SCHEMA[k].kind is float
+            and isinstance(value, int)
+            and not isinstance(value, bool)
+        ):
             value = float(value)
         out[k] = params.validate_value(k, value)
     return out

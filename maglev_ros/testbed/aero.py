@@ -11,6 +11,7 @@ The aero node is a thin wrapper over :class:`AeroModel`: it asks for the state o
 * :class:`AeroModel` -- speed, wind ``U + gust`` and lift ``0.5*C_L*rho*A_v*(U + gust + v)^2``
   (N, positive down) via :func:`maglev_ros.model.physics.lift_force`.
 """
+
 from __future__ import annotations
 
 import csv
@@ -40,6 +41,7 @@ def full_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
 # Speed profiles
 # ---------------------------------------------------------------------------------------------
 
+
 def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a ``time_s,speed_kmh`` CSV file.
 
@@ -63,8 +65,10 @@ def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         Missing/unreadable file, bad row, non-monotonic time; the message names the file and line.
     """
     if not str(path):
-        raise ConfigError("invalid value for 'speed_csv': ''; allowed: a CSV file of time_s,speed_kmh rows "
-                          "(required by speed_profile=csv)")
+        raise ConfigError(
+            "invalid value for 'speed_csv': ''; allowed: a CSV file of time_s,speed_kmh rows "
+            "(required by speed_profile=csv)"
+        )
     resolved = params.resolve_config_path(path)
     try:
         text = Path(resolved).read_text()
@@ -87,15 +91,19 @@ def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             if not seen_row:  # the one allowed header line
                 seen_row = True
                 continue
-            raise ConfigError(f"{where}: expected 'time_s,speed_kmh' (two numbers), got {','.join(row)!r}") from None
+            raise ConfigError(
+                f"{where}: expected 'time_s,speed_kmh' (two numbers), got {','.join(row)!r}"
+            ) from None
         seen_row = True
         if not (math.isfinite(t) and math.isfinite(v)):
             raise ConfigError(f"{where}: time and speed must be finite, got {t!r}, {v!r}")
         if v < 0.0:
             raise ConfigError(f"{where}: speed must be >= 0 km/h, got {v:g}")
         if times and t <= times[-1]:
-            raise ConfigError(f"{where}: time {t:g} s is not after the previous row's {times[-1]:g} s "
-                              "(times must increase strictly)")
+            raise ConfigError(
+                f"{where}: time {t:g} s is not after the previous row's {times[-1]:g} s "
+                "(times must increase strictly)"
+            )
         times.append(t)
         speeds.append(kmh_to_ms(v))
     if not times:
@@ -155,8 +163,13 @@ class SpeedProfile:
             return cls('constant', start=v, end=v)
         if kind == 'csv':
             t, v = load_speed_csv(c['speed_csv'])
-            return cls('csv', start=float(v[0]), end=float(v[-1]), times=tuple(map(float, t)),
-                       speeds=tuple(map(float, v)))
+            return cls(
+                'csv',
+                start=float(v[0]),
+                end=float(v[-1]),
+                times=tuple(map(float, t)),
+                speeds=tuple(map(float, v)),
+            )
         start = kmh_to_ms(params.validate_value('ramp_start_kmh', c['ramp_start_kmh']))
         end = kmh_to_ms(params.validate_value('ramp_end_kmh', c['ramp_end_kmh']))
         t0 = float(params.validate_value('ramp_start_time', c['ramp_start_time']))
@@ -198,6 +211,7 @@ class SpeedProfile:
 # Dryden turbulence
 # ---------------------------------------------------------------------------------------------
 
+
 class DrydenGust:
     """Longitudinal Dryden gust ``u_g`` (m/s), exactly discretised, seeded.
 
@@ -231,7 +245,9 @@ class DrydenGust:
     first sample is drawn from the stationary distribution ``N(0, sigma_u^2)``.
     """
 
-    def __init__(self, intensity: float, length_scale: float, seed: int | np.random.SeedSequence, dt: float):
+    def __init__(
+        self, intensity: float, length_scale: float, seed: int | np.random.SeedSequence, dt: float
+    ):
         if not (intensity >= 0.0 and math.isfinite(intensity)):
             raise ValueError(f'intensity must be a finite number >= 0 m/s, got {intensity!r}')
         if not (length_scale > 0.0 and math.isfinite(length_scale)):
@@ -265,7 +281,9 @@ class DrydenGust:
         """Return the gust of the current step (m/s) and advance one step at ``airspeed`` (m/s)."""
         out = self._value
         a = self.coefficient(airspeed)
-        self._value = a * out + self._sigma * math.sqrt(max(0.0, 1.0 - a * a)) * float(self._rng.standard_normal())
+        self._value = a * out + self._sigma * math.sqrt(max(0.0, 1.0 - a * a)) * float(
+            self._rng.standard_normal()
+        )
         return out
 
 
@@ -273,12 +291,14 @@ class DrydenGust:
 # Aero model: speed, wind, lift per control step
 # ---------------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class AeroState:
     """Aero state of one step (SI)."""
-    speed: float       # m/s, vehicle speed v
+
+    speed: float  # m/s, vehicle speed v
     wind_speed: float  # m/s, U + gust
-    lift: float        # N, positive down
+    lift: float  # N, positive down
 
     def as_tuple(self) -> tuple[float, float, float]:
         return (self.speed, self.wind_speed, self.lift)
@@ -306,8 +326,14 @@ class AeroModel:
     values do not depend on how (in which increments) the steps were requested.
     """
 
-    def __init__(self, physics: MaglevParams, profile: SpeedProfile, control_rate: float,
-                 gust: DrydenGust | None = None, cache: int = 64):
+    def __init__(
+        self,
+        physics: MaglevParams,
+        profile: SpeedProfile,
+        control_rate: float,
+        gust: DrydenGust | None = None,
+        cache: int = 64,
+    ):
         if not (control_rate > 0 and math.isfinite(control_rate)):
             raise ValueError(f'control_rate must be > 0 Hz, got {control_rate!r}')
         self.physics = physics
@@ -333,7 +359,12 @@ class AeroModel:
         profile = SpeedProfile.from_config(c)
         gust = None
         if params.validate_value('gusts', c['gusts']):
-            gust = DrydenGust(float(c['gust_intensity']), float(c['gust_length_scale']), int(c['seed']), 1.0 / rate)
+            gust = DrydenGust(
+                float(c['gust_intensity']),
+                float(c['gust_length_scale']),
+                int(c['seed']),
+                1.0 / rate,
+            )
         return cls(p, profile, rate, gust)
 
     def time_of_step(self, k: int) -> float:
@@ -353,8 +384,10 @@ class AeroModel:
         if hit is not None:
             return hit
         if k < self._next:
-            raise ValueError(f'aero step {k} is older than the cached steps {min(self._cache, default=self._next)}..'
-                             f'{self._next - 1}: steps are consumed in order')
+            raise ValueError(
+                f'aero step {k} is older than the cached steps {min(self._cache, default=self._next)}..'
+                f'{self._next - 1}: steps are consumed in order'
+            )
         result = None
         while self._next <= k:
             result = self._compute(self._next)

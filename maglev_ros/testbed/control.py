@@ -23,6 +23,7 @@ Control law (docs/model.md sections 2-3)::
 estimator, the sensor latency, the command delay and the integral built in, and its critical
 speeds (:func:`realistic_critical_speeds`): that is the loop the monitor must use.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,12 +33,32 @@ from typing import Any, Mapping
 import numpy as np
 
 from maglev_ros import params
-from maglev_ros.model.physics import Instability, MaglevParams, equilibrium, linearize, scan_first_instability, state_space
-from maglev_ros.model.sampled import SampledCriticalSpeeds, critical_speeds_from_abscissa, discretize, s_plane, split_multipliers
+from maglev_ros.model.physics import (
+    Instability,
+    MaglevParams,
+    equilibrium,
+    linearize,
+    scan_first_instability,
+    state_space,
+)
+from maglev_ros.model.sampled import (
+    SampledCriticalSpeeds,
+    critical_speeds_from_abscissa,
+    discretize,
+    s_plane,
+    split_multipliers,
+)
 from maglev_ros.testbed.sensor_model import latency_steps as _latency_steps
 
-__all__ = ['GapController', 'RateEstimator', 'LoopModel', 'estimator_closed_loop_matrix',
-           'estimator_frequency_response', 'realistic_critical_speeds', 'VELOCITY_SOURCES']
+__all__ = [
+    'GapController',
+    'RateEstimator',
+    'LoopModel',
+    'estimator_closed_loop_matrix',
+    'estimator_frequency_response',
+    'realistic_critical_speeds',
+    'VELOCITY_SOURCES',
+]
 
 VELOCITY_SOURCES = ('measured', 'complementary', 'difference', 'lowpass')
 """Gap-rate sources the loop model knows: the sensor's gap rate, this module's estimator, and two
@@ -47,6 +68,7 @@ naive estimators for comparison (backward difference; first-order low-passed dif
 # ---------------------------------------------------------------------------------------------
 # Gap-rate estimator
 # ---------------------------------------------------------------------------------------------
+
 
 def _alpha(cutoff_hz: float, dt: float) -> float:
     return math.exp(-2.0 * math.pi * cutoff_hz * dt)
@@ -127,8 +149,9 @@ class RateEstimator:
         return self._v
 
 
-def estimator_frequency_response(freq_hz, control_rate: float, cutoff_hz: float, velocity: str = 'complementary'
-                                 ) -> np.ndarray:
+def estimator_frequency_response(
+    freq_hz, control_rate: float, cutoff_hz: float, velocity: str = 'complementary'
+) -> np.ndarray:
     """Steady-state ratio ``dz_hat/dz`` of a gap-rate estimator for ``z = exp(j*w*t)`` sampled at ``control_rate``.
 
     ``abs`` is the gain error, ``-angle`` the phase lag (rad). ``velocity``: ``complementary``
@@ -137,8 +160,8 @@ def estimator_frequency_response(freq_hz, control_rate: float, cutoff_hz: float,
     """
     w = 2.0 * np.pi * np.asarray(freq_hz, dtype=float)
     t = 1.0 / control_rate
-    q = np.exp(-1j * w * t)                 # one-sample delay
-    acc = -w ** 2                           # a_k / z_k
+    q = np.exp(-1j * w * t)  # one-sample delay
+    acc = -(w**2)  # a_k / z_k
     truth = 1j * w
     diff = (1.0 - q) / t
     alpha = _alpha(cutoff_hz, t)
@@ -161,6 +184,7 @@ def estimator_frequency_response(freq_hz, control_rate: float, cutoff_hz: float,
 # The controller
 # ---------------------------------------------------------------------------------------------
 
+
 class GapController:
     """PD + acceleration feedback with a lift feed-forward (or integral) bias and saturation.
 
@@ -180,8 +204,16 @@ class GapController:
         steps old; predict it to now from the accelerometer (see :meth:`feedback`). 0: off.
     """
 
-    def __init__(self, physics: MaglevParams, *, bias_mode: str = 'feedforward', integral_gain: float = 0.0,
-                 voltage_limit: float = 1000.0, velocity_filter_cutoff: float = 200.0, prediction_steps: int = 0):
+    def __init__(
+        self,
+        physics: MaglevParams,
+        *,
+        bias_mode: str = 'feedforward',
+        integral_gain: float = 0.0,
+        voltage_limit: float = 1000.0,
+        velocity_filter_cutoff: float = 200.0,
+        prediction_steps: int = 0,
+    ):
         if bias_mode not in ('feedforward', 'integral'):
             raise ValueError(f"bias_mode must be 'feedforward' or 'integral', got {bias_mode!r}")
         if not voltage_limit > 0:
@@ -196,7 +228,9 @@ class GapController:
         if int(prediction_steps) != prediction_steps or prediction_steps < 0:
             raise ValueError(f'prediction_steps must be an integer >= 0, got {prediction_steps!r}')
         self.prediction_steps = int(prediction_steps)
-        self.weight_bias = float(equilibrium(physics, lift=0.0).voltage)  # V0 holding the weight alone
+        self.weight_bias = float(
+            equilibrium(physics, lift=0.0).voltage
+        )  # V0 holding the weight alone
         # physics.equilibrium as scalars, same operations in the same order (bit-identical V0):
         # it runs every step, and the array version cost ~10 % of the controller node's time
         self._weight = float(physics.weight)
@@ -213,10 +247,14 @@ class GapController:
         """
         c = params.defaults()
         c.update(cfg)
-        return cls(MaglevParams.from_mapping(c), bias_mode=params.validate_value('bias_mode', c['bias_mode']),
-                   integral_gain=float(c['integral_gain']), voltage_limit=float(c['voltage_limit']),
-                   velocity_filter_cutoff=float(c['velocity_filter_cutoff']),
-                   prediction_steps=_prediction_steps(c))
+        return cls(
+            MaglevParams.from_mapping(c),
+            bias_mode=params.validate_value('bias_mode', c['bias_mode']),
+            integral_gain=float(c['integral_gain']),
+            voltage_limit=float(c['voltage_limit']),
+            velocity_filter_cutoff=float(c['velocity_filter_cutoff']),
+            prediction_steps=_prediction_steps(c),
+        )
 
     def reset(self) -> None:
         """Back to the start: no lift known, integral zero, estimator unprimed."""
@@ -298,7 +336,9 @@ class GapController:
             acc = acc_pred
         return self.kp * z + self.kd * dz + self.ka * acc
 
-    def command(self, measurement: Mapping[str, float], lift: float | None, dt: float) -> tuple[float, float]:
+    def command(
+        self, measurement: Mapping[str, float], lift: float | None, dt: float
+    ) -> tuple[float, float]:
         """Total voltage and bias for one measurement.
 
         Parameters
@@ -328,7 +368,9 @@ class GapController:
             if key in measurement and not math.isfinite(float(measurement[key])):
                 raise ValueError(f'non-finite measurement {key!r}: {measurement[key]!r}')
         if 'gap' not in measurement or 'gap_acceleration' not in measurement:
-            raise ValueError(f"measurement needs 'gap' and 'gap_acceleration', got {sorted(measurement)}")
+            raise ValueError(
+                f"measurement needs 'gap' and 'gap_acceleration', got {sorted(measurement)}"
+            )
         if lift is not None and not math.isfinite(float(lift)):
             raise ValueError(f'non-finite lift: {lift!r}')
         if not (dt > 0 and math.isfinite(dt)):
@@ -349,7 +391,9 @@ class GapController:
             z = float(measurement['gap']) - self.nominal_gap
             step = self.integral_gain * z * dt
             if not (self._saturated and (step > 0) == (v > 0)):
-                self._integral = min(lim - self.weight_bias, max(-lim - self.weight_bias, self._integral + step))
+                self._integral = min(
+                    lim - self.weight_bias, max(-lim - self.weight_bias, self._integral + step)
+                )
         self._bias = v0
         return out, v0
 
@@ -382,10 +426,19 @@ class GapController:
 # The loop that actually runs: sampled plant + latency + estimator + integral + command delay
 # ---------------------------------------------------------------------------------------------
 
-def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, delay_steps: int = 0,
-                                 latency_steps: int = 0, velocity: str = 'complementary',
-                                 cutoff_hz: float = 200.0, integral_gain: float = 0.0,
-                                 prediction_steps: int = 0, delay_fraction: float = 0.0) -> np.ndarray:
+
+def estimator_closed_loop_matrix(
+    p: MaglevParams,
+    current,
+    control_rate: float,
+    delay_steps: int = 0,
+    latency_steps: int = 0,
+    velocity: str = 'complementary',
+    cutoff_hz: float = 200.0,
+    integral_gain: float = 0.0,
+    prediction_steps: int = 0,
+    delay_fraction: float = 0.0,
+) -> np.ndarray:
     """One-step transition matrix of the loop as it runs, at operating current ``I0``.
 
     The plant is docs/model.md section 7's exact ZOH discretisation (:func:`sampled.discretize` of
@@ -425,8 +478,11 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     """
     if not (control_rate > 0 and math.isfinite(control_rate)):
         raise ValueError(f'control_rate must be a positive number of Hz, got {control_rate!r}')
-    for name, val in (('delay_steps', delay_steps), ('latency_steps', latency_steps),
-                      ('prediction_steps', prediction_steps)):
+    for name, val in (
+        ('delay_steps', delay_steps),
+        ('latency_steps', latency_steps),
+        ('prediction_steps', prediction_steps),
+    ):
         if int(val) != val or val < 0:
             raise ValueError(f'{name} must be an integer >= 0, got {val!r}')
     if velocity not in VELOCITY_SOURCES:
@@ -440,8 +496,10 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     frac = float(delay_fraction)
     if frac > 0.0:
         phi_late, gamma_late = discretize(a_mat, b_vec, (1.0 - frac) * t)
-        gamma_early = np.einsum('...ij,...j->...i', phi_late, discretize(a_mat, b_vec, frac * t)[1])
-        slots = d + 1           # u_{k-1} .. u_{k-d-1}
+        gamma_early = np.einsum(
+            '...ij,...j->...i', phi_late, discretize(a_mat, b_vec, frac * t)[1]
+        )
+        slots = d + 1  # u_{k-1} .. u_{k-d-1}
     else:
         gamma_late, gamma_early = gamma, None
         slots = d
@@ -508,8 +566,11 @@ def estimator_closed_loop_matrix(p: MaglevParams, current, control_rate: float, 
     if npred:
         tau = npred * t
         a_pred = al + npred * (al - ap)
-        gain = (kp[..., None] * (zl + tau * est + 0.5 * tau * tau * al)
-                + kd[..., None] * (est + 0.5 * tau * (al + a_pred)) + ka[..., None] * a_pred)
+        gain = (
+            kp[..., None] * (zl + tau * est + 0.5 * tau * tau * al)
+            + kd[..., None] * (est + 0.5 * tau * (al + a_pred))
+            + ka[..., None] * a_pred
+        )
     else:
         gain = kp[..., None] * zl + kd[..., None] * est + ka[..., None] * al
     if ii is not None:
@@ -577,7 +638,12 @@ class LoopModel:
         e.g. a realtime loop's measured sample-to-command delay."""
         steps = delay * control_rate
         whole = int(math.floor(steps + 1e-9))
-        return cls(control_rate=control_rate, delay_steps=whole, delay_fraction=max(0.0, steps - whole), **kwargs)
+        return cls(
+            control_rate=control_rate,
+            delay_steps=whole,
+            delay_fraction=max(0.0, steps - whole),
+            **kwargs,
+        )
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'LoopModel':
@@ -588,18 +654,30 @@ class LoopModel:
         c.update(cfg)
         rate = float(c['control_rate'])
         realistic = c['sensor_mode'] == 'realistic'
-        return cls(control_rate=rate, delay_steps=int(c['control_delay_steps']),
-                   latency_steps=_latency_steps(float(c['sensor_latency']), rate) if realistic else 0,
-                   velocity='complementary' if realistic else 'measured',
-                   cutoff_hz=float(c['velocity_filter_cutoff']),
-                   integral_gain=float(c['integral_gain']) if c['bias_mode'] == 'integral' else 0.0,
-                   prediction_steps=_prediction_steps(c))
+        return cls(
+            control_rate=rate,
+            delay_steps=int(c['control_delay_steps']),
+            latency_steps=_latency_steps(float(c['sensor_latency']), rate) if realistic else 0,
+            velocity='complementary' if realistic else 'measured',
+            cutoff_hz=float(c['velocity_filter_cutoff']),
+            integral_gain=float(c['integral_gain']) if c['bias_mode'] == 'integral' else 0.0,
+            prediction_steps=_prediction_steps(c),
+        )
 
     def matrix(self, p: MaglevParams, current) -> np.ndarray:
         """Transition matrix at operating current(s) ``current`` (A)."""
-        return estimator_closed_loop_matrix(p, current, self.control_rate, self.delay_steps, self.latency_steps,
-                                            self.velocity, self.cutoff_hz, self.integral_gain, self.prediction_steps,
-                                            self.delay_fraction)
+        return estimator_closed_loop_matrix(
+            p,
+            current,
+            self.control_rate,
+            self.delay_steps,
+            self.latency_steps,
+            self.velocity,
+            self.cutoff_hz,
+            self.integral_gain,
+            self.prediction_steps,
+            self.delay_fraction,
+        )
 
     def multipliers(self, p: MaglevParams, speed=0.0, *, current=None) -> np.ndarray:
         """Eigenvalues ``mu`` of the loop, by descending modulus (NaN where no equilibrium)."""
@@ -622,33 +700,43 @@ class LoopModel:
 
     def abscissa(self, p: MaglevParams):
         """``abscissa(speeds) -> (oscillatory, static)`` log-moduli, for the speed scans."""
+
         def f(speeds):
             return split_multipliers(self.multipliers(p, speeds))
+
         return f
 
-    def critical_speeds(self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001
-                        ) -> SampledCriticalSpeeds:
+    def critical_speeds(
+        self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001
+    ) -> SampledCriticalSpeeds:
         """Speeds (m/s) at which this loop's oscillatory (A) and static (B) multipliers reach modulus 1.
 
         Same procedure as :func:`sampled.sampled_critical_speeds` (grid, then Brent to 1e-7 m/s).
         """
         return critical_speeds_from_abscissa(p, self.abscissa(p), max_speed, points)
 
-    def first_instability(self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001) -> Instability:
+    def first_instability(
+        self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001
+    ) -> Instability:
         """First loss of stability as speed grows (see :func:`physics.scan_first_instability`)."""
         return scan_first_instability(p, max_speed, points, abscissa=self.abscissa(p))
 
 
 def _prediction_steps(c: Mapping[str, Any]) -> int:
     """Latency-compensation steps of a (full) config: the sensor latency in steps, if enabled."""
-    if c['sensor_mode'] != 'realistic' or not params.validate_value('latency_compensation', c['latency_compensation']):
+    if c['sensor_mode'] != 'realistic' or not params.validate_value(
+        'latency_compensation', c['latency_compensation']
+    ):
         return 0
     return _latency_steps(float(c['sensor_latency']), float(c['control_rate']))
 
 
-def realistic_critical_speeds(cfg: Mapping[str, Any], max_speed: float = 10000 / 3.6, points: int = 1001
-                              ) -> SampledCriticalSpeeds:
+def realistic_critical_speeds(
+    cfg: Mapping[str, Any], max_speed: float = 10000 / 3.6, points: int = 1001
+) -> SampledCriticalSpeeds:
     """Critical speeds (m/s) of the loop a config actually runs (:meth:`LoopModel.from_config`)."""
     c = params.defaults()
     c.update(cfg)
-    return LoopModel.from_config(c).critical_speeds(MaglevParams.from_mapping(c), max_speed, points)
+    return LoopModel.from_config(c).critical_speeds(
+        MaglevParams.from_mapping(c), max_speed, points
+    )

@@ -19,6 +19,7 @@ Where the OS refuses a setting (no privilege, no such CPU), :func:`apply_policy`
 one line per setting and the run goes on with what it could apply; :class:`AppliedPolicy`
 records what really holds, read back from the kernel, for the run summary.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -27,8 +28,19 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
-__all__ = ['LOOP_NODES', 'OBSERVER_NODES', 'ProcessPolicy', 'AppliedPolicy', 'parse_cpus', 'policy_for',
-           'apply_policy', 'read_policy', 'drop_priority', 'freeze_garbage', 'next_deadline']
+__all__ = [
+    'LOOP_NODES',
+    'OBSERVER_NODES',
+    'ProcessPolicy',
+    'AppliedPolicy',
+    'parse_cpus',
+    'policy_for',
+    'apply_policy',
+    'read_policy',
+    'drop_priority',
+    'freeze_garbage',
+    'next_deadline',
+]
 
 LOOP_NODES = ('plant', 'aero', 'sensor', 'controller')
 """Nodes on the loop's critical path: the ones given real-time priority."""
@@ -135,8 +147,11 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
         cpus_text = ''
     loop_cpus = parse_cpus(cpus_text)
     if role == 'loop':
-        return ProcessPolicy(priority=int(cfg.get('realtime_priority', 0)), cpus=loop_cpus,
-                             lock_memory=bool(cfg.get('lock_memory', False)))
+        return ProcessPolicy(
+            priority=int(cfg.get('realtime_priority', 0)),
+            cpus=loop_cpus,
+            lock_memory=bool(cfg.get('lock_memory', False)),
+        )
     others = None
     if loop_cpus is not None:
         rest = tuple(c for c in sorted(os.sched_getaffinity(0)) if c not in loop_cpus)
@@ -159,9 +174,17 @@ class AppliedPolicy:
     warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
-        return {'scheduler': self.scheduler, 'priority': self.priority, 'threads': self.threads,
-                'threads_fifo': self.threads_fifo, 'background_threads': self.background_threads, 'cpus': list(self.cpus), 'nice': self.nice,
-                'memory_locked': self.memory_locked, 'warnings': list(self.warnings)}
+        return {
+            'scheduler': self.scheduler,
+            'priority': self.priority,
+            'threads': self.threads,
+            'threads_fifo': self.threads_fifo,
+            'background_threads': self.background_threads,
+            'cpus': list(self.cpus),
+            'nice': self.nice,
+            'memory_locked': self.memory_locked,
+            'warnings': list(self.warnings),
+        }
 
 
 def _thread_name(tid: int, pid: int | None = None) -> str:
@@ -187,14 +210,18 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
     default), so calling this once after the node and its middleware are up covers the run.
     """
     warnings: list[str] = []
-    allowed = set(os.sched_getaffinity(0))  # before pinning: the CPUs the loop leaves free are among these
+    allowed = set(
+        os.sched_getaffinity(0)
+    )  # before pinning: the CPUs the loop leaves free are among these
     if policy.cpus is not None:
         for tid in _threads():
             try:
                 os.sched_setaffinity(tid, policy.cpus)
             except OSError as exc:
-                warnings.append(f'CPU affinity {list(policy.cpus)} refused by the OS ({exc.strerror}); '
-                                'running unpinned')
+                warnings.append(
+                    f'CPU affinity {list(policy.cpus)} refused by the OS ({exc.strerror}); '
+                    'running unpinned'
+                )
                 break
     if policy.nice:
         try:
@@ -207,9 +234,11 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
             try:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, param)
             except OSError as exc:
-                warnings.append(f'SCHED_FIFO priority {policy.priority} refused by the OS ({exc.strerror}); '
-                                'running with the normal scheduler (give the user CAP_SYS_NICE or an '
-                                'rtprio limit in /etc/security/limits.conf)')
+                warnings.append(
+                    f'SCHED_FIFO priority {policy.priority} refused by the OS ({exc.strerror}); '
+                    'running with the normal scheduler (give the user CAP_SYS_NICE or an '
+                    'rtprio limit in /etc/security/limits.conf)'
+                )
                 break
     if policy.priority:
         # the middleware's background threads: normal scheduler, and the CPUs the loop leaves free
@@ -227,8 +256,10 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
             err = ctypes.get_errno()
-            warnings.append(f'mlockall refused by the OS ({os.strerror(err)}); memory not locked '
-                            '(raise the memlock limit, ulimit -l)')
+            warnings.append(
+                f'mlockall refused by the OS ({os.strerror(err)}); memory not locked '
+                '(raise the memlock limit, ulimit -l)'
+            )
         else:
             locked = True
     applied = read_policy()
@@ -266,8 +297,16 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
                     locked = int(line.split()[1]) > 0
     except (OSError, ValueError, IndexError):
         pass
-    return AppliedPolicy(scheduler=name, priority=prio, threads=len(tids), threads_fifo=fifo,
-                         background_threads=background, cpus=cpus, nice=nice, memory_locked=locked)
+    return AppliedPolicy(
+        scheduler=name,
+        priority=prio,
+        threads=len(tids),
+        threads_fifo=fifo,
+        background_threads=background,
+        cpus=cpus,
+        nice=nice,
+        memory_locked=locked,
+    )
 
 
 def drop_priority() -> None:

@@ -12,6 +12,7 @@ Used by the plant node (summary at the end of a run), the runner and the tests.
   run (Prony fit over the last 3 s; the envelope fit over the second half when there is no
   oscillating pair), the limits hit and the excursion from the nominal gap.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,8 +20,16 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ['fit_oscillation', 'envelope_growth', 'verdict', 'realtime_verdict', 'GROWTH_TOLERANCE', 'GAP_BAND',
-           'REALTIME_MISS_LIMIT', 'REALTIME_LATE_LIMIT']
+__all__ = [
+    'fit_oscillation',
+    'envelope_growth',
+    'verdict',
+    'realtime_verdict',
+    'GROWTH_TOLERANCE',
+    'GAP_BAND',
+    'REALTIME_MISS_LIMIT',
+    'REALTIME_LATE_LIMIT',
+]
 
 GROWTH_TOLERANCE = 2e-3
 """1/s: an envelope growth rate above this is called growing (the bracket runs see +-0.009 ... 0.25)."""
@@ -32,8 +41,13 @@ GAP_BAND = 0.004
 """m: a gap deviation larger than this (40 % of the nominal gap) is a runaway, whatever the fit says."""
 
 
-def fit_oscillation(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: float | None = None,
-                    decimate: int | None = None) -> dict[str, float]:
+def fit_oscillation(
+    t: np.ndarray,
+    z: np.ndarray,
+    t_start: float = 0.0,
+    t_end: float | None = None,
+    decimate: int | None = None,
+) -> dict[str, float]:
     """Fit the dominant oscillating pair of ``z(t)`` (deviation from the operating point).
 
     Parameters
@@ -56,15 +70,26 @@ def fit_oscillation(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: f
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
     if t.size < 8:
-        return {'sigma': math.nan, 'omega': math.nan, 'frequency_hz': math.nan, 'residual': math.nan, 'samples': 0}
+        return {
+            'sigma': math.nan,
+            'omega': math.nan,
+            'frequency_hz': math.nan,
+            'residual': math.nan,
+            'samples': 0,
+        }
     dt = float(t[1] - t[0])
     sel = (t >= t_start) & (t <= (t[-1] if t_end is None else t_end))
     if decimate is None:
         decimate = max(1, int(round(0.01 / dt)))
     x = z[sel][::decimate]
     h = dt * decimate
-    nan = {'sigma': math.nan, 'omega': math.nan, 'frequency_hz': math.nan, 'residual': math.nan,
-           'samples': int(x.size)}
+    nan = {
+        'sigma': math.nan,
+        'omega': math.nan,
+        'frequency_hz': math.nan,
+        'residual': math.nan,
+        'samples': int(x.size),
+    }
     if x.size < 8 or not np.all(np.isfinite(x)):
         return nan
     # x_{n+2} = c0 x_{n+1} + c1 x_n + c2  (the constant absorbs a small offset of the operating point)
@@ -76,13 +101,22 @@ def fit_oscillation(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: f
     if abs(roots[0].imag) < 1e-12:
         return nan
     s = np.log(roots[np.argmax(roots.imag)]) / h
-    return {'sigma': float(s.real), 'omega': float(s.imag), 'frequency_hz': float(s.imag / (2 * math.pi)),
-            'residual': float(np.sqrt(np.mean(res ** 2)) / max(np.sqrt(np.mean(b ** 2)), 1e-300)),
-            'samples': int(x.size)}
+    return {
+        'sigma': float(s.real),
+        'omega': float(s.imag),
+        'frequency_hz': float(s.imag / (2 * math.pi)),
+        'residual': float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(b**2)), 1e-300)),
+        'samples': int(x.size),
+    }
 
 
-def envelope_growth(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: float | None = None,
-                    window: float = 0.5) -> float:
+def envelope_growth(
+    t: np.ndarray,
+    z: np.ndarray,
+    t_start: float = 0.0,
+    t_end: float | None = None,
+    window: float = 0.5,
+) -> float:
     """Growth rate (1/s) of the envelope: fit ``log max|z|`` per ``window`` against time.
 
     ``window`` should be about half the oscillation period (0.5 s for the ~1 Hz suspension mode).
@@ -91,7 +125,9 @@ def envelope_growth(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: f
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
     end = t[-1] if t_end is None else t_end
-    edges = np.append(np.arange(t_start, end, window), end + 1e-12)  # the last window may be shorter
+    edges = np.append(
+        np.arange(t_start, end, window), end + 1e-12
+    )  # the last window may be shorter
     centres, peaks = [], []
     for lo, hi in zip(edges[:-1], edges[1:]):
         m = (t >= lo) & (t < hi)
@@ -105,8 +141,13 @@ def envelope_growth(t: np.ndarray, z: np.ndarray, t_start: float = 0.0, t_end: f
     return float(np.polyfit(np.asarray(centres), np.log(np.asarray(peaks)), 1)[0])
 
 
-def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[str, Any],
-            t_settle: float = 1.0) -> dict[str, Any]:
+def verdict(
+    t: np.ndarray,
+    gap: np.ndarray,
+    nominal_gap: float,
+    limits: Mapping[str, Any],
+    t_settle: float = 1.0,
+) -> dict[str, Any]:
     """Stability verdict of one run.
 
     Unstable when a gap limit (rail contact or the lower stop) was hit, when the gap left
@@ -123,15 +164,19 @@ def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[
     """
     t = np.asarray(t, dtype=float)
     z = np.asarray(gap, dtype=float) - nominal_gap
-    out: dict[str, Any] = {'final_gap': float(gap[-1]) if len(gap) else math.nan,
-                           'max_gap_deviation': float(np.max(np.abs(z))) if len(z) else math.nan}
+    out: dict[str, Any] = {
+        'final_gap': float(gap[-1]) if len(gap) else math.nan,
+        'max_gap_deviation': float(np.max(np.abs(z))) if len(z) else math.nan,
+    }
     start = max(t_settle, 0.5 * float(t[-1])) if len(t) else 0.0
     growth = envelope_growth(t, z, start) if len(t) else math.nan
     fit = fit_oscillation(t, z, start) if len(t) else {'sigma': math.nan, 'omega': math.nan}
     # the rate at the end decides (a ramp may cross the critical speed late in the run)
     end_start = max(start, float(t[-1]) - FINAL_WINDOW) if len(t) else 0.0
     final = fit_oscillation(t, z, end_start)['sigma'] if len(t) else math.nan
-    out.update(envelope_growth=growth, sigma=fit['sigma'], omega=fit['omega'], final_growth_rate=final)
+    out.update(
+        envelope_growth=growth, sigma=fit['sigma'], omega=fit['omega'], final_growth_rate=final
+    )
     reasons = []
     for key in ('rail_contact', 'gap_stop', 'lift_exceeds_weight'):
         if limits.get(key, 0):
@@ -145,8 +190,15 @@ def verdict(t: np.ndarray, gap: np.ndarray, nominal_gap: float, limits: Mapping[
     if math.isfinite(growth) and growth > GROWTH_TOLERANCE:
         reasons.append(f'gap deviation grows at {growth:+.4f} 1/s at the end of the run')
     out['stable'] = not reasons
-    out['reason'] = '; '.join(reasons) if reasons else (
-        f'growth rate {growth:+.4f} 1/s <= {GROWTH_TOLERANCE:g} at the end' if math.isfinite(growth) else 'no limit hit')
+    out['reason'] = (
+        '; '.join(reasons)
+        if reasons
+        else (
+            f'growth rate {growth:+.4f} 1/s <= {GROWTH_TOLERANCE:g} at the end'
+            if math.isfinite(growth)
+            else 'no limit hit'
+        )
+    )
     return out
 
 
@@ -157,7 +209,9 @@ REALTIME_LATE_LIMIT = 0.01
 """Largest fraction of steps driven by a command older than the designed delay (held)."""
 
 
-def realtime_verdict(steps: int, misses: int, delay_steps: np.ndarray, design_delay: int) -> dict[str, Any]:
+def realtime_verdict(
+    steps: int, misses: int, delay_steps: np.ndarray, design_delay: int
+) -> dict[str, Any]:
     """Whether a realtime run held real time, and the loop it really ran.
 
     Parameters
@@ -194,13 +248,22 @@ def realtime_verdict(steps: int, misses: int, delay_steps: np.ndarray, design_de
     late_fraction = late / d.size if d.size else 0.0
     reasons = []
     if miss_fraction > REALTIME_MISS_LIMIT:
-        reasons.append(f'{misses} of {steps} steps missed their deadline ({100 * miss_fraction:.2f} % > '
-                       f'{100 * REALTIME_MISS_LIMIT:g} %)')
+        reasons.append(
+            f'{misses} of {steps} steps missed their deadline ({100 * miss_fraction:.2f} % > '
+            f'{100 * REALTIME_MISS_LIMIT:g} %)'
+        )
     if late_fraction > REALTIME_LATE_LIMIT:
-        reasons.append(f'{late} of {d.size} steps ran on a command older than {design_delay} step(s) '
-                       f'({100 * late_fraction:.2f} % > {100 * REALTIME_LATE_LIMIT:g} %; max {int(d.max())} steps)')
+        reasons.append(
+            f'{late} of {d.size} steps ran on a command older than {design_delay} step(s) '
+            f'({100 * late_fraction:.2f} % > {100 * REALTIME_LATE_LIMIT:g} %; max {int(d.max())} steps)'
+        )
     values, counts = np.unique(d, return_counts=True) if d.size else (np.zeros(0), np.zeros(0))
-    return {'held': not reasons, 'reasons': reasons, 'miss_fraction': miss_fraction, 'late_fraction': late_fraction,
-            'delay_steps_mean': float(d.mean()) if d.size else None,
-            'delay_steps_max': int(d.max()) if d.size else None,
-            'delay_histogram': {str(int(v)): int(c) for v, c in zip(values, counts)}}
+    return {
+        'held': not reasons,
+        'reasons': reasons,
+        'miss_fraction': miss_fraction,
+        'late_fraction': late_fraction,
+        'delay_steps_mean': float(d.mean()) if d.size else None,
+        'delay_steps_max': int(d.max()) if d.size else None,
+        'delay_histogram': {str(int(v)): int(c) for v, c in zip(values, counts)},
+    }

@@ -17,6 +17,7 @@ Noise stream: ``numpy.random.Generator(PCG64(SeedSequence(seed, spawn_key=(1,)))
 step draws exactly three normals (gap, acceleration, current, in that order), so the noise of
 step ``k`` depends on the seed and ``k`` only.
 """
+
 from __future__ import annotations
 
 import math
@@ -71,10 +72,21 @@ class SensorModel:
     raises ``ValueError``.
     """
 
-    def __init__(self, mode: str = 'ideal', control_rate: float = 1000.0, *, latency: float = 0.0,
-                 gap_noise_std: float = 0.0, accel_noise_std: float = 0.0, current_noise_std: float = 0.0,
-                 gap_bias: float = 0.0, gap_resolution: float = 0.0, accel_resolution: float = 0.0,
-                 current_resolution: float = 0.0, seed: int = 0):
+    def __init__(
+        self,
+        mode: str = 'ideal',
+        control_rate: float = 1000.0,
+        *,
+        latency: float = 0.0,
+        gap_noise_std: float = 0.0,
+        accel_noise_std: float = 0.0,
+        current_noise_std: float = 0.0,
+        gap_bias: float = 0.0,
+        gap_resolution: float = 0.0,
+        accel_resolution: float = 0.0,
+        current_resolution: float = 0.0,
+        seed: int = 0,
+    ):
         if mode not in ('ideal', 'realistic'):
             raise ValueError(f"mode must be 'ideal' or 'realistic', got {mode!r}")
         if not (control_rate > 0 and math.isfinite(control_rate)):
@@ -85,21 +97,32 @@ class SensorModel:
         self._std = (float(gap_noise_std), float(accel_noise_std), float(current_noise_std))
         self._res = (float(gap_resolution), float(accel_resolution), float(current_resolution))
         self._bias = float(gap_bias)
-        self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=SENSOR_SPAWN_KEY)))
+        self._rng = np.random.Generator(
+            np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=SENSOR_SPAWN_KEY))
+        )
         self.reset()
 
     @classmethod
-    def from_config(cls, cfg: Mapping[str, Any], control_rate: float | None = None) -> 'SensorModel':
+    def from_config(
+        cls, cfg: Mapping[str, Any], control_rate: float | None = None
+    ) -> 'SensorModel':
         """Build from a parameter mapping (missing keys take the schema defaults)."""
         c = params.defaults()
         c.update(cfg)
         rate = float(c['control_rate'] if control_rate is None else control_rate)
-        return cls(params.validate_value('sensor_mode', c['sensor_mode']), rate,
-                   latency=float(c['sensor_latency']), gap_noise_std=float(c['gap_noise_std']),
-                   accel_noise_std=float(c['accel_noise_std']), current_noise_std=float(c['current_noise_std']),
-                   gap_bias=float(c['gap_bias']), gap_resolution=float(c['gap_resolution']),
-                   accel_resolution=float(c['accel_resolution']), current_resolution=float(c['current_resolution']),
-                   seed=int(c['seed']))
+        return cls(
+            params.validate_value('sensor_mode', c['sensor_mode']),
+            rate,
+            latency=float(c['sensor_latency']),
+            gap_noise_std=float(c['gap_noise_std']),
+            accel_noise_std=float(c['accel_noise_std']),
+            current_noise_std=float(c['current_noise_std']),
+            gap_bias=float(c['gap_bias']),
+            gap_resolution=float(c['gap_resolution']),
+            accel_resolution=float(c['accel_resolution']),
+            current_resolution=float(c['current_resolution']),
+            seed=int(c['seed']),
+        )
 
     @property
     def latency_steps(self) -> int:
@@ -122,12 +145,15 @@ class SensorModel:
         ng, na, nc = self._rng.standard_normal(3)
         sg, sa, sc = self._std
         rg, ra, rc = self._res
-        return (quantize(gap + self._bias + sg * float(ng), rg),
-                quantize(accel + sa * float(na), ra),
-                quantize(current + sc * float(nc), rc))
+        return (
+            quantize(gap + self._bias + sg * float(ng), rg),
+            quantize(accel + sa * float(na), ra),
+            quantize(current + sc * float(nc), rc),
+        )
 
-    def measure(self, step: int, gap: float, gap_rate: float, current: float, gap_acceleration: float
-                ) -> dict[str, float]:
+    def measure(
+        self, step: int, gap: float, gap_rate: float, current: float, gap_acceleration: float
+    ) -> dict[str, float]:
         """Measurement delivered at step ``step`` from the plant state sampled at that step.
 
         Parameters
@@ -144,14 +170,20 @@ class SensorModel:
         """
         step = int(step)
         if self.mode == 'ideal':
-            return {'gap': float(gap), 'gap_acceleration': float(gap_acceleration), 'current': float(current),
-                    'gap_rate': float(gap_rate)}
+            return {
+                'gap': float(gap),
+                'gap_acceleration': float(gap_acceleration),
+                'current': float(current),
+                'gap_rate': float(gap_rate),
+            }
         if self._last_step is not None:
             if step == self._last_step:
                 return dict(self._last_out)
             if step < self._last_step:
-                raise ValueError(f'sensor step {step} is before the last measured step {self._last_step}: '
-                                 'steps are consumed in order')
+                raise ValueError(
+                    f'sensor step {step} is before the last measured step {self._last_step}: '
+                    'steps are consumed in order'
+                )
             skipped = step - self._last_step - 1
         else:
             if step < 0:
@@ -164,5 +196,9 @@ class SensorModel:
             self._buffer.append(s)
         delivered = self._buffer[0] if len(self._buffer) == self._buffer.maxlen else self._first
         self._last_step = step
-        self._last_out = {'gap': delivered[0], 'gap_acceleration': delivered[1], 'current': delivered[2]}
+        self._last_out = {
+            'gap': delivered[0],
+            'gap_acceleration': delivered[1],
+            'current': delivered[2],
+        }
         return dict(self._last_out)

@@ -7,6 +7,7 @@ messages, and writes ``[[topic, receive_ns, hex_data], ...]``. Topics given a CO
 count) are waited for: ``ready`` comes only once each has a matched publisher, so nothing
 published after ``ready`` is missed.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -18,13 +19,18 @@ import time
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE)
+QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 
 
 def main() -> int:
     out, idle, timeout = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
     from rclpy.signals import SignalHandlerOptions
+
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -39,12 +45,21 @@ def main() -> int:
             counts[topic] = int(count[0])
         package, kind, name = type_name.split('/')
         cls = getattr(importlib.import_module(f'{package}.{kind}'), name)
-        sub = node.create_subscription(cls, topic, lambda data, topic=topic: got.append((topic, time.time_ns(), data)),
-                                       QOS, raw=True)
+        sub = node.create_subscription(
+            cls,
+            topic,
+            lambda data, topic=topic: got.append((topic, time.time_ns(), data)),
+            QOS,
+            raw=True,
+        )
         if count:
             awaited.append(sub)
     start = time.monotonic()
-    while any(sub.get_publisher_count() == 0 for sub in awaited) and time.monotonic() - start < timeout and not stop:
+    while (
+        any(sub.get_publisher_count() == 0 for sub in awaited)
+        and time.monotonic() - start < timeout
+        and not stop
+    ):
         rclpy.spin_once(node, timeout_sec=0.05)
     counts = {topic: c for topic, c in counts.items() if c > 0}
     print('ready', flush=True)
@@ -54,7 +69,9 @@ def main() -> int:
         rclpy.spin_once(node, timeout_sec=0.05)
         if len(got) != n:
             n, last = len(got), time.monotonic()
-            if counts and all(sum(1 for t, _ns, _d in got if t == topic) >= c for topic, c in counts.items()):
+            if counts and all(
+                sum(1 for t, _ns, _d in got if t == topic) >= c for topic, c in counts.items()
+            ):
                 break
         elif n and time.monotonic() - last > idle:
             break

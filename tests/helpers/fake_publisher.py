@@ -4,6 +4,7 @@
 (but the ``nowait`` ones) has a subscriber, then publishes COUNT messages per topic at RATE Hz (stamps k/RATE s; values a deterministic
 function of k, see :func:`values`), waits 1 s and prints one JSON line with the counts.
 """
+
 from __future__ import annotations
 
 import json
@@ -17,12 +18,16 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE)
+QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 STATE = '/maglev/plant/state'
 DIAG = '/diagnostics'
 CLOCK = '/clock'
-EXTRA = '/maglev/test/extra'   # not in topics.TOPIC_TYPES: found by the recorder's discovery
+EXTRA = '/maglev/test/extra'  # not in topics.TOPIC_TYPES: found by the recorder's discovery
 
 
 def values(k: int) -> list[float]:
@@ -42,14 +47,18 @@ def main() -> int:
             nowait.update(arg.split('=', 1)[1].split(','))
     rclpy.init()
     node = rclpy.create_node('fake_publisher')
-    pubs = {STATE: node.create_publisher(JointState, STATE, QOS),
-            DIAG: node.create_publisher(DiagnosticArray, DIAG, QOS),
-            CLOCK: node.create_publisher(Clock, CLOCK, QOS)}
+    pubs = {
+        STATE: node.create_publisher(JointState, STATE, QOS),
+        DIAG: node.create_publisher(DiagnosticArray, DIAG, QOS),
+        CLOCK: node.create_publisher(Clock, CLOCK, QOS),
+    }
     if extra:
         pubs[EXTRA] = node.create_publisher(JointState, EXTRA, QOS)
     end = time.monotonic() + 30
-    while any(p.get_subscription_count() == 0 for t, p in pubs.items() if t not in nowait) \
-            and time.monotonic() < end:
+    while (
+        any(p.get_subscription_count() == 0 for t, p in pubs.items() if t not in nowait)
+        and time.monotonic() < end
+    ):
         rclpy.spin_once(node, timeout_sec=0.05)
     time.sleep(0.3)  # let discovery settle
     sent = {t: 0 for t in pubs}
@@ -74,8 +83,14 @@ def main() -> int:
             sent[EXTRA] += 1
         d = DiagnosticArray()
         d.header.stamp.sec, d.header.stamp.nanosec = sec, nsec
-        d.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name='maglev: critical_speed', message=f'k={k}',
-                                     values=[KeyValue(key='k', value=str(k))])]
+        d.status = [
+            DiagnosticStatus(
+                level=DiagnosticStatus.OK,
+                name='maglev: critical_speed',
+                message=f'k={k}',
+                values=[KeyValue(key='k', value=str(k))],
+            )
+        ]
         pubs[DIAG].publish(d)
         for t in (CLOCK, STATE, DIAG):
             sent[t] += 1

@@ -16,6 +16,7 @@ graph run of that config and seed bit for bit (the plant's ``state_log_path``;
 Nothing at run time needs this: the monitor's unit tests, ``tests/monitor_feeder.py`` and the
 monitor benchmarks (``benchmarks/bench_monitor.py``, ``benchmarks/monitor_figures.py``) import it.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,8 +32,15 @@ from maglev_ros.testbed.aero import AeroModel, SpeedProfile
 from maglev_ros.testbed.control import GapController, LoopModel
 from maglev_ros.testbed.sensor_model import SensorModel
 
-__all__ = ['SimLog', 'simulate', 'run_lockstep', 'loop_config', 'ramp_profile', 'constant_profile',
-           'realistic_loop_eigenvalues']
+__all__ = [
+    'SimLog',
+    'simulate',
+    'run_lockstep',
+    'loop_config',
+    'ramp_profile',
+    'constant_profile',
+    'realistic_loop_eigenvalues',
+]
 
 
 class SimLog(NamedTuple):
@@ -43,18 +51,19 @@ class SimLog(NamedTuple):
     ``applied_voltage`` are the true plant state and input (diagnostics; the columns of the
     plant's state log).
     """
-    t: np.ndarray             # s
-    gap: np.ndarray           # m, true gap Z
-    current: np.ndarray       # A, true current
-    gap_meas: np.ndarray      # m, measured gap
-    accel_meas: np.ndarray    # m/s^2, measured gap acceleration
+
+    t: np.ndarray  # s
+    gap: np.ndarray  # m, true gap Z
+    current: np.ndarray  # A, true current
+    gap_meas: np.ndarray  # m, measured gap
+    accel_meas: np.ndarray  # m/s^2, measured gap acceleration
     current_meas: np.ndarray  # A, measured current
-    voltage: np.ndarray       # V, the controller's command for the sample of step k
-    speed: np.ndarray         # m/s
-    wind_speed: np.ndarray    # m/s, steady head wind plus gust
-    lift: np.ndarray          # N, positive down
-    control_rate: float       # Hz
-    gap_rate: np.ndarray      # m/s, true gap rate
+    voltage: np.ndarray  # V, the controller's command for the sample of step k
+    speed: np.ndarray  # m/s
+    wind_speed: np.ndarray  # m/s, steady head wind plus gust
+    lift: np.ndarray  # N, positive down
+    control_rate: float  # Hz
+    gap_rate: np.ndarray  # m/s, true gap rate
     applied_voltage: np.ndarray  # V, applied over the step that ended at t_k (V0 at k = 0)
 
 
@@ -63,18 +72,28 @@ def constant_profile(speed: float) -> SpeedProfile:
     return SpeedProfile('constant', start=float(speed), end=float(speed))
 
 
-def ramp_profile(start: float, rate: float, end: float = math.inf, t0: float = 0.0
-                 ) -> SpeedProfile:
+def ramp_profile(
+    start: float, rate: float, end: float = math.inf, t0: float = 0.0
+) -> SpeedProfile:
     """Speed profile held at ``start`` until ``t0``, then rising at ``rate`` (m/s^2) to ``end``."""
-    return SpeedProfile('ramp', start=float(start), end=float(end), rate=float(rate),
-                        start_time=float(t0))
+    return SpeedProfile(
+        'ramp', start=float(start), end=float(end), rate=float(rate), start_time=float(t0)
+    )
 
 
-def loop_config(p: MaglevParams, duration: float, *, control_rate: float = 1000.0,
-                delay_steps: int = 0, gust_intensity: float = 1.0,
-                gust_length_scale: float = 200.0, seed: int = 0,
-                initial_gap_offset: float = 0.0, sensor_mode: str = 'ideal',
-                **settings: Any) -> dict[str, Any]:
+def loop_config(
+    p: MaglevParams,
+    duration: float,
+    *,
+    control_rate: float = 1000.0,
+    delay_steps: int = 0,
+    gust_intensity: float = 1.0,
+    gust_length_scale: float = 200.0,
+    seed: int = 0,
+    initial_gap_offset: float = 0.0,
+    sensor_mode: str = 'ideal',
+    **settings: Any,
+) -> dict[str, Any]:
     """The full, validated parameter mapping of a run (what ``maglev run`` would give the nodes).
 
     Parameters
@@ -99,9 +118,16 @@ def loop_config(p: MaglevParams, duration: float, *, control_rate: float = 1000.
     dict
     """
     values = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
-    values.update(duration=duration, control_rate=control_rate, control_delay_steps=delay_steps,
-                  gusts=gust_intensity > 0, gust_length_scale=gust_length_scale, seed=seed,
-                  initial_gap_offset=initial_gap_offset, sensor_mode=sensor_mode)
+    values.update(
+        duration=duration,
+        control_rate=control_rate,
+        control_delay_steps=delay_steps,
+        gusts=gust_intensity > 0,
+        gust_length_scale=gust_length_scale,
+        seed=seed,
+        initial_gap_offset=initial_gap_offset,
+        sensor_mode=sensor_mode,
+    )
     if gust_intensity > 0:
         values['gust_intensity'] = gust_intensity
     values.update(settings)
@@ -142,7 +168,7 @@ def run_lockstep(config: Mapping[str, Any], profile: SpeedProfile | None = None)
     cfg.update(config)
     p = MaglevParams.from_mapping(cfg)
     limits = physics.PlantLimits.from_mapping(cfg)
-    constants = physics._PlantConstants.of(p)   # the plant node's per-step gap acceleration
+    constants = physics._PlantConstants.of(p)  # the plant node's per-step gap acceleration
     rate = float(cfg['control_rate'])
     dt = 1.0 / rate
     delay = int(cfg['control_delay_steps'])
@@ -154,12 +180,23 @@ def run_lockstep(config: Mapping[str, Any], profile: SpeedProfile | None = None)
     sensor = SensorModel.from_config(cfg)
     controller = GapController.from_config(cfg)
     n = max(1, int(round(float(cfg['duration']) * rate)))
-    columns = ('gap', 'gap_rate', 'current', 'applied', 'speed', 'wind', 'lift', 'gap_meas',
-               'accel_meas', 'current_meas', 'command')
+    columns = (
+        'gap',
+        'gap_rate',
+        'current',
+        'applied',
+        'speed',
+        'wind',
+        'lift',
+        'gap_meas',
+        'accel_meas',
+        'current_meas',
+        'command',
+    )
     out = {name: np.empty(n) for name in columns}
-    state = None                          # the plant starts at the lift of step 0
+    state = None  # the plant starts at the lift of step 0
     v0 = applied = math.nan
-    measurement: dict[str, float] = {}   # the controller node keeps the latest of each channel
+    measurement: dict[str, float] = {}  # the controller node keeps the latest of each channel
     for k in range(n):
         speed, wind, lift = aero.state_at_step(k)
         if state is None:
@@ -172,21 +209,49 @@ def run_lockstep(config: Mapping[str, Any], profile: SpeedProfile | None = None)
             command, _ = controller.command(measurement, lift, dt)
         except ValueError:
             command, _ = controller.hold_safe()
-        row = (gap, gap_rate, current, applied if k > 0 else v0, speed, wind, lift,
-               measured['gap'], measured['gap_acceleration'], measured['current'], command)
+        row = (
+            gap,
+            gap_rate,
+            current,
+            applied if k > 0 else v0,
+            speed,
+            wind,
+            lift,
+            measured['gap'],
+            measured['gap_acceleration'],
+            measured['current'],
+            command,
+        )
         for name, value in zip(columns, row):
             out[name][k] = value
         voltage = out['command'][k - delay] if k >= delay else v0
         state, _ = physics.rk4_step(p, limits, state, voltage, lift, dt, substeps)
         applied = max(-voltage_limit, min(voltage_limit, voltage))
-    return SimLog(np.arange(n) * dt, out['gap'], out['current'], out['gap_meas'],
-                  out['accel_meas'], out['current_meas'], out['command'], out['speed'],
-                  out['wind'], out['lift'], rate, out['gap_rate'], out['applied'])
+    return SimLog(
+        np.arange(n) * dt,
+        out['gap'],
+        out['current'],
+        out['gap_meas'],
+        out['accel_meas'],
+        out['current_meas'],
+        out['command'],
+        out['speed'],
+        out['wind'],
+        out['lift'],
+        rate,
+        out['gap_rate'],
+        out['applied'],
+    )
 
 
-def realistic_loop_eigenvalues(p: MaglevParams, speed: float, control_rate: float = 1000.0,
-                               latency_steps: int = 1, velocity_filter_cutoff: float = 200.0,
-                               delay_steps: int = 0) -> np.ndarray:
+def realistic_loop_eigenvalues(
+    p: MaglevParams,
+    speed: float,
+    control_rate: float = 1000.0,
+    latency_steps: int = 1,
+    velocity_filter_cutoff: float = 200.0,
+    delay_steps: int = 0,
+) -> np.ndarray:
     """s-plane eigenvalues (1/s) of the loop a realistic-sensor run has, by descending real part.
 
     That loop is :class:`~maglev_ros.testbed.control.LoopModel` with the sensor latency and the
@@ -195,9 +260,13 @@ def realistic_loop_eigenvalues(p: MaglevParams, speed: float, control_rate: floa
     are the suspension pair and the real root. Pure delays (multiplier 0) have no s-plane
     equivalent and are left out.
     """
-    loop = LoopModel(control_rate=control_rate, delay_steps=int(delay_steps),
-                     latency_steps=int(latency_steps), velocity='complementary',
-                     cutoff_hz=velocity_filter_cutoff)
+    loop = LoopModel(
+        control_rate=control_rate,
+        delay_steps=int(delay_steps),
+        latency_steps=int(latency_steps),
+        velocity='complementary',
+        cutoff_hz=velocity_filter_cutoff,
+    )
     mu = loop.multipliers(p, speed)
     s = sampled.s_plane(mu[np.abs(mu) > 1e-12], control_rate)
     return s[np.argsort(-s.real)]

@@ -1,4 +1,5 @@
 """Helpers shared by the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
+
 from __future__ import annotations
 
 import os
@@ -12,6 +13,7 @@ from rclpy.clock import ClockType
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
 try:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 except ImportError:  # moved in another rclpy: make_dispatch_loop falls back to the executor
@@ -24,12 +26,31 @@ from maglev_ros.params import DISPATCH_ENV, ConfigError, dispatch_mode
 from maglev_ros.ros import ros_params
 from maglev_ros.testbed import realtime
 
-__all__ = ['LeanLoop', 'ExecutorLoop', 'make_dispatch_loop', 'lean_loop_missing', 'dispatch_mode',
-           'DISPATCH_ENV', 'wait_matched', 'joint_state', 'set_stamp', 'stamp_ns', 'diagnostic',
-           'run_main', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = [
+    'LeanLoop',
+    'ExecutorLoop',
+    'make_dispatch_loop',
+    'lean_loop_missing',
+    'dispatch_mode',
+    'DISPATCH_ENV',
+    'wait_matched',
+    'joint_state',
+    'set_stamp',
+    'stamp_ns',
+    'diagnostic',
+    'run_main',
+    'OK',
+    'WARN',
+    'ERROR',
+    'STALE',
+]
 
-OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
-                          DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+OK, WARN, ERROR, STALE = (
+    DiagnosticStatus.OK,
+    DiagnosticStatus.WARN,
+    DiagnosticStatus.ERROR,
+    DiagnosticStatus.STALE,
+)
 
 
 def joint_state(names: Sequence[str], frame_id: str = '') -> JointState:
@@ -52,8 +73,14 @@ def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def diagnostic(stamp_ns_: int, name: str, level: bytes, message: str, values: dict, hardware_id: str = 'maglev'
-               ) -> DiagnosticArray:
+def diagnostic(
+    stamp_ns_: int,
+    name: str,
+    level: bytes,
+    message: str,
+    values: dict,
+    hardware_id: str = 'maglev',
+) -> DiagnosticArray:
     """One-status ``DiagnosticArray``."""
     arr = DiagnosticArray()
     set_stamp(arr, stamp_ns_)
@@ -119,8 +146,15 @@ class LeanLoop:
         for node in self.nodes:
             self._add_node(node)
         self._counts = self._entity_counts()
-        self._ws = _rclpy.WaitSet(len(self._subs) + len(self._lazy), 0, len(self._timers), 0, 0, 0,
-                                  self.node.context.handle)
+        self._ws = _rclpy.WaitSet(
+            len(self._subs) + len(self._lazy),
+            0,
+            len(self._timers),
+            0,
+            0,
+            0,
+            self.node.context.handle,
+        )
 
     def _add_node(self, node) -> None:
         subs = list(node.subscriptions)
@@ -156,7 +190,9 @@ class LeanLoop:
         for h, msg_type, raw, cb, ts in self._polled:
             last = None
             while True:
-                info = h.take_message(msg_type, True)  # serialized: the newest one only is converted
+                info = h.take_message(
+                    msg_type, True
+                )  # serialized: the newest one only is converted
                 if info is None:
                     break
                 last = info[0]
@@ -284,8 +320,13 @@ _SUB_HANDLE_METHODS = ('take_message',)
 _TIMER_ATTRS = ('handle', 'callback', 'clock')
 _TIMER_HANDLE_METHODS = ('call_timer', 'is_timer_ready')
 _TIME_SOURCE_ATTRS = ('_clock_sub', '_last_time_set', '_associated_clocks')
-_WAITSET_METHODS = ('add_subscription', 'add_timer', 'clear_entities', 'wait',
-                    'get_ready_entities')
+_WAITSET_METHODS = (
+    'add_subscription',
+    'add_timer',
+    'clear_entities',
+    'wait',
+    'get_ready_entities',
+)
 
 
 def lean_loop_missing(nodes) -> list[str]:
@@ -334,18 +375,27 @@ def lean_loop_missing(nodes) -> list[str]:
         if ts is not None and need(ts, 'TimeSource', _TIME_SOURCE_ATTRS):
             for clock in list(ts._associated_clocks):
                 if need(clock, 'Clock', ('handle',)):
-                    need(clock.handle, 'Clock.handle', ('__enter__', '__exit__'),
-                         ('set_ros_time_override',))
+                    need(
+                        clock.handle,
+                        'Clock.handle',
+                        ('__enter__', '__exit__'),
+                        ('set_ros_time_override',),
+                    )
     need(Time(nanoseconds=0, clock_type=ClockType.ROS_TIME), 'Time', ('_time_handle',))
     if _rclpy is None:
         missing.append('rclpy.impl.implementation_singleton.rclpy_implementation')
-    elif need(_rclpy, 'rclpy_implementation', methods=('WaitSet',)) and nodes and \
-            getattr(getattr(nodes[0], 'context', None), 'handle', None) is not None:
+    elif (
+        need(_rclpy, 'rclpy_implementation', methods=('WaitSet',))
+        and nodes
+        and getattr(getattr(nodes[0], 'context', None), 'handle', None) is not None
+    ):
         try:
             ws = _rclpy.WaitSet(1, 0, 1, 0, 0, 0, nodes[0].context.handle)
         except Exception as exc:  # another constructor signature: the fallback is used
-            missing.append(f'rclpy_implementation.WaitSet(1, 0, 1, 0, 0, 0, context) '
-                           f'({type(exc).__name__}: {exc})')
+            missing.append(
+                f'rclpy_implementation.WaitSet(1, 0, 1, 0, 0, 0, context) '
+                f'({type(exc).__name__}: {exc})'
+            )
         else:
             need(ws, 'WaitSet', methods=_WAITSET_METHODS)
             destroy = getattr(ws, 'destroy', None)
@@ -376,7 +426,8 @@ def make_dispatch_loop(nodes, executor, service_period: float = 0.25):
     names = ', '.join(n.get_name() for n in nodes)
     nodes[0].get_logger().warning(
         f'dispatch (process {os.getpid()}: {names}): {why}; falling back to the slower standard '
-        'rclpy SingleThreadedExecutor')
+        'rclpy SingleThreadedExecutor'
+    )
     return ExecutorLoop(nodes, executor, service_period)
 
 
@@ -399,14 +450,23 @@ def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: floa
         if not missing and matched >= max(len(required), len(infos)):
             return matched
         if time.monotonic() > end:
-            node.get_logger().warning(f'{topic}: {matched} subscription(s) matched of {len(infos)} known, '
-                                      f"not yet from {', '.join(sorted(missing)) or '-'} after {timeout:g} s; "
-                                      'publishing anyway')
+            node.get_logger().warning(
+                f'{topic}: {matched} subscription(s) matched of {len(infos)} known, '
+                f"not yet from {', '.join(sorted(missing)) or '-'} after {timeout:g} s; "
+                'publishing anyway'
+            )
             return matched
         time.sleep(0.005)
 
 
-REALTIME_KEYS = ('clock_mode', 'process_layout', 'realtime_priority', 'loop_cpus', 'lock_memory', 'observer_nice')
+REALTIME_KEYS = (
+    'clock_mode',
+    'process_layout',
+    'realtime_priority',
+    'loop_cpus',
+    'lock_memory',
+    'observer_nice',
+)
 """Parameters of the process policy (:mod:`maglev_ros.testbed.realtime`), read by every node."""
 
 
@@ -430,12 +490,16 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
         node.get_logger().info(
             f"{role} process ({', '.join(sorted(names))}): scheduler {applied.scheduler} priority "
             f'{applied.priority} on {applied.threads_fifo}/{applied.threads} threads, CPUs {list(applied.cpus)}, '
-            f"nice {applied.nice}, memory {'locked' if applied.memory_locked else 'not locked'}")
+            f"nice {applied.nice}, memory {'locked' if applied.memory_locked else 'not locked'}"
+        )
     return applied
 
 
-def run_main(make_node: Callable[[], object], args=None, spin: Callable[[object, object], int | None] | None = None
-             ) -> int:
+def run_main(
+    make_node: Callable[[], object],
+    args=None,
+    spin: Callable[[object, object], int | None] | None = None,
+) -> int:
     """Jazzy main(): init, build the node(s), set the process policy, spin, shut down.
 
     ``make_node()`` returns one node or a list of nodes (several nodes in one process:
@@ -500,6 +564,7 @@ def flush_publishers(node, timeout: float = 2.0) -> None:
     if not node.context.ok():
         return
     from rclpy.duration import Duration
+
     end = time.monotonic() + timeout
     for pub in list(node.publishers):
         left = end - time.monotonic()
@@ -507,5 +572,7 @@ def flush_publishers(node, timeout: float = 2.0) -> None:
             break
         try:
             pub.wait_for_all_acked(Duration(seconds=left))
-        except Exception:  # best effort: a best-effort publisher or a closed entity has nothing to flush
+        except (
+            Exception
+        ):  # best effort: a best-effort publisher or a closed entity has nothing to flush
             pass

@@ -6,6 +6,7 @@ for ``t_{k+1}`` -- and at the first tick for ``t_k`` as well -- so the lift is o
 never on the loop's critical path (see :mod:`maglev_ros.io.topics`). Ticks that were skipped (a
 realtime plant catching up) are answered too, in order, so the model advances deterministically.
 """
+
 from __future__ import annotations
 
 import sys
@@ -21,9 +22,27 @@ from maglev_ros.io import topics as T
 from maglev_ros.testbed.aero import AeroModel
 from ._common import run_main, wait_matched
 
-KEYS = ('wait_for_nodes', 'control_rate', 'lift_coefficient', 'air_density', 'reference_area', 'wind_speed', 'speed_profile',
-        'speed_kmh', 'ramp_start_kmh', 'ramp_end_kmh', 'ramp_rate_kmh_s', 'ramp_start_time', 'step_kmh', 'step_hold',
-        'speed_csv', 'gusts', 'gust_intensity', 'gust_length_scale', 'seed')
+KEYS = (
+    'wait_for_nodes',
+    'control_rate',
+    'lift_coefficient',
+    'air_density',
+    'reference_area',
+    'wind_speed',
+    'speed_profile',
+    'speed_kmh',
+    'ramp_start_kmh',
+    'ramp_end_kmh',
+    'ramp_rate_kmh_s',
+    'ramp_start_time',
+    'step_kmh',
+    'step_hold',
+    'speed_csv',
+    'gusts',
+    'gust_intensity',
+    'gust_length_scale',
+    'seed',
+)
 
 
 class AeroNode(Node):
@@ -43,20 +62,26 @@ class AeroNode(Node):
         # JointState and Clock as CDR bytes (maglev_ros.io.cdr)
         self.out = cdr.JointStateLayout(T.AERO_STATE_FIELDS)
         self.pub = self.create_publisher(JointState, T.AERO_STATE, qos.LOCKSTEP)
-        self.sub = self.create_subscription(Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE, raw=True)
+        self.sub = self.create_subscription(
+            Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE, raw=True
+        )
 
     def on_clock(self, data: bytes) -> None:
         k = int(round(cdr.decode_clock(data) * self.rate * 1e-9))
         if k + 1 < self.next:
             return  # a repeated tick: already answered
         if k > self.next:
-            self.next = k if self.next == 0 else self.next  # first tick after a late start: begin at k
+            self.next = (
+                k if self.next == 0 else self.next
+            )  # first tick after a late start: begin at k
         if not self.matched:
             wait_matched(self, self.pub, T.AERO_STATE, self.run_nodes)
             self.matched = True
         while self.next <= k + 1:
             step = self.next
-            self.pub.publish(self.out.encode(T.stamp_of_step(step, self.rate), self.model.state_at_step(step)))
+            self.pub.publish(
+                self.out.encode(T.stamp_of_step(step, self.rate), self.model.state_at_step(step))
+            )
             self.next += 1
 
 

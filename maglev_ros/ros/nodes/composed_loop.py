@@ -12,6 +12,7 @@ stays the way to swap one node for hardware or another implementation.
 Usage: ``composed_loop --ros-args --params-file F -p use_sim_time:=true`` (the same parameter
 file as the per-node processes; every node reads its own keys from it).
 """
+
 from __future__ import annotations
 
 import sys

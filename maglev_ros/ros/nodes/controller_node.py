@@ -11,6 +11,7 @@ where a pause of the whole graph is not an error) -> an ERROR status on ``/diagn
 realtime, the safe output of :meth:`GapController.hold_safe` is published. A lift that does not
 arrive within the timeout -> the last known lift is used and a WARN status says so.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,10 +30,19 @@ from maglev_ros.testbed.control import GapController
 from ._common import ERROR, OK, WARN, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
-    'clock_mode', 'handshake_timeout', 'voltage_limit', 'bias_mode', 'integral_gain', 'velocity_filter_cutoff',
-    'stale_timeout', 'wait_for_nodes',
+    'clock_mode',
+    'handshake_timeout',
+    'voltage_limit',
+    'bias_mode',
+    'integral_gain',
+    'velocity_filter_cutoff',
+    'stale_timeout',
+    'wait_for_nodes',
     # latency compensation predicts the L-step-old sample away: it needs the sensor's mode and latency
-    'sensor_mode', 'sensor_latency', 'latency_compensation')
+    'sensor_mode',
+    'sensor_latency',
+    'latency_compensation',
+)
 CHECK_PERIOD = 0.05  # s wall
 
 
@@ -51,13 +61,13 @@ class ControllerNode(Node):
         self.dt = 1.0 / self.rate
         self.realtime = cfg['clock_mode'] == 'realtime'
         self.timeout = float(cfg['stale_timeout'] if self.realtime else cfg['handshake_timeout'])
-        self.lifts = {}          # stamp ns -> lift
+        self.lifts = {}  # stamp ns -> lift
         self.latest_lift = None
-        self.pending = None      # (stamp ns, measurement) waiting for its lift (lockstep)
+        self.pending = None  # (stamp ns, measurement) waiting for its lift (lockstep)
         self.pending_since = 0.0
         self.meas = {}
         self.last_meas_wall = None
-        self.last_stamp = None   # ns
+        self.last_stamp = None  # ns
         self.stale = False
         self.lift_missing = 0
         self.commands = 0
@@ -69,14 +79,23 @@ class ControllerNode(Node):
         self.meas_in = cdr.JointStateReader()  # every channel, by name (ideal or realistic sensor)
         self.aero_in = cdr.JointStateReader(('lift',))
         self.pub = self.create_publisher(JointState, T.CONTROLLER_COMMAND, qos.LOCKSTEP)
-        self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.sub_meas = self.create_subscription(JointState, T.SENSOR_MEASUREMENT, self.on_measurement, qos.LOCKSTEP,
-                                                 raw=True)
-        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
-        if not self.realtime:  # the lift is taken with the measurement; waited for only when missing
+        self.pub_diag = self.create_publisher(
+            type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS
+        )
+        self.sub_meas = self.create_subscription(
+            JointState, T.SENSOR_MEASUREMENT, self.on_measurement, qos.LOCKSTEP, raw=True
+        )
+        self.sub_aero = self.create_subscription(
+            JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True
+        )
+        if (
+            not self.realtime
+        ):  # the lift is taken with the measurement; waited for only when missing
             self.lazy_subscriptions = [(self.sub_aero, lambda: self.pending is not None)]
         # a steady (wall) clock: with use_sim_time the node's clock stops when the graph stops
-        self.timer = self.create_timer(CHECK_PERIOD, self.on_check, clock=RclClock(clock_type=ClockType.STEADY_TIME))
+        self.timer = self.create_timer(
+            CHECK_PERIOD, self.on_check, clock=RclClock(clock_type=ClockType.STEADY_TIME)
+        )
 
     def on_aero(self, data: bytes) -> None:
         ns, _, (lift,) = self.aero_in.read(data)
@@ -127,10 +146,23 @@ class ControllerNode(Node):
 
     def report(self, level: bytes, message: str) -> None:
         ns = self.last_stamp if self.last_stamp is not None else 0
-        self.pub_diag.publish(diagnostic(ns, 'maglev/controller', level, message, {
-            'commands': self.commands, 'saturated_commands': self.saturated, 'lift_missing': self.lift_missing,
-            'invalid_inputs': self.errors, 'bias_source': self.ctrl.bias_source, 'rate_source': self.ctrl.rate_source,
-            'stale': self.stale}))
+        self.pub_diag.publish(
+            diagnostic(
+                ns,
+                'maglev/controller',
+                level,
+                message,
+                {
+                    'commands': self.commands,
+                    'saturated_commands': self.saturated,
+                    'lift_missing': self.lift_missing,
+                    'invalid_inputs': self.errors,
+                    'bias_source': self.ctrl.bias_source,
+                    'rate_source': self.ctrl.rate_source,
+                    'stale': self.stale,
+                },
+            )
+        )
 
     def on_check(self) -> None:
         now = time.monotonic()
@@ -138,20 +170,32 @@ class ControllerNode(Node):
             stamp, meas = self.pending
             self.pending = None
             self.lift_missing += 1
-            self.report(WARN, f'no aero state for the measurement stamped {stamp * 1e-9:.3f} s within '
-                              f'{self.timeout:g} s: using the last known lift')
+            self.report(
+                WARN,
+                f'no aero state for the measurement stamped {stamp * 1e-9:.3f} s within '
+                f'{self.timeout:g} s: using the last known lift',
+            )
             self.respond(stamp, meas, None)
-        if self.last_meas_wall is not None and not self.stale and now - self.last_meas_wall > self.timeout:
+        if (
+            self.last_meas_wall is not None
+            and not self.stale
+            and now - self.last_meas_wall > self.timeout
+        ):
             self.stale = True
-            self.report(ERROR, f'inputs stale: no measurement for {now - self.last_meas_wall:.3f} s '
-                               f'(> {self.timeout:g} s); holding the safe output (V0)')
+            self.report(
+                ERROR,
+                f'inputs stale: no measurement for {now - self.last_meas_wall:.3f} s '
+                f'(> {self.timeout:g} s); holding the safe output (V0)',
+            )
             if self.realtime and self.last_stamp is not None:
                 v, v0 = self.ctrl.hold_safe()
                 self.pub.publish(self.out.encode(self.last_stamp, (v, v0)))
         if now - self.last_diag > 1.0:
             self.last_diag = now
             if self.last_meas_wall is not None:
-                self.report(ERROR if self.stale else OK, 'inputs stale' if self.stale else 'running')
+                self.report(
+                    ERROR if self.stale else OK, 'inputs stale' if self.stale else 'running'
+                )
 
 
 def main(args=None) -> int:

@@ -17,6 +17,7 @@ all stamped with the update's instant. A wall-clock watchdog publishes the input
 no update has come for a second (no measurements: a dead sensor, plant or clock). All
 parameters come from :data:`maglev_ros.params.SCHEMA`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,14 +42,38 @@ from maglev_ros.model.physics import MaglevParams
 from ._common import run_main, set_stamp
 
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
-_LOOP_KEYS = tuple(k for k in ('sensor_mode', 'sensor_latency', 'velocity_filter_cutoff', 'bias_mode', 'integral_gain',
-                               'latency_compensation') if k in params.SCHEMA)
+_LOOP_KEYS = tuple(
+    k
+    for k in (
+        'sensor_mode',
+        'sensor_latency',
+        'velocity_filter_cutoff',
+        'bias_mode',
+        'integral_gain',
+        'latency_compensation',
+    )
+    if k in params.SCHEMA
+)
 # clock_mode: in realtime the loop's delay is at least one step before the plant has measured it
 # wait_for_nodes: with a recorder in the run, its subscriptions to the outputs are awaited (below)
-KEYS = tuple(dict.fromkeys(params.PHYSICS_KEYS + tuple(params.names('monitor')) + _LOOP_KEYS
-                           + ('clock_mode', 'wait_for_nodes')))
-_HEALTH_NAME = {T.SENSOR_MEASUREMENT: SENSOR, T.AERO_STATE: AERO, T.CONTROLLER_COMMAND: COMMAND}  # InputHealth's names
-_LEVEL = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}  # bytes on Jazzy
+KEYS = tuple(
+    dict.fromkeys(
+        params.PHYSICS_KEYS
+        + tuple(params.names('monitor'))
+        + _LOOP_KEYS
+        + ('clock_mode', 'wait_for_nodes')
+    )
+)
+_HEALTH_NAME = {
+    T.SENSOR_MEASUREMENT: SENSOR,
+    T.AERO_STATE: AERO,
+    T.CONTROLLER_COMMAND: COMMAND,
+}  # InputHealth's names
+_LEVEL = {
+    0: DiagnosticStatus.OK,
+    1: DiagnosticStatus.WARN,
+    2: DiagnosticStatus.ERROR,
+}  # bytes on Jazzy
 
 
 class MonitorNode(Node):
@@ -60,61 +85,108 @@ class MonitorNode(Node):
         self.config = MonitorConfig.from_mapping(self.values)
         if not self.config.estimate_lift_coefficient:
             # the sampled critical speeds depend on the parameters only: compute them before spinning
-            critical_speeds_cached(MaglevParams.from_mapping(self.values), self.config.control_rate,
-                                   self.config.control_delay_steps, self.config.loop_model)
+            critical_speeds_cached(
+                MaglevParams.from_mapping(self.values),
+                self.config.control_rate,
+                self.config.control_delay_steps,
+                self.config.loop_model,
+            )
         self.feed = StampedMonitor(self.config)
-        self._readers = {T.SENSOR_MEASUREMENT: cdr.JointStateReader(('gap', 'current', 'gap_acceleration')),
-                         T.AERO_STATE: cdr.JointStateReader(('speed', 'wind_speed', 'lift')),
-                         T.CONTROLLER_COMMAND: cdr.JointStateReader(('voltage',)),
-                         T.PLANT_TIMING: cdr.JointStateReader(('command_delay_steps',))}
+        self._readers = {
+            T.SENSOR_MEASUREMENT: cdr.JointStateReader(('gap', 'current', 'gap_acceleration')),
+            T.AERO_STATE: cdr.JointStateReader(('speed', 'wind_speed', 'lift')),
+            T.CONTROLLER_COMMAND: cdr.JointStateReader(('voltage',)),
+            T.PLANT_TIMING: cdr.JointStateReader(('command_delay_steps',)),
+        }
         self.malformed = dict.fromkeys(self._readers, 0)
-        self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.qos_for_topic(T.DIAGNOSTICS))
-        self.pub_eig = self.create_publisher(JointState, T.MONITOR_EIGENVALUES, qos.qos_for_topic(T.MONITOR_EIGENVALUES))
-        self.pub_mar = self.create_publisher(JointState, T.MONITOR_MARGINS, qos.qos_for_topic(T.MONITOR_MARGINS))
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, T.DIAGNOSTICS, qos.qos_for_topic(T.DIAGNOSTICS)
+        )
+        self.pub_eig = self.create_publisher(
+            JointState, T.MONITOR_EIGENVALUES, qos.qos_for_topic(T.MONITOR_EIGENVALUES)
+        )
+        self.pub_mar = self.create_publisher(
+            JointState, T.MONITOR_MARGINS, qos.qos_for_topic(T.MONITOR_MARGINS)
+        )
         # The loop starts once it has matched this node's input subscriptions, and nothing else
         # waits for the recorder to match these outputs: seen, a recording of a 2 s lockstep run
         # without a single margins message, one of a realtime run without the first 2.1 s. So the
         # outputs are matched with the recorder (if the run has one) before the inputs exist.
-        if 'recorder' in [n.strip() for n in str(self.values.get('wait_for_nodes', '')).split(',')]:
+        if 'recorder' in [
+            n.strip() for n in str(self.values.get('wait_for_nodes', '')).split(',')
+        ]:
             self._wait_for_recorder()
         # the plant's timing: the command delay of the loop as it runs, which the model uses
-        for topic, callback in ((T.SENSOR_MEASUREMENT, self._on_sensor), (T.AERO_STATE, self._on_aero),
-                                (T.CONTROLLER_COMMAND, self._on_command), (T.PLANT_TIMING, self._on_timing)):
-            self.create_subscription(JointState, topic, callback, qos.qos_for_topic(topic), raw=True)
+        for topic, callback in (
+            (T.SENSOR_MEASUREMENT, self._on_sensor),
+            (T.AERO_STATE, self._on_aero),
+            (T.CONTROLLER_COMMAND, self._on_command),
+            (T.PLANT_TIMING, self._on_timing),
+        ):
+            self.create_subscription(
+                JointState, topic, callback, qos.qos_for_topic(topic), raw=True
+            )
         self._eig = JointState(name=list(MONITOR_EIGENVALUE_FIELDS))
         self._mar = JointState(name=list(MONITOR_MARGIN_FIELDS))
         self._last_publish_wall = time.monotonic()
-        self.watchdog = self.create_timer(0.5, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.watchdog = self.create_timer(
+            0.5, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.get_logger().info(
             f'monitor: {self.config.monitor_rate:g} Hz, model: '
-            + (f'sampled loop {self.config.control_rate:g} Hz d={self.config.control_delay_steps}'
-               if self.config.loop_model is None else f'full loop {self.config.loop_model}')
-            + f', window {self.config.identification_window:g} s')
+            + (
+                f'sampled loop {self.config.control_rate:g} Hz d={self.config.control_delay_steps}'
+                if self.config.loop_model is None
+                else f'full loop {self.config.loop_model}'
+            )
+            + f', window {self.config.identification_window:g} s'
+        )
 
     def _wait_for_recorder(self, timeout: float = 10.0) -> None:
         """Block until the recorder's subscriptions to the outputs are matched (or ``timeout`` s)."""
-        pubs = ((T.DIAGNOSTICS, self.pub_diag), (T.MONITOR_EIGENVALUES, self.pub_eig),
-                (T.MONITOR_MARGINS, self.pub_mar))
+        pubs = (
+            (T.DIAGNOSTICS, self.pub_diag),
+            (T.MONITOR_EIGENVALUES, self.pub_eig),
+            (T.MONITOR_MARGINS, self.pub_mar),
+        )
         end = time.monotonic() + timeout
         while True:
-            waiting = [topic for topic, pub in pubs
-                       if not (any(i.node_name == 'recorder' for i in self.get_subscriptions_info_by_topic(topic))
-                               and pub.get_subscription_count() >= len(self.get_subscriptions_info_by_topic(topic)))]
+            waiting = [
+                topic
+                for topic, pub in pubs
+                if not (
+                    any(
+                        i.node_name == 'recorder'
+                        for i in self.get_subscriptions_info_by_topic(topic)
+                    )
+                    and pub.get_subscription_count()
+                    >= len(self.get_subscriptions_info_by_topic(topic))
+                )
+            ]
             if not waiting:
                 return
             if time.monotonic() > end:
-                self.get_logger().warning(f"recorder not matched on {', '.join(waiting)} after {timeout:g} s; "
-                                          'starting anyway')
+                self.get_logger().warning(
+                    f"recorder not matched on {', '.join(waiting)} after {timeout:g} s; "
+                    'starting anyway'
+                )
                 return
             time.sleep(0.005)
 
     # --- parameters ------------------------------------------------------------------------------
     def _on_change(self, changed: dict) -> None:
         self.values.update(changed)
-        renamed = {'warn_margin': 'warn_margin', 'warn_real_part': 'warn_real_part',
-                   'monitor_persistence': 'persistence', 'monitor_stale_timeout': 'stale_timeout'}
-        kw = {field: type(getattr(self.config, field))(changed[key])
-              for key, field in renamed.items() if key in changed}
+        renamed = {
+            'warn_margin': 'warn_margin',
+            'warn_real_part': 'warn_real_part',
+            'monitor_persistence': 'persistence',
+            'monitor_stale_timeout': 'stale_timeout',
+        }
+        kw = {
+            field: type(getattr(self.config, field))(changed[key])
+            for key, field in renamed.items()
+            if key in changed
+        }
         if not kw:
             return
         # the running monitor and any restart of it (StampedMonitor.reset) take the new thresholds
@@ -165,7 +237,9 @@ class MonitorNode(Node):
         if st.name.endswith('inputs'):
             for topic, n in self.malformed.items():
                 values[f'{topic} malformed'] = str(n)
-        out = DiagnosticStatus(level=_LEVEL[st.level], name=st.name, message=st.message, hardware_id='maglev')
+        out = DiagnosticStatus(
+            level=_LEVEL[st.level], name=st.name, message=st.message, hardware_id='maglev'
+        )
         out.values = [KeyValue(key=str(k), value=str(x)) for k, x in values.items()]
         return out
 
@@ -175,8 +249,10 @@ class MonitorNode(Node):
             set_stamp(arr, ns)
             arr.status = [self._status(rep.critical), self._status(rep.inputs)]
             self.pub_diag.publish(arr)
-            for msg, fields, values, pub in ((self._eig, MONITOR_EIGENVALUE_FIELDS, rep.eigenvalues, self.pub_eig),
-                                             (self._mar, MONITOR_MARGIN_FIELDS, rep.margins, self.pub_mar)):
+            for msg, fields, values, pub in (
+                (self._eig, MONITOR_EIGENVALUE_FIELDS, rep.eigenvalues, self.pub_eig),
+                (self._mar, MONITOR_MARGIN_FIELDS, rep.margins, self.pub_mar),
+            ):
                 set_stamp(msg, ns)
                 msg.position = [float(values[k]) for k in fields]
                 pub.publish(msg)
@@ -187,11 +263,14 @@ class MonitorNode(Node):
         wall = time.monotonic()
         if wall - self._last_publish_wall < 1.0:
             return
-        st = self.feed.input_status(wall)   # a read: the next update's report is unchanged
+        st = self.feed.input_status(wall)  # a read: the next update's report is unchanged
         arr = DiagnosticArray()
         set_stamp(arr, self.get_clock().now().nanoseconds)
-        st = st._replace(message=st.message + ('; ' if st.level else '') + 'no monitor update for '
-                         f'{wall - self._last_publish_wall:.1f} s (no measurements: sensor silent or clock stopped?)', level=2)
+        st = st._replace(
+            message=st.message + ('; ' if st.level else '') + 'no monitor update for '
+            f'{wall - self._last_publish_wall:.1f} s (no measurements: sensor silent or clock stopped?)',
+            level=2,
+        )
         arr.status = [self._status(st)]
         self.pub_diag.publish(arr)
 

@@ -34,6 +34,7 @@ the run summary (``summary_path``, JSON; also one ``MAGLEV_SUMMARY {...}`` line 
 optionally every step to ``state_log_path`` (.npz), and prints ``MAGLEV_PROGRESS {...}`` lines
 on stdout about twice a second (the runner shows them).
 """
+
 from __future__ import annotations
 
 import gc
@@ -55,19 +56,37 @@ from maglev_ros.model import physics, sampled
 from maglev_ros.ros import qos, ros_params
 from maglev_ros.testbed import control, realtime, run_summary
 from maglev_ros.io import topics as T
-from ._common import (ERROR, OK, WARN, diagnostic, make_dispatch_loop, run_main,
-                      wait_matched)
+from ._common import ERROR, OK, WARN, diagnostic, make_dispatch_loop, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
-    'clock_mode', 'duration', 'handshake_timeout', 'initial_gap_offset', 'plant_substeps', 'contact_gap',
-    'stop_gap', 'voltage_limit', 'unipolar_current', 'summary_path', 'state_log_path', 'wait_for_nodes',
-    'spin_ahead', 'process_layout', 'observer_max_lag')
+    'clock_mode',
+    'duration',
+    'handshake_timeout',
+    'initial_gap_offset',
+    'plant_substeps',
+    'contact_gap',
+    'stop_gap',
+    'voltage_limit',
+    'unipolar_current',
+    'summary_path',
+    'state_log_path',
+    'wait_for_nodes',
+    'spin_ahead',
+    'process_layout',
+    'observer_max_lag',
+)
 
 EXIT_STALE = 3
 CHAIN = (T.CLOCK, T.AERO_STATE, T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND)
 PROGRESS_PERIOD = 0.5  # s wall
-DIAG_PERIOD = 1.0      # s wall
-LIMIT_NAMES = ('rail_contact', 'gap_stop', 'voltage_saturated', 'current_clamped', 'lift_exceeds_weight')
+DIAG_PERIOD = 1.0  # s wall
+LIMIT_NAMES = (
+    'rail_contact',
+    'gap_stop',
+    'voltage_saturated',
+    'current_clamped',
+    'lift_exceeds_weight',
+)
 
 
 class PlantNode(Node):
@@ -87,19 +106,21 @@ class PlantNode(Node):
         self.timeout = float(cfg['handshake_timeout'])
         self.n_steps = max(1, int(round(float(cfg['duration']) * self.rate)))
         self.nominal = float(cfg['nominal_gap'])
-        self.c = physics._PlantConstants.of(self.p)  # plain floats for the per-step gap acceleration
+        self.c = physics._PlantConstants.of(
+            self.p
+        )  # plain floats for the per-step gap acceleration
 
         n = self.n_steps + 1
         self.log = np.full((n, 7), np.nan)  # t, gap, gap_rate, current, voltage, lift, speed
-        self.cmd = np.full(n, np.nan)       # command voltage by step
+        self.cmd = np.full(n, np.nan)  # command voltage by step
         self.stamps = [T.stamp_of_step(k, self.rate) for k in range(n)]
-        self.lift = {}                       # step -> (speed, wind, lift), pruned as the run goes
+        self.lift = {}  # step -> (speed, wind, lift), pruned as the run goes
         self.k = 0
-        self.state = None                    # (gap, rate, current) at t_k
-        self.v_applied = float('nan')        # voltage applied over the step that ended at t_k
+        self.state = None  # (gap, rate, current) at t_k
+        self.v_applied = float('nan')  # voltage applied over the step that ended at t_k
         self.v0 = float('nan')
-        self.published = -1                  # last step whose state was published
-        self.logged = -1                     # last step whose state is in self.log
+        self.published = -1  # last step whose state was published
+        self.logged = -1  # last step whose state is in self.log
         self.counts = dict.fromkeys(LIMIT_NAMES, 0)
         self.first_hit = {}
         self.done = False
@@ -112,17 +133,29 @@ class PlantNode(Node):
 
         self.pub_clock = self.create_publisher(Clock, T.CLOCK, qos.CLOCK)
         self.pub_state = self.create_publisher(JointState, T.PLANT_STATE, qos.LOCKSTEP)
-        self.pub_diag = self.create_publisher(type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.pub_timing = self.create_publisher(JointState, T.PLANT_TIMING, qos.qos_for_topic(T.PLANT_TIMING))
+        self.pub_diag = self.create_publisher(
+            type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS
+        )
+        self.pub_timing = self.create_publisher(
+            JointState, T.PLANT_TIMING, qos.qos_for_topic(T.PLANT_TIMING)
+        )
         self.timing_out = cdr.JointStateLayout(T.PLANT_TIMING_FIELDS)
         self.timing_steps = max(1, int(round(T.TIMING_PERIOD * self.rate)))
         self.spin_ahead = float(cfg['spin_ahead'])
         # JointState and Clock as CDR bytes (maglev_ros.io.cdr): fixed layouts, checked on input
-        self.sub_aero = self.create_subscription(JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True)
+        self.sub_aero = self.create_subscription(
+            JointState, T.AERO_STATE, self.on_aero, qos.LOCKSTEP, raw=True
+        )
         self.sub_cmd = self.create_subscription(
-            JointState, T.CONTROLLER_COMMAND, self.on_command_rt if self.mode == 'realtime' else self.on_command,
-            qos.LOCKSTEP, raw=True)
-        if self.mode == 'lockstep':  # the lift is taken with the command; waited for only when missing
+            JointState,
+            T.CONTROLLER_COMMAND,
+            self.on_command_rt if self.mode == 'realtime' else self.on_command,
+            qos.LOCKSTEP,
+            raw=True,
+        )
+        if (
+            self.mode == 'lockstep'
+        ):  # the lift is taken with the command; waited for only when missing
             self.lazy_subscriptions = [(self.sub_aero, lambda: self.published < self.k)]
         # Lockstep: the monitor (an observer) must not fall further behind than observer_max_lag
         # of stamps. Its inputs queue in KEEP_LAST 5000 histories (5 s at 1 kHz); a loop that runs
@@ -131,15 +164,23 @@ class PlantNode(Node):
         # from the recording's. So the plant holds a step until the monitor's latest update is
         # recent enough (its outputs are stamped). Realtime: never (observers never delay the loop).
         self.max_lag_ns = int(round(float(cfg['observer_max_lag']) * 1e9))
-        self.watch_monitor = (self.mode == 'lockstep' and self.max_lag_ns > 0
-                              and 'monitor' in str(cfg['wait_for_nodes']).split(','))
-        self.monitor_ns = 0          # stamp of the monitor's latest update
-        self.held_since = None       # wall time a step has been held for the monitor
+        self.watch_monitor = (
+            self.mode == 'lockstep'
+            and self.max_lag_ns > 0
+            and 'monitor' in str(cfg['wait_for_nodes']).split(',')
+        )
+        self.monitor_ns = 0  # stamp of the monitor's latest update
+        self.held_since = None  # wall time a step has been held for the monitor
         self.held_total = 0.0
         self.holds = 0
         if self.watch_monitor:
-            self.sub_monitor = self.create_subscription(JointState, T.MONITOR_MARGINS, self.on_monitor,
-                                                        qos.qos_for_topic(T.MONITOR_MARGINS), raw=True)
+            self.sub_monitor = self.create_subscription(
+                JointState,
+                T.MONITOR_MARGINS,
+                self.on_monitor,
+                qos.qos_for_topic(T.MONITOR_MARGINS),
+                raw=True,
+            )
             self.monitor_in = cdr.JointStateReader(('speed',))
         self.state_out = cdr.JointStateLayout(T.PLANT_STATE_FIELDS)
         self.aero_in = cdr.JointStateReader(T.AERO_STATE_FIELDS)
@@ -148,21 +189,27 @@ class PlantNode(Node):
         self.rt_latest_cmd_step = -1
         self.rt_latest_cmd_v = float('nan')
         self.rt_pub_wall = np.full(n, np.nan)
-        self.rt_arrival = np.full(n, np.nan)    # wall s from publishing sample k to its command arriving
-        self.rt_applied = np.full(n, np.nan)    # wall s from publishing sample k to the command being applied
-        self.rt_applied_steps = np.full(n, -1, dtype=np.int64)  # j - k: step it was applied in minus k
+        self.rt_arrival = np.full(
+            n, np.nan
+        )  # wall s from publishing sample k to its command arriving
+        self.rt_applied = np.full(
+            n, np.nan
+        )  # wall s from publishing sample k to the command being applied
+        self.rt_applied_steps = np.full(
+            n, -1, dtype=np.int64
+        )  # j - k: step it was applied in minus k
         self.rt_tick_wall = []
         self.rt_misses = 0
         self.rt_last_applied_step = -1
         self.rt_v = float('nan')
-        self.rt_v_sample = -1                  # sample whose command self.rt_v is (-1: the bias V0)
+        self.rt_v_sample = -1  # sample whose command self.rt_v is (-1: the bias V0)
         self.rt_missed = np.zeros(n, dtype=bool)  # step integrated without its own tick
-        self.rt_lateness = []                  # s from each deadline to its tick
+        self.rt_lateness = []  # s from each deadline to its tick
         self.gc_passes = 0
         # d_j: steps from the sample of the command acting during step j to j (-1: bias V0)
         self.delay_steps = np.full(n, -1, dtype=np.int64)
         self.timer = None
-        self.process_policy = None             # set by run_main (what the OS applied)
+        self.process_policy = None  # set by run_main (what the OS applied)
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_aero(self, data: bytes) -> None:
@@ -170,8 +217,13 @@ class PlantNode(Node):
         k = int(round(ns * self.rate * 1e-9))
         self.lift[k] = values
         self.last_progress = time.monotonic()
-        if self.mode == 'lockstep' and k == self.k and self.published < k and not self.done \
-                and self.held_since is None:
+        if (
+            self.mode == 'lockstep'
+            and k == self.k
+            and self.published < k
+            and not self.done
+            and self.held_since is None
+        ):
             self.publish_state()
 
     def on_command(self, data: bytes) -> None:
@@ -196,7 +248,9 @@ class PlantNode(Node):
 
     def next_step(self) -> None:
         """Lockstep: publish state k (if its lift is there) and the clock of step k."""
-        if self.k in self.lift:  # the state first: it is on the critical path, /clock (5+ readers) is not
+        if (
+            self.k in self.lift
+        ):  # the state first: it is on the critical path, /clock (5+ readers) is not
             self.publish_state()
         self.publish_clock()
 
@@ -217,11 +271,20 @@ class PlantNode(Node):
     def release_monitor_hold(self) -> None:
         """The monitor has not caught up within handshake_timeout: stop waiting for it (WARN)."""
         lag = (self.stamps[self.k] - self.monitor_ns) * 1e-9
-        msg = (f'monitor {lag:.1f} s of stamps behind and not catching up within {self.timeout:g} s: '
-               'no longer waiting for it (its estimates may miss samples)')
+        msg = (
+            f'monitor {lag:.1f} s of stamps behind and not catching up within {self.timeout:g} s: '
+            'no longer waiting for it (its estimates may miss samples)'
+        )
         self.get_logger().warning(msg)
-        self.pub_diag.publish(diagnostic(self.stamps[self.k], 'maglev/plant/peers', WARN, msg,
-                                         {'step': self.k, 'monitor_lag_s': f'{lag:.3f}'}))
+        self.pub_diag.publish(
+            diagnostic(
+                self.stamps[self.k],
+                'maglev/plant/peers',
+                WARN,
+                msg,
+                {'step': self.k, 'monitor_lag_s': f'{lag:.3f}'},
+            )
+        )
         self.watch_monitor = False
         self.held_total += time.monotonic() - self.held_since
         self.held_since = None
@@ -244,8 +307,9 @@ class PlantNode(Node):
     # -- the step ------------------------------------------------------------------------------
     def start_state(self, lift: float) -> None:
         # at rest at delta0 + offset with the current that carries the load there
-        self.state, self.v0, exists = physics.plant_start(self.p, lift,
-                                                          float(self.cfg['initial_gap_offset']))
+        self.state, self.v0, exists = physics.plant_start(
+            self.p, lift, float(self.cfg['initial_gap_offset'])
+        )
         if not exists:
             self.hit('lift_exceeds_weight')
 
@@ -263,7 +327,9 @@ class PlantNode(Node):
         if c.mass * c.gravity + lift <= 0.0:
             self.hit('lift_exceeds_weight')
         v = self.v_applied if k > 0 else self.v0
-        self.pub_state.publish(self.state_out.encode(self.stamps[k], (gap, rate, current, acc, v, lift)))
+        self.pub_state.publish(
+            self.state_out.encode(self.stamps[k], (gap, rate, current, acc, v, lift))
+        )
         if self.mode == 'realtime':
             self.rt_pub_wall[k] = time.perf_counter()
         self.published = k
@@ -290,10 +356,17 @@ class PlantNode(Node):
     def advance(self, voltage: float) -> None:
         """Integrate ``[t_k, t_{k+1})`` with ``voltage`` and the lift of ``t_k`` held; ``k += 1``."""
         lift = self.lift[self.k][2]
-        self.state, flags = physics.rk4_step(self.p, self.limits, self.state, voltage, lift, self.dt, self.substeps)
+        self.state, flags = physics.rk4_step(
+            self.p, self.limits, self.state, voltage, lift, self.dt, self.substeps
+        )
         lim = self.limits.voltage_limit
         self.v_applied = max(-lim, min(lim, voltage))
-        if flags.rail_contact or flags.gap_stop or flags.voltage_saturated or flags.current_clamped:
+        if (
+            flags.rail_contact
+            or flags.gap_stop
+            or flags.voltage_saturated
+            or flags.current_clamped
+        ):
             for name, hit in zip(LIMIT_NAMES, flags):
                 if hit:
                     self.hit(name)
@@ -304,9 +377,15 @@ class PlantNode(Node):
         if name not in self.first_hit:
             self.first_hit[name] = self.k
             level = WARN if name in ('voltage_saturated', 'current_clamped') else ERROR
-            self.pub_diag.publish(diagnostic(self.stamps[min(self.k, self.n_steps)], 'maglev/plant/limits', level,
-                                             f'limit hit: {name} at step {self.k} (t = {self.k * self.dt:.3f} s)',
-                                             {'limit': name, 'step': self.k}))
+            self.pub_diag.publish(
+                diagnostic(
+                    self.stamps[min(self.k, self.n_steps)],
+                    'maglev/plant/limits',
+                    level,
+                    f'limit hit: {name} at step {self.k} (t = {self.k * self.dt:.3f} s)',
+                    {'limit': name, 'step': self.k},
+                )
+            )
 
     # -- realtime -------------------------------------------------------------------------------
     def run_realtime(self, loop) -> None:
@@ -331,8 +410,10 @@ class PlantNode(Node):
                     left = deadline - time.perf_counter()
                     if left <= 0.0:
                         break
-                    loop.spin_once(max(0.0, left - self.spin_ahead) if left > self.spin_ahead else 0.0,
-                                   service=False)
+                    loop.spin_once(
+                        max(0.0, left - self.spin_ahead) if left > self.spin_ahead else 0.0,
+                        service=False,
+                    )
                 now = time.perf_counter()
                 self.rt_lateness.append(now - deadline)
                 self.on_tick(now, int((now - self.rt_t0) * self.rate + 1e-6))
@@ -356,7 +437,8 @@ class PlantNode(Node):
 
     def on_tick(self, now: float, target: int) -> None:
         """Tick ``j = target``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``,
-        publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now."""
+        publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now.
+        """
         self.rt_tick_wall.append(now)
         if self.done:
             return
@@ -415,9 +497,11 @@ class PlantNode(Node):
         mean = float(d.mean()) if d.size else float(self.delay)
         worst = float(d.max()) if d.size else float(self.delay)
         misses = float(np.count_nonzero(self.rt_missed[lo:k]))
-        late = self.rt_lateness[-self.timing_steps:] if self.mode == 'realtime' else ()
+        late = self.rt_lateness[-self.timing_steps :] if self.mode == 'realtime' else ()
         lateness = max(0.0, max(late)) if len(late) else 0.0
-        self.pub_timing.publish(self.timing_out.encode(self.stamps[k], (mean, worst, misses, lateness)))
+        self.pub_timing.publish(
+            self.timing_out.encode(self.stamps[k], (mean, worst, misses, lateness))
+        )
 
     # -- supervision ----------------------------------------------------------------------------
     def missing_peer(self) -> str:
@@ -439,10 +523,16 @@ class PlantNode(Node):
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
             names = set(self.get_node_names())
-            if all(w in names for w in wanted) and self.pub_state.get_subscription_count() > 0 \
-                    and self.pub_clock.get_subscription_count() > 0 \
-                    and self.sub_aero.get_publisher_count() > 0 and self.sub_cmd.get_publisher_count() > 0 \
-                    and all(self.count_publishers(t) > 0 and self.count_subscribers(t) > 0 for t in CHAIN):
+            if (
+                all(w in names for w in wanted)
+                and self.pub_state.get_subscription_count() > 0
+                and self.pub_clock.get_subscription_count() > 0
+                and self.sub_aero.get_publisher_count() > 0
+                and self.sub_cmd.get_publisher_count() > 0
+                and all(
+                    self.count_publishers(t) > 0 and self.count_subscribers(t) > 0 for t in CHAIN
+                )
+            ):
                 # let the remaining endpoints (recorder, monitor, TimeSources) finish matching
                 t_grace = time.monotonic() + 0.5
                 while time.monotonic() < t_grace:
@@ -504,8 +594,15 @@ class PlantNode(Node):
         msg = f'plant: stopping the run: {self.aborted}'
         print(msg, file=sys.stderr, flush=True)
         self.get_logger().error(self.aborted)
-        self.pub_diag.publish(diagnostic(self.stamps[min(self.k, self.n_steps)], 'maglev/plant/peers', ERROR,
-                                         self.aborted, {'step': self.k}))
+        self.pub_diag.publish(
+            diagnostic(
+                self.stamps[min(self.k, self.n_steps)],
+                'maglev/plant/peers',
+                ERROR,
+                self.aborted,
+                {'step': self.k},
+            )
+        )
         executor.spin_once(timeout_sec=0.05)
         self.finish()
         return EXIT_STALE
@@ -522,33 +619,60 @@ class PlantNode(Node):
         if k < 0:
             return
         row = self.log[k]
-        print('MAGLEV_PROGRESS ' + json.dumps({'t': row[0], 'step': k, 'steps': self.n_steps, 'gap': row[1],
-                                               'speed': row[6]}), flush=True)
+        print(
+            'MAGLEV_PROGRESS '
+            + json.dumps(
+                {'t': row[0], 'step': k, 'steps': self.n_steps, 'gap': row[1], 'speed': row[6]}
+            ),
+            flush=True,
+        )
 
     def publish_diagnostics(self) -> None:
         k = max(self.published, 0)
         bad = [n for n in ('rail_contact', 'gap_stop', 'lift_exceeds_weight') if self.counts[n]]
-        level = ERROR if bad else (WARN if self.counts['voltage_saturated'] or self.counts['current_clamped'] else OK)
+        level = (
+            ERROR
+            if bad
+            else (
+                WARN if self.counts['voltage_saturated'] or self.counts['current_clamped'] else OK
+            )
+        )
         values = {'step': k, 'sim_time_s': f'{k * self.dt:.3f}', 'clock_mode': self.mode}
         values.update({f'{n}_steps': c for n, c in self.counts.items()})
         if self.mode == 'realtime':
             values['deadline_misses'] = self.rt_misses
-        self.pub_diag.publish(diagnostic(self.stamps[k], 'maglev/plant', level,
-                                         'limits hit: ' + ', '.join(bad) if bad else 'running', values))
+        self.pub_diag.publish(
+            diagnostic(
+                self.stamps[k],
+                'maglev/plant',
+                level,
+                'limits hit: ' + ', '.join(bad) if bad else 'running',
+                values,
+            )
+        )
 
     def summary(self) -> dict:
         wall = time.perf_counter() - self.started_wall if self.started_wall is not None else 0.0
         n = self.logged + 1
-        log = self.log[:max(n, 0)]
-        s = {'clock_mode': self.mode, 'control_rate': self.rate, 'control_delay_steps': self.delay,
-             'steps': int(self.k), 'planned_steps': self.n_steps, 'sim_time': self.k * self.dt, 'wall_time': wall,
-             'real_time_factor': (self.k * self.dt / wall) if wall > 0 else None,
-             'steps_per_second': (self.k / wall) if wall > 0 else None,
-             'completed': self.k >= self.n_steps and not self.aborted,
-             'aborted': self.aborted or None, 'interrupted': self.interrupted,
-             'limits': dict(self.counts), 'limits_first_step': dict(self.first_hit),
-             'held_for_monitor': {'steps': self.holds, 'wall_time': self.held_total},
-             'nominal_gap': self.nominal}
+        log = self.log[: max(n, 0)]
+        s = {
+            'clock_mode': self.mode,
+            'control_rate': self.rate,
+            'control_delay_steps': self.delay,
+            'steps': int(self.k),
+            'planned_steps': self.n_steps,
+            'sim_time': self.k * self.dt,
+            'wall_time': wall,
+            'real_time_factor': (self.k * self.dt / wall) if wall > 0 else None,
+            'steps_per_second': (self.k / wall) if wall > 0 else None,
+            'completed': self.k >= self.n_steps and not self.aborted,
+            'aborted': self.aborted or None,
+            'interrupted': self.interrupted,
+            'limits': dict(self.counts),
+            'limits_first_step': dict(self.first_hit),
+            'held_for_monitor': {'steps': self.holds, 'wall_time': self.held_total},
+            'nominal_gap': self.nominal,
+        }
         if n >= 2:
             s.update(run_summary.verdict(log[:, 0], log[:, 1], self.nominal, self.counts))
             s['final_speed_kmh'] = float(log[-1, 6]) * 3.6
@@ -557,7 +681,9 @@ class PlantNode(Node):
         return s
 
     def realtime_stats(self) -> dict:
-        ticks = np.diff(np.asarray(self.rt_tick_wall)) if len(self.rt_tick_wall) > 2 else np.zeros(0)
+        ticks = (
+            np.diff(np.asarray(self.rt_tick_wall)) if len(self.rt_tick_wall) > 2 else np.zeros(0)
+        )
         jit = np.abs(ticks - self.dt)
         applied = self.rt_applied[np.isfinite(self.rt_applied)]
         arrival = self.rt_arrival[np.isfinite(self.rt_arrival)]
@@ -565,15 +691,25 @@ class PlantNode(Node):
 
         def pct(a, q):
             return float(np.percentile(a, q)) if a.size else None
-        out = {'ticks': int(len(self.rt_tick_wall)), 'deadline_misses': int(self.rt_misses),
-               'jitter_p50_s': pct(jit, 50), 'jitter_p99_s': pct(jit, 99), 'jitter_max_s': float(jit.max()) if jit.size else None,
-               'command_arrival_p50_s': pct(arrival, 50), 'command_arrival_p99_s': pct(arrival, 99),
-               'end_to_end_delay_p50_s': pct(applied, 50), 'end_to_end_delay_p99_s': pct(applied, 99),
-               'end_to_end_delay_mean_s': float(applied.mean()) if applied.size else None,
-               'commands_applied': int(applied.size)}
+
+        out = {
+            'ticks': int(len(self.rt_tick_wall)),
+            'deadline_misses': int(self.rt_misses),
+            'jitter_p50_s': pct(jit, 50),
+            'jitter_p99_s': pct(jit, 99),
+            'jitter_max_s': float(jit.max()) if jit.size else None,
+            'command_arrival_p50_s': pct(arrival, 50),
+            'command_arrival_p99_s': pct(arrival, 99),
+            'end_to_end_delay_p50_s': pct(applied, 50),
+            'end_to_end_delay_p99_s': pct(applied, 99),
+            'end_to_end_delay_mean_s': float(applied.mean()) if applied.size else None,
+            'commands_applied': int(applied.size),
+        }
         if d_steps.size:
             out['delay_steps_median'] = int(np.median(d_steps))
-            out['delay_steps_histogram'] = {str(int(v)): int(c) for v, c in zip(*np.unique(d_steps, return_counts=True))}
+            out['delay_steps_histogram'] = {
+                str(int(v)): int(c) for v, c in zip(*np.unique(d_steps, return_counts=True))
+            }
         lateness = np.asarray(self.rt_lateness)
         out['tick_lateness_p50_s'] = pct(lateness, 50)
         out['tick_lateness_p99_s'] = pct(lateness, 99)
@@ -582,7 +718,9 @@ class PlantNode(Node):
         worst = np.argsort(-lateness)[:5] if lateness.size else []
         out['latest_ticks'] = [{'tick': int(i), 'lateness_s': float(lateness[i])} for i in worst]
         steps = int(self.k)
-        loop = run_summary.realtime_verdict(steps, self.rt_misses, self.delay_steps[:steps], 1 + self.delay)
+        loop = run_summary.realtime_verdict(
+            steps, self.rt_misses, self.delay_steps[:steps], 1 + self.delay
+        )
         out.update(loop)
         if loop['delay_steps_mean'] is not None:
             # the loop that ran: the sampled-data model with the measured mean delay
@@ -620,8 +758,18 @@ class PlantNode(Node):
         if path:
             n = self.logged + 1
             log = self.log[:n]
-            np.savez(path, t=log[:, 0], gap=log[:, 1], gap_rate=log[:, 2], current=log[:, 3], voltage=log[:, 4],
-                     lift=log[:, 5], speed=log[:, 6], command=self.cmd[:n], control_rate=self.rate)
+            np.savez(
+                path,
+                t=log[:, 0],
+                gap=log[:, 1],
+                gap_rate=log[:, 2],
+                current=log[:, 3],
+                voltage=log[:, 4],
+                lift=log[:, 5],
+                speed=log[:, 6],
+                command=self.cmd[:n],
+                control_rate=self.rate,
+            )
         try:
             self.publish_diagnostics()
         except Exception:  # context already shut down (interrupt)

@@ -18,6 +18,7 @@ signal stops at once); after SIGKILL everything
 up to the last closed chunk (at most ``chunk_duration`` of data) is recoverable with
 ``maglev replay --recover PATH``.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -59,14 +60,21 @@ def _duration_pair(duration) -> tuple[int, int]:
 
 def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
     """rclpy QoS profile -> :class:`mcap_io.QosSpec` (the form rosbag2 records)."""
+
     def name(policy) -> str:
         return policy.name.lower() if hasattr(policy, 'name') else 'unknown'
+
     return mcap_io.QosSpec(
-        history=name(profile.history), depth=int(profile.depth), reliability=name(profile.reliability),
-        durability=name(profile.durability), deadline=_duration_pair(profile.deadline),
-        lifespan=_duration_pair(profile.lifespan), liveliness=name(profile.liveliness),
+        history=name(profile.history),
+        depth=int(profile.depth),
+        reliability=name(profile.reliability),
+        durability=name(profile.durability),
+        deadline=_duration_pair(profile.deadline),
+        lifespan=_duration_pair(profile.lifespan),
+        liveliness=name(profile.liveliness),
         liveliness_lease_duration=_duration_pair(profile.liveliness_lease_duration),
-        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
 
 
 def subscription_qos(topic: str) -> QoSProfile:
@@ -74,8 +82,12 @@ def subscription_qos(topic: str) -> QoSProfile:
     reliability and durability), with a history at least ``LOCKSTEP_DEPTH`` deep so that a
     short stall of the recorder (start-up, discovery, a chunk write) drops nothing."""
     base = named_qos.recorder_qos(topic)
-    return QoSProfile(history=base.history, reliability=base.reliability, durability=base.durability,
-                      depth=max(base.depth, named_qos.LOCKSTEP_DEPTH))
+    return QoSProfile(
+        history=base.history,
+        reliability=base.reliability,
+        durability=base.durability,
+        depth=max(base.depth, named_qos.LOCKSTEP_DEPTH),
+    )
 
 
 class RecorderNode(Node):
@@ -83,41 +95,95 @@ class RecorderNode(Node):
 
     def __init__(self):
         super().__init__('recorder')
-        self.declare_parameter('output_path', '', ParameterDescriptor(
-            description='MCAP file to write (parent folders are created)'))
-        self.declare_parameter('params_file', '', ParameterDescriptor(
-            description="the run's parameter YAML, embedded in the maglev_run metadata record"))
-        self.declare_parameter('scenario', '', ParameterDescriptor(description='scenario name or file'))
-        self.declare_parameter('seed', -1, ParameterDescriptor(description='random seed of the run (-1: none)'))
-        self.declare_parameter('run_info', '{}', ParameterDescriptor(
-            description='JSON object of extra metadata strings'))
-        self.declare_parameter('compression', 'zstd', ParameterDescriptor(description='zstd | lz4 | none'))
-        self.declare_parameter('chunk_duration', 0.5, ParameterDescriptor(
-            description='max seconds of data in one chunk (bounds the loss on SIGKILL)',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)]))
-        self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
-            description='s between looks for new /maglev/* topics',
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)]))
-        self.declare_parameter('executor', 'events', ParameterDescriptor(
-            description='events (rclpy EventsExecutor, faster) | single (SingleThreadedExecutor)'))
-        self.declare_parameter('drain_idle', 0.3, ParameterDescriptor(
-            description='on SIGINT/SIGTERM, keep recording until no message came for this many s',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)]))
-        self.declare_parameter('drain_timeout', 3.0, ParameterDescriptor(
-            description='on SIGINT/SIGTERM, stop draining after this many s in any case',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
-        self.declare_parameter('report_period', 0.0, ParameterDescriptor(
-            description='s between progress lines (0: only the final one)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
+        self.declare_parameter(
+            'output_path',
+            '',
+            ParameterDescriptor(description='MCAP file to write (parent folders are created)'),
+        )
+        self.declare_parameter(
+            'params_file',
+            '',
+            ParameterDescriptor(
+                description="the run's parameter YAML, embedded in the maglev_run metadata record"
+            ),
+        )
+        self.declare_parameter(
+            'scenario', '', ParameterDescriptor(description='scenario name or file')
+        )
+        self.declare_parameter(
+            'seed', -1, ParameterDescriptor(description='random seed of the run (-1: none)')
+        )
+        self.declare_parameter(
+            'run_info',
+            '{}',
+            ParameterDescriptor(description='JSON object of extra metadata strings'),
+        )
+        self.declare_parameter(
+            'compression', 'zstd', ParameterDescriptor(description='zstd | lz4 | none')
+        )
+        self.declare_parameter(
+            'chunk_duration',
+            0.5,
+            ParameterDescriptor(
+                description='max seconds of data in one chunk (bounds the loss on SIGKILL)',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)],
+            ),
+        )
+        self.declare_parameter(
+            'discovery_period',
+            0.5,
+            ParameterDescriptor(
+                description='s between looks for new /maglev/* topics',
+                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)],
+            ),
+        )
+        self.declare_parameter(
+            'executor',
+            'events',
+            ParameterDescriptor(
+                description='events (rclpy EventsExecutor, faster) | single (SingleThreadedExecutor)'
+            ),
+        )
+        self.declare_parameter(
+            'drain_idle',
+            0.3,
+            ParameterDescriptor(
+                description='on SIGINT/SIGTERM, keep recording until no message came for this many s',
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
+            ),
+        )
+        self.declare_parameter(
+            'drain_timeout',
+            3.0,
+            ParameterDescriptor(
+                description='on SIGINT/SIGTERM, stop draining after this many s in any case',
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)],
+            ),
+        )
+        self.declare_parameter(
+            'report_period',
+            0.0,
+            ParameterDescriptor(
+                description='s between progress lines (0: only the final one)',
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
+            ),
+        )
         gp = self.get_parameter
         out = gp('output_path').value
         if not out:
-            raise ValueError("parameter 'output_path' is required (e.g. -p output_path:=runs/run.mcap)")
+            raise ValueError(
+                "parameter 'output_path' is required (e.g. -p output_path:=runs/run.mcap)"
+            )
         self.output_path = Path(out)
         self.output_path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {'package': 'maglev_ros', 'package_version': __version__,
-                'scenario': gp('scenario').value, 'seed': str(gp('seed').value),
-                'start_time_ns': str(time.time_ns()), 'node': self.get_fully_qualified_name()}
+        meta = {
+            'package': 'maglev_ros',
+            'package_version': __version__,
+            'scenario': gp('scenario').value,
+            'seed': str(gp('seed').value),
+            'start_time_ns': str(time.time_ns()),
+            'node': self.get_fully_qualified_name(),
+        }
         params_file = gp('params_file').value
         if params_file:
             meta['params_file'] = params_file
@@ -127,11 +193,17 @@ class RecorderNode(Node):
                 self.get_logger().warning(f'cannot read params_file {params_file}: {exc.strerror}')
         try:
             extra = json.loads(gp('run_info').value or '{}')
-            meta.update({str(k): v if isinstance(v, str) else json.dumps(v) for k, v in extra.items()})
+            meta.update(
+                {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in extra.items()}
+            )
         except (json.JSONDecodeError, AttributeError):
             self.get_logger().warning('run_info is not a JSON object; ignored')
-        self.writer = mcap_io.McapRecordingWriter(self.output_path, compression=gp('compression').value,
-                                                  chunk_duration=gp('chunk_duration').value, run_metadata=meta)
+        self.writer = mcap_io.McapRecordingWriter(
+            self.output_path,
+            compression=gp('compression').value,
+            chunk_duration=gp('chunk_duration').value,
+            run_metadata=meta,
+        )
         self.executor_kind = gp('executor').value
         self._with_info = self.executor_kind != 'events' or not _has_events_executor()
         self._subs: dict[str, object] = {}
@@ -146,7 +218,9 @@ class RecorderNode(Node):
         # wall-clock timers: with use_sim_time the node clock stands still until /clock runs
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(gp('discovery_period').value, self._discover, clock=steady)
-        self.create_timer(min(0.1, gp('chunk_duration').value / 2), self._flush_stale, clock=steady)
+        self.create_timer(
+            min(0.1, gp('chunk_duration').value / 2), self._flush_stale, clock=steady
+        )
         rp = gp('report_period').value
         if rp > 0:
             self.create_timer(rp, self._report, clock=steady)
@@ -166,12 +240,18 @@ class RecorderNode(Node):
         self._stamp[topic] = mcap_io.stamp_reader(type_name)
 
         if self._with_info:
+
             def callback(data: bytes, info: dict, topic=topic) -> None:
                 self._on_message(topic, data, info)
+
         else:  # the EventsExecutor cannot call message-info callbacks
+
             def callback(data: bytes, topic=topic) -> None:
                 self._on_message(topic, data, None)
-        self._subs[topic] = self.create_subscription(cls, topic, callback, subscription_qos(topic), raw=True)
+
+        self._subs[topic] = self.create_subscription(
+            cls, topic, callback, subscription_qos(topic), raw=True
+        )
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -197,7 +277,9 @@ class RecorderNode(Node):
         reader = self._stamp[topic]
         stamp = reader(data) if reader is not None else None
         if stamp is None:
-            stamp = int(info.get('source_timestamp', log_time)) if isinstance(info, dict) else log_time
+            stamp = (
+                int(info.get('source_timestamp', log_time)) if isinstance(info, dict) else log_time
+            )
         seq = 0
         if info is not None:
             seq = int(info.get('publication_sequence_number', 0))
@@ -227,9 +309,14 @@ class RecorderNode(Node):
         """Write counts as metadata and finish the file (idempotent)."""
         if self.writer.finished:
             return
-        self.writer.add_metadata('maglev_recorder', {
-            'counts': json.dumps(self.writer.counts), 'sequence_gaps': json.dumps(self.gaps),
-            'stop_time_ns': str(time.time_ns())})
+        self.writer.add_metadata(
+            'maglev_recorder',
+            {
+                'counts': json.dumps(self.writer.counts),
+                'sequence_gaps': json.dumps(self.gaps),
+                'stop_time_ns': str(time.time_ns()),
+            },
+        )
         self.writer.finish()
 
 
@@ -247,10 +334,12 @@ def make_executor(kind: str):
     if kind == 'events':
         try:
             from rclpy.experimental.events_executor import EventsExecutor
+
             return EventsExecutor()
         except ImportError:
             pass
     from rclpy.executors import SingleThreadedExecutor
+
     return SingleThreadedExecutor()
 
 
@@ -259,11 +348,13 @@ def main(args=None) -> int:
     # for drain_idle s (at most drain_timeout s), so that what DDS still holds for the recorder
     # (e.g. reliable repairs of a lagging reader) lands in the file; a second signal stops at once.
     from rclpy.signals import SignalHandlerOptions
+
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signals: list[int] = []
 
     def on_signal(signum, _frame) -> None:
         signals.append(signum)
+
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
@@ -272,10 +363,17 @@ def main(args=None) -> int:
         executor.add_node(node)
         while rclpy.ok() and not signals:
             executor.spin_once(timeout_sec=0.1)
-        idle, timeout = node.get_parameter('drain_idle').value, node.get_parameter('drain_timeout').value
+        idle, timeout = (
+            node.get_parameter('drain_idle').value,
+            node.get_parameter('drain_timeout').value,
+        )
         end = time.monotonic() + timeout
-        while rclpy.ok() and len(signals) < 2 and time.monotonic() < end \
-                and time.monotonic() - node.last_message < idle:
+        while (
+            rclpy.ok()
+            and len(signals) < 2
+            and time.monotonic() < end
+            and time.monotonic() - node.last_message < idle
+        ):
             executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

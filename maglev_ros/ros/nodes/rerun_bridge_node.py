@@ -9,6 +9,7 @@ and read with :mod:`maglev_ros.io.cdr` (five topics at the control rate); the di
 :class:`maglev_ros.ros.nodes._common.LeanLoop` (or the standard executor where rclpy lacks what
 it needs, or with ``MAGLEV_DISPATCH=executor``: ``make_dispatch_loop``).
 """
+
 from __future__ import annotations
 
 import signal
@@ -39,25 +40,52 @@ def _qos(topic: str) -> QoSProfile:
 class RerunBridgeNode(Node):
     """Thin wrapper: topic callbacks -> RerunView."""
 
-    def __init__(self, sink: str | None = None, rrd_path: str | None = None, url: str | None = None):
+    def __init__(
+        self, sink: str | None = None, rrd_path: str | None = None, url: str | None = None
+    ):
         super().__init__('rerun_bridge')
-        self.declare_parameter('sink', sink or 'spawn', ParameterDescriptor(description='spawn | connect | rrd'))
-        self.declare_parameter('url', url or '', ParameterDescriptor(description='viewer gRPC address for connect'))
-        self.declare_parameter('rrd_path', rrd_path or '', ParameterDescriptor(description='.rrd file for sink rrd'))
-        self.declare_parameter('flush_period', 0.2, ParameterDescriptor(
-            description='s between sends of buffered samples',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)]))
+        self.declare_parameter(
+            'sink', sink or 'spawn', ParameterDescriptor(description='spawn | connect | rrd')
+        )
+        self.declare_parameter(
+            'url', url or '', ParameterDescriptor(description='viewer gRPC address for connect')
+        )
+        self.declare_parameter(
+            'rrd_path', rrd_path or '', ParameterDescriptor(description='.rrd file for sink rrd')
+        )
+        self.declare_parameter(
+            'flush_period',
+            0.2,
+            ParameterDescriptor(
+                description='s between sends of buffered samples',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
+            ),
+        )
         gp = self.get_parameter
-        self.view = rerun_view.RerunView(gp('sink').value, path=gp('rrd_path').value or None,
-                                         url=gp('url').value or None)
+        self.view = rerun_view.RerunView(
+            gp('sink').value, path=gp('rrd_path').value or None, url=gp('url').value or None
+        )
         self.malformed = dict.fromkeys(JOINT_STATE_TOPICS, 0)
         for topic in JOINT_STATE_TOPICS:
-            reader = cdr.JointStateReader()   # every channel, by the message's names
-            self.create_subscription(JointState, topic, lambda data, topic=topic, reader=reader:
-                                     self._joint_state(topic, reader, data), _qos(topic), raw=True)
-        self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, _qos(T.DIAGNOSTICS))
-        self.create_timer(gp('flush_period').value, self.view.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'streaming {len(JOINT_STATE_TOPICS) + 1} topics to rerun ({gp("sink").value})')
+            reader = cdr.JointStateReader()  # every channel, by the message's names
+            self.create_subscription(
+                JointState,
+                topic,
+                lambda data, topic=topic, reader=reader: self._joint_state(topic, reader, data),
+                _qos(topic),
+                raw=True,
+            )
+        self.create_subscription(
+            DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, _qos(T.DIAGNOSTICS)
+        )
+        self.create_timer(
+            gp('flush_period').value,
+            self.view.flush,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
+        self.get_logger().info(
+            f'streaming {len(JOINT_STATE_TOPICS) + 1} topics to rerun ({gp("sink").value})'
+        )
 
     @staticmethod
     def _stamp(msg) -> int:
@@ -72,8 +100,13 @@ class RerunBridgeNode(Node):
         self.view.joint_state(topic, stamp, names, values)
 
     def _diagnostics(self, msg: DiagnosticArray) -> None:
-        self.view.diagnostics(self._stamp(msg), [(s.level if isinstance(s.level, int) else ord(s.level),
-                                                  s.name, s.message) for s in msg.status])
+        self.view.diagnostics(
+            self._stamp(msg),
+            [
+                (s.level if isinstance(s.level, int) else ord(s.level), s.name, s.message)
+                for s in msg.status
+            ],
+        )
 
 
 def run(node_kwargs: dict | None = None, args=None, duration: float | None = None) -> int:
@@ -87,6 +120,7 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
         loop = make_dispatch_loop(node, executor)
         if duration is not None:
             import time
+
             end = time.monotonic() + duration
             while node.context.ok() and time.monotonic() < end:
                 loop.spin_once(0.05)
@@ -113,8 +147,11 @@ def run(node_kwargs: dict | None = None, args=None, duration: float | None = Non
             except rerun_view.RerunSinkError as exc:
                 print(f'rerun_bridge: error: {exc}', file=sys.stderr)
             bad = sum(node.malformed.values())
-            print(f'rerun_bridge: {sum(node.view.counts.values())} samples sent'
-                  + (f', {bad} malformed JointState messages skipped' if bad else ''), flush=True)
+            print(
+                f'rerun_bridge: {sum(node.view.counts.values())} samples sent'
+                + (f', {bad} malformed JointState messages skipped' if bad else ''),
+                flush=True,
+            )
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -6,6 +6,7 @@ same stamp. ``ideal`` mode: ``gap, gap_acceleration, current, gap_rate``, exact,
 loop is then docs/model.md section 7's sampled-data model); ``realistic`` mode: ``gap,
 gap_acceleration, current`` with noise, bias, quantisation and ``sensor_latency`` (whole steps).
 """
+
 from __future__ import annotations
 
 import sys
@@ -20,10 +21,27 @@ from maglev_ros.io import topics as T
 from maglev_ros.testbed.sensor_model import SensorModel
 from ._common import run_main, wait_matched
 
-SAMPLED = ('gap', 'gap_rate', 'current', 'gap_acceleration')  # what the model samples of the plant state
+SAMPLED = (
+    'gap',
+    'gap_rate',
+    'current',
+    'gap_acceleration',
+)  # what the model samples of the plant state
 
-KEYS = ('wait_for_nodes', 'control_rate', 'seed', 'sensor_mode', 'sensor_latency', 'gap_noise_std', 'gap_bias', 'gap_resolution',
-        'accel_noise_std', 'accel_resolution', 'current_noise_std', 'current_resolution')
+KEYS = (
+    'wait_for_nodes',
+    'control_rate',
+    'seed',
+    'sensor_mode',
+    'sensor_latency',
+    'gap_noise_std',
+    'gap_bias',
+    'gap_resolution',
+    'accel_noise_std',
+    'accel_resolution',
+    'current_noise_std',
+    'current_resolution',
+)
 
 
 class SensorNode(Node):
@@ -44,7 +62,9 @@ class SensorNode(Node):
         self.state_in = cdr.JointStateReader(SAMPLED)
         self.matched = False
         self.pub = self.create_publisher(JointState, T.SENSOR_MEASUREMENT, qos.LOCKSTEP)
-        self.sub = self.create_subscription(JointState, T.PLANT_STATE, self.on_state, qos.LOCKSTEP, raw=True)
+        self.sub = self.create_subscription(
+            JointState, T.PLANT_STATE, self.on_state, qos.LOCKSTEP, raw=True
+        )
 
     def on_state(self, data: bytes) -> None:
         if not self.matched:
