@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
+import re
 
 DOC = Path(__file__).resolve().parent.parent / 'docs' / 'benchmarks.md'
 PREAMBLE = '# Benchmarks\n\nFigures printed by the scripts in `benchmarks/`.\n'

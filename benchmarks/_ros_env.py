@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import fcntl
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import tempfile
-from pathlib import Path
 
 __all__ = ['claim_domain_id', 'ros_env', 'loopback_netns', 'netns_available']
 

@@ -22,21 +22,20 @@ from __future__ import annotations
 import argparse
 import math
 import os
+from pathlib import Path
 import platform
 import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
-
-import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from maglev_ros.model import physics as ph  # noqa: E402
 from _doc_section import update_section  # noqa: E402
+from maglev_ros.model import physics as ph  # noqa: E402
 from maglev_ros.model import sampled as sp  # noqa: E402
+import numpy as np  # noqa: E402
 
 HEADING = '## Critical-speed computation'
 

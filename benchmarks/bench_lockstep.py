@@ -34,13 +34,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 # benchmarks/ is on sys.path when run as a script
 from _doc_section import update_section

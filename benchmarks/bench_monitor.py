@@ -12,28 +12,27 @@ Usage: ``python benchmarks/bench_monitor.py [--no-write] [--node-seconds S]``.
 from __future__ import annotations
 
 import argparse
+from datetime import datetime, timezone
 import json
 import os
+from pathlib import Path
 import platform
 import re
 import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
-from pathlib import Path
-
-import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'tests'))  # the synthetic loop is a test helper
 
+from _ros_env import ros_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from helpers.synthetic_loop import ramp_profile, simulate  # noqa: E402
+from maglev_ros.model.physics import MaglevParams  # noqa: E402
 from maglev_ros.monitor import model_estimate  # noqa: E402
 from maglev_ros.monitor import monitor as E  # noqa: E402
-from maglev_ros.model.physics import MaglevParams  # noqa: E402
-from helpers.synthetic_loop import ramp_profile, simulate  # noqa: E402
-from _ros_env import ros_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+import numpy as np  # noqa: E402
 
 
 def bench_logic(seconds: float = 40.0) -> dict:

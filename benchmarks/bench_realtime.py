@@ -27,12 +27,12 @@ import argparse
 import json
 import math
 import os
+from pathlib import Path
 import platform
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from _doc_section import update_section  # benchmarks/ is on sys.path when run as a script
 from _ros_env import ros_env
@@ -80,10 +80,10 @@ def run(duration: float, sets: list[str], env: dict[str, str], tmp: Path, name: 
 
 def monitor_at_end(record: str) -> dict:
     """Last monitor margins and the highest critical_speed level in a recording."""
-    from rosbags.typesys import Stores, get_typestore
-
-    from maglev_ros.io import mcap_io, topics as T
+    from maglev_ros.io import mcap_io
+    from maglev_ros.io import topics as T
     from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
+    from rosbags.typesys import get_typestore, Stores
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     msgs, _ = mcap_io.read_messages(record, [T.MONITOR_MARGINS, T.DIAGNOSTICS])

@@ -20,13 +20,13 @@ import argparse
 import io
 import json
 import os
+from pathlib import Path
 import platform
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from _doc_section import update_section  # benchmarks/ is on sys.path when run as a script
 from _ros_env import ros_env
@@ -38,7 +38,7 @@ HEADING = '## Recorder'
 
 def payload() -> bytes:
     import numpy as np
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     t = ts.types

@@ -2,21 +2,23 @@
 that runs, estimator noise, hold-safe roots). Run: .venv/bin/python benchmarks/logic_figures.py
 (about 15 s)."""
 
-import math, time
-import numpy as np
-from maglev_ros.testbed.aero import DrydenGust
-from maglev_ros.testbed.control import LoopModel, estimator_frequency_response, GapController
-from maglev_ros.model.physics import (
-    MaglevParams,
-    equilibrium,
-    state_space,
-    rk4_step,
-    PlantLimits,
-    lift_force,
-    gap_acceleration,
-)
-from maglev_ros.testbed.sensor_model import SensorModel
+import math
+import time
+
 from maglev_ros.model import sampled
+from maglev_ros.model.physics import (
+    equilibrium,
+    gap_acceleration,
+    lift_force,
+    MaglevParams,
+    PlantLimits,
+    rk4_step,
+    state_space,
+)
+from maglev_ros.testbed.aero import DrydenGust
+from maglev_ros.testbed.control import estimator_frequency_response, GapController, LoopModel
+from maglev_ros.testbed.sensor_model import SensorModel
+import numpy as np
 
 p = MaglevParams()
 print('## Dryden')

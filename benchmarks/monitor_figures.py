@@ -14,20 +14,19 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
-
-import numpy as np
+import sys
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'tests'))  # the synthetic loop is a test helper
 
-from maglev_ros.model import sampled  # noqa: E402
-from maglev_ros.commands.analyze_log import plot  # noqa: E402
-from maglev_ros.monitor.monitor import ERROR, WARN, MonitorConfig, run_offline  # noqa: E402
-from maglev_ros.model.physics import MaglevParams  # noqa: E402
 from helpers.synthetic_loop import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
+from maglev_ros.commands.analyze_log import plot  # noqa: E402
+from maglev_ros.model import sampled  # noqa: E402
+from maglev_ros.model.physics import MaglevParams  # noqa: E402
+from maglev_ros.monitor.monitor import ERROR, MonitorConfig, run_offline, WARN  # noqa: E402
+import numpy as np  # noqa: E402
 
 KMH = 3.6
 

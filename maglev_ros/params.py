@@ -15,11 +15,11 @@ are user-facing and converted to m/s before any computation.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import os
-import sys
-from dataclasses import dataclass, field
 from pathlib import Path
+import sys
 from typing import Any, Iterable, Mapping
 
 import yaml

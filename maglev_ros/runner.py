@@ -22,17 +22,17 @@ Life of a run:
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import json
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Iterable
 
 from maglev_ros import params

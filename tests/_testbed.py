@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import numpy as np
 
 from conftest import next_domain_id
+import numpy as np
 
 BIN = Path(sys.executable).parent
 MAGLEV = (

@@ -9,9 +9,9 @@ from __future__ import annotations
 import fcntl
 import itertools
 import os
+from pathlib import Path
 import sys
 import tempfile
-from pathlib import Path
 
 import pytest
 

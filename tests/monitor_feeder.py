@@ -17,17 +17,15 @@ import math
 import sys
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers.synthetic_loop import ramp_profile, simulate
+from maglev_ros.io import topics as T
+from maglev_ros.model.physics import MaglevParams
+from maglev_ros.ros import qos
+import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-from maglev_ros.ros import qos
-from maglev_ros.io import topics as T
-from maglev_ros.model.physics import MaglevParams
-
-from helpers.synthetic_loop import ramp_profile, simulate
 
 
 def _js(names, values, ns):

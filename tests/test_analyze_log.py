@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
-
-import numpy as np
-import pytest
-
-from maglev_ros.model.physics import MaglevParams
+import subprocess
 
 from helpers.synthetic_loop import ramp_profile, simulate
+from maglev_ros.model.physics import MaglevParams
+import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 

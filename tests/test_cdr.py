@@ -10,15 +10,14 @@ from __future__ import annotations
 import math
 import struct
 
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-from maglev_ros.io import cdr
-from maglev_ros.io import topics as T
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 JS = 'sensor_msgs/msg/JointState'

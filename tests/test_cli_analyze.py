@@ -10,10 +10,9 @@ import os
 import re
 import subprocess
 
-import pytest
-
 from maglev_ros.model import physics as ph
 from maglev_ros.model import sampled as sp
+import pytest
 
 P0 = ph.MaglevParams()
 

@@ -26,9 +26,20 @@ import re
 import subprocess
 import types
 
+from _testbed import MAGLEV, run_graph
+from conftest import claim_domain_id, release_domain_id
+from maglev_ros import runner
+from maglev_ros.params import ConfigError
+from maglev_ros.ros.nodes import _common
+from maglev_ros.ros.nodes._common import (
+    DISPATCH_ENV,
+    ExecutorLoop,
+    lean_loop_missing,
+    LeanLoop,
+    make_dispatch_loop,
+)
 import numpy as np
 import pytest
-
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
@@ -36,20 +47,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
-
-from maglev_ros import runner
-from maglev_ros.params import ConfigError
-from maglev_ros.ros.nodes import _common
-from maglev_ros.ros.nodes._common import (
-    DISPATCH_ENV,
-    ExecutorLoop,
-    LeanLoop,
-    lean_loop_missing,
-    make_dispatch_loop,
-)
-
-from _testbed import MAGLEV, run_graph
-from conftest import claim_domain_id, release_domain_id
 
 FALLBACK = 'falling back to the slower standard rclpy SingleThreadedExecutor'
 

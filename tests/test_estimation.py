@@ -12,42 +12,40 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
-import pytest
-from scipy import signal
-
-from maglev_ros.model import sampled
-from maglev_ros.monitor.health import InputHealth
-from maglev_ros.monitor.monitor import (
-    ERROR,
-    OK,
-    WARN,
-    DataEstimate,
-    FlagLogic,
-    Monitor,
-    MonitorConfig,
-    ModelEstimate,
-    Prediction,
-    StampedMonitor,
-    critical_message,
-    critical_speeds_cached,
-    identify_armax,
-    run_offline,
-)
-from maglev_ros.monitor.fields import (
-    CRITICAL_SPEED_STATUS,
-    INPUTS_STATUS,
-    MONITOR_EIGENVALUE_FIELDS,
-    MONITOR_MARGIN_FIELDS,
-)
-from maglev_ros.model.physics import MaglevParams
-
 from helpers.synthetic_loop import (
     constant_profile,
     ramp_profile,
     realistic_loop_eigenvalues,
     simulate,
 )
+from maglev_ros.model import sampled
+from maglev_ros.model.physics import MaglevParams
+from maglev_ros.monitor.fields import (
+    CRITICAL_SPEED_STATUS,
+    INPUTS_STATUS,
+    MONITOR_EIGENVALUE_FIELDS,
+    MONITOR_MARGIN_FIELDS,
+)
+from maglev_ros.monitor.health import InputHealth
+from maglev_ros.monitor.monitor import (
+    critical_message,
+    critical_speeds_cached,
+    DataEstimate,
+    ERROR,
+    FlagLogic,
+    identify_armax,
+    ModelEstimate,
+    Monitor,
+    MonitorConfig,
+    OK,
+    Prediction,
+    run_offline,
+    StampedMonitor,
+    WARN,
+)
+import numpy as np
+import pytest
+from scipy import signal
 
 KMH = 3.6
 P_A = MaglevParams(lift_coefficient=-0.03)  # upward lift: critical state A
@@ -472,10 +470,10 @@ def test_reconfigure_takes_the_thresholds_and_keeps_the_estimates():
 def test_monitor_model_loop_uses_the_full_loop():
     """monitor_model=loop: the model-based estimate uses control.LoopModel (sensor latency and
     gap-rate estimator of the realistic loop): v_A 548.1 km/h instead of 668.7."""
-    from maglev_ros.testbed import control
     from maglev_ros import params
-    from maglev_ros.monitor.model_estimate import ModelBasedEstimator
     from maglev_ros.model.physics import equilibrium
+    from maglev_ros.monitor.model_estimate import ModelBasedEstimator
+    from maglev_ros.testbed import control
 
     values = params.load_config(
         overrides=['sensor_mode=realistic', 'monitor_model=loop', 'lift_coefficient=-0.03']

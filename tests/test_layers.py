@@ -18,9 +18,8 @@ import pkgutil
 import subprocess
 import sys
 
-import pytest
-
 import maglev_ros
+import pytest
 
 ROS_ONLY_PACKAGE = 'maglev_ros.ros'
 

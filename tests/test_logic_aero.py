@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 
+from maglev_ros.model.physics import lift_force, MaglevParams
+from maglev_ros.params import ConfigError
+from maglev_ros.testbed.aero import AeroModel, DrydenGust, load_speed_csv, SpeedProfile
 import numpy as np
 import pytest
-
-from maglev_ros.testbed.aero import AeroModel, DrydenGust, SpeedProfile, load_speed_csv
-from maglev_ros.params import ConfigError
-from maglev_ros.model.physics import MaglevParams, lift_force
 
 KMH = 1.0 / 3.6
 

@@ -6,27 +6,26 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-
 from maglev_ros.model import sampled
-from maglev_ros.testbed.control import (
-    GapController,
-    LoopModel,
-    RateEstimator,
-    estimator_closed_loop_matrix,
-    estimator_frequency_response,
-    realistic_critical_speeds,
-)
 from maglev_ros.model.physics import (
-    MaglevParams,
-    PlantLimits,
     equilibrium,
     gap_acceleration,
     lift_force,
+    MaglevParams,
+    PlantLimits,
     rk4_step,
 )
+from maglev_ros.testbed.control import (
+    estimator_closed_loop_matrix,
+    estimator_frequency_response,
+    GapController,
+    LoopModel,
+    RateEstimator,
+    realistic_critical_speeds,
+)
 from maglev_ros.testbed.sensor_model import SensorModel
+import numpy as np
+import pytest
 
 P = MaglevParams()
 RATE = 1000.0

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+from maglev_ros.io.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
+from maglev_ros.testbed.sensor_model import latency_steps, quantize, SensorModel
 import numpy as np
 import pytest
-
-from maglev_ros.testbed.sensor_model import SensorModel, latency_steps, quantize
-from maglev_ros.io.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
 
 CLEAN = {
     'sensor_mode': 'realistic',

@@ -7,16 +7,15 @@ from __future__ import annotations
 
 import io
 import math
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import numpy as np
-import pytest
-import yaml
-from rosbags.typesys import Stores, get_typestore
 
 from maglev_ros.io import mcap_io
+import numpy as np
+import pytest
+from rosbags.typesys import get_typestore, Stores
+import yaml
 
 STATE, CLOCK, DIAG = '/maglev/plant/state', '/clock', '/diagnostics'
 TYPES = {
@@ -154,7 +153,7 @@ def test_schema_errors():
 
 def test_rosbags_parses_the_schema_alone(msgs):
     """An empty rosbags typestore that knows only our schema text decodes our CDR bytes."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
     for topic, type_name in TYPES.items():
         store = get_typestore(Stores.EMPTY)
@@ -219,8 +218,8 @@ def test_read_back_with_rosbags(mcap_file, msgs):
 
 
 def test_rclpy_deserializes_what_was_written(mcap_file, msgs):
-    from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 

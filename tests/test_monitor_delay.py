@@ -14,26 +14,24 @@ from __future__ import annotations
 import math
 import struct
 
-import numpy as np
-import pytest
-
+from helpers.synthetic_loop import constant_profile, simulate
 from maglev_ros import params
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.monitor.monitor import (
     DELAY_WINDOW,
     ERROR,
-    OK,
+    loop_delay_at,
     ModelBasedEstimator,
     Monitor,
     MonitorConfig,
-    StampedMonitor,
-    loop_delay_at,
+    OK,
     run_offline,
+    StampedMonitor,
 )
 from maglev_ros.testbed import control
 from maglev_ros.testbed.control import LoopModel
-
-from helpers.synthetic_loop import constant_profile, simulate
+import numpy as np
+import pytest
 
 KMH = 3.6
 P = MaglevParams(lift_coefficient=-0.03)  # ka = 50, the README's table

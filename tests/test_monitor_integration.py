@@ -11,16 +11,15 @@ runs of ~18-20 s simulated at a real-time factor of ~0.5, plus short node tests)
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 import time
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from maglev_ros import params
 from maglev_ros.commands.analyze_log import analyze, read_mcap
+import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 V_A_EFF = 668.66  # km/h, 1 kHz sampled loop, d = 0 (docs/model.md section 7)
@@ -127,8 +126,8 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
     548 km/h (controller loop model). The monitor is given only the sampled model
     (monitor_model=sampled, 668.7 km/h), as for hardware whose extra lags are not known: the
     data-driven estimate must raise WARN before the recorded gap shows the instability."""
-    from maglev_ros.testbed import control
     from maglev_ros import params
+    from maglev_ros.testbed import control
 
     cfg = params.load_config(scenario='scenario_ramp_A.yaml', overrides=['sensor_mode=realistic'])
     v_loop = control.realistic_critical_speeds(cfg).A.speed * 3.6
@@ -177,11 +176,12 @@ def test_model_based_eigenvalues_settled_constant_speed(maglev_cmd, ros_env, tmp
     """Constant 300 km/h from equilibrium, no gusts, ideal sensors: the monitor's model-based
     eigenvalues (published on /maglev/monitor/eigenvalues) equal the sampled analysis of the core
     within 1e-3 relative, and its margin is the sampled one."""
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
-    from maglev_ros.io import mcap_io, topics as T
+    from maglev_ros.io import mcap_io
+    from maglev_ros.io import topics as T
     from maglev_ros.model import sampled
     from maglev_ros.model.physics import MaglevParams
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
 
     mcap = tmp_path / 'const.mcap'
     cmd = maglev_cmd + [
@@ -335,10 +335,10 @@ def test_foreign_and_malformed_layouts(ros_env, tmp_path):
 
 def test_monitor_alone_reports_missing_inputs(ros_env, tmp_path):
     """No graph at all (no /clock, no topics): the wall-clock watchdog still says so."""
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from maglev_ros.ros import qos
     from maglev_ros.io import topics as T
+    from maglev_ros.ros import qos
+    import rclpy
 
     mon = subprocess.Popen(
         [

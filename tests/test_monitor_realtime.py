@@ -14,17 +14,17 @@ from __future__ import annotations
 import json
 import subprocess
 
+from maglev_ros import params
+from maglev_ros.commands.analyze_log import read_mcap
+from maglev_ros.io import mcap_io
+from maglev_ros.io import topics as T
+from maglev_ros.model.physics import MaglevParams
+from maglev_ros.monitor.monitor import DELAY_WINDOW, ERROR
+from maglev_ros.testbed.control import LoopModel
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-
-from maglev_ros import params
-from maglev_ros.commands.analyze_log import read_mcap
-from maglev_ros.io import mcap_io, topics as T
-from maglev_ros.model.physics import MaglevParams
-from maglev_ros.monitor.monitor import DELAY_WINDOW, ERROR
-from maglev_ros.testbed.control import LoopModel
 
 KMH = 3.6
 V_A_LOCKSTEP = 668.66  # km/h, 1 kHz, d = 0 (README)

@@ -8,18 +8,17 @@ from __future__ import annotations
 
 import math
 
-import pytest
-import yaml
-
 from maglev_ros import params
 from maglev_ros.params import (
-    SCHEMA,
     ConfigError,
     load_config,
     load_yaml,
     parse_assignment,
+    SCHEMA,
     validate_value,
 )
+import pytest
+import yaml
 
 # docs/model.md section 5 (the study's Table 1)
 SPEC_DEFAULTS = {

@@ -14,12 +14,11 @@ os.environ.setdefault(
     'OPENBLAS_NUM_THREADS', '1'
 )  # batched small expm is much slower with BLAS threads
 
+from maglev_ros.model import physics as ph  # noqa: E402
+from maglev_ros.model import sampled as sp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
-
-from maglev_ros.model import physics as ph  # noqa: E402
-from maglev_ros.model import sampled as sp  # noqa: E402
 
 KMH = 3.6
 LIFT = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06)

@@ -25,20 +25,18 @@ from __future__ import annotations
 import json
 import math
 import os
+from pathlib import Path
 import re
 import resource
 import shutil
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
-
-import numpy as np
-import pytest
-
-from maglev_ros import runner
 
 from _testbed import MAGLEV, run_graph
+from maglev_ros import runner
+import numpy as np
+import pytest
 
 LOG_KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
 SCENARIO = [

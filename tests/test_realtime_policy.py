@@ -27,18 +27,17 @@ import subprocess
 import sys
 import textwrap
 
-import numpy as np
-import pytest
-
 from maglev_ros import params
 from maglev_ros.params import ConfigError
 from maglev_ros.testbed import realtime
-from maglev_ros.testbed.realtime import ProcessPolicy, next_deadline, parse_cpus, policy_for
+from maglev_ros.testbed.realtime import next_deadline, parse_cpus, policy_for, ProcessPolicy
 from maglev_ros.testbed.run_summary import (
     REALTIME_LATE_LIMIT,
     REALTIME_MISS_LIMIT,
     realtime_verdict,
 )
+import numpy as np
+import pytest
 
 # --- parse_cpus --------------------------------------------------------------------------------
 

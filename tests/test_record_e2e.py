@@ -7,14 +7,14 @@ Wall time: about 15 s (a 2 s simulated run without the monitor, plus start-up an
 
 from __future__ import annotations
 
+from collections import defaultdict
 import json
 import subprocess
-from collections import defaultdict
 
+from maglev_ros.io import mcap_io
+from maglev_ros.io import topics as T
 import pytest
 import yaml
-
-from maglev_ros.io import mcap_io, topics as T
 
 DURATION = 2.0
 RATE = 1000.0
@@ -24,6 +24,7 @@ RATE = 1000.0
 def run(tmp_path_factory):
     import os
     import sys
+
     from conftest import next_domain_id
 
     maglev_cmd = [sys.executable, '-m', 'maglev_ros.cli']

@@ -9,19 +9,17 @@ plus process start-up).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
-
-import pytest
-
-from maglev_ros.io import mcap_io
 
 HELPERS = Path(__file__).parent / 'helpers'
 sys.path.insert(0, str(HELPERS))
 import fake_publisher as fp  # noqa: E402
+from maglev_ros.io import mcap_io  # noqa: E402
+import pytest  # noqa: E402
 
 TOPICS = {
     fp.STATE: 'sensor_msgs/msg/JointState',

@@ -8,16 +8,15 @@ the recorded schedule (sleep-based), and the upper bound is generous. Wall time:
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
 
 from maglev_ros.io import mcap_io
+import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_mcap_io import CLOCK, DIAG, STATE, TYPES, make_messages  # noqa: E402
+from test_mcap_io import CLOCK, DIAG, make_messages, STATE, TYPES  # noqa: E402
 
 HELPERS = Path(__file__).parent / 'helpers'
 STEPS = 1200  # 1.2 s at 1 kHz, three topics
@@ -101,7 +100,7 @@ def test_replay_rate_topics_and_clock(ros_env, tmp_path, log, maglev_cmd):
     assert replay.returncode == 0, replay.stderr
     stamps = [s for t, _e, _l, s, _d in msgs if t == STATE]
     assert [d for t, _ns, d in got if t == STATE] == [d for t, _e, _l, _s, d in msgs if t == STATE]
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     clock = [ts.deserialize_cdr(d, TYPES[CLOCK]).clock for t, _ns, d in got if t == CLOCK]

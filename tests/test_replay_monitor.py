@@ -16,14 +16,14 @@ the node clock, a loaded CI machine saw WARN 0.63 s late in replay.) Wall time: 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
+from maglev_ros.io import mcap_io
+from maglev_ros.io import topics as T
 import pytest
-from rosbags.typesys import Stores, get_typestore
-
-from maglev_ros.io import mcap_io, topics as T
+from rosbags.typesys import get_typestore, Stores
 
 REPO = Path(__file__).resolve().parent.parent
 BAG = REPO / 'bags' / 'ramp_A.mcap'

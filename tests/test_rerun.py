@@ -9,20 +9,20 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
+from maglev_ros.io import mcap_io
+from maglev_ros.io import topics as T
+from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
-
-from maglev_ros.io import mcap_io, topics as T
-from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 
 pytest.importorskip('rerun')
 from rerun.chunk import RrdReader  # noqa: E402
+from rosbags.typesys import get_typestore, Stores  # noqa: E402
 
 HELPERS = Path(__file__).parent / 'helpers'
 TS = get_typestore(Stores.ROS2_JAZZY)

@@ -13,14 +13,14 @@ numbers on purpose must re-record the bags (``bags/README.md``). Wall time ~30 s
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
+import subprocess
 
+from maglev_ros.io import mcap_io
+from maglev_ros.io import topics as T
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
-
-from maglev_ros.io import mcap_io, topics as T
+from rosbags.typesys import get_typestore, Stores
 
 REPO = Path(__file__).resolve().parent.parent
 TS = get_typestore(Stores.ROS2_JAZZY)

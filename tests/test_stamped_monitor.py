@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import math
 
+from helpers.synthetic_loop import ramp_profile, simulate
+from maglev_ros.model.physics import MaglevParams
+from maglev_ros.monitor.monitor import ERROR, MonitorConfig, OK, run_offline, StampedMonitor, WARN
 import numpy as np
 import pytest
-
-from maglev_ros.monitor.monitor import ERROR, OK, WARN, MonitorConfig, StampedMonitor, run_offline
-from maglev_ros.model.physics import MaglevParams
-
-from helpers.synthetic_loop import ramp_profile, simulate
 
 P_A = MaglevParams(lift_coefficient=-0.03)
 V_A_EFF = 668.659 / 3.6

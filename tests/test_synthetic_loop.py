@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import subprocess
 
-import numpy as np
-
-from maglev_ros import params
-from maglev_ros.io import cdr, mcap_io, topics as T
-
 from helpers.synthetic_loop import run_lockstep
+from maglev_ros import params
+from maglev_ros.io import cdr, mcap_io
+from maglev_ros.io import topics as T
+import numpy as np
 
 SETTINGS = [
     'lift_coefficient=-0.03',

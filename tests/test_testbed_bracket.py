@@ -12,14 +12,12 @@ Six runs, 80 s simulated in all; about 2-3 min wall on the shared 2-core machine
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
+from _testbed import private_env, run_graph
 from maglev_ros.model import sampled
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.testbed.run_summary import fit_oscillation
-
-from _testbed import private_env, run_graph
+import numpy as np
+import pytest
 
 RATE = 1000.0
 V_A = {0: 668.66, 1: 548.14}  # km/h, sampled.py at 1 kHz (C_L = -0.03, ka = 50)

@@ -15,14 +15,12 @@ Five runs, 32 s simulated; about 1.5 min wall on the shared 2-core machine.
 
 from __future__ import annotations
 
+from _testbed import private_env, run_graph
+from maglev_ros.model import sampled
+from maglev_ros.model.physics import closed_loop_eigenvalues, MaglevParams
+from maglev_ros.testbed.run_summary import fit_oscillation
 import numpy as np
 import pytest
-
-from maglev_ros.model import sampled
-from maglev_ros.model.physics import MaglevParams, closed_loop_eigenvalues
-from maglev_ros.testbed.run_summary import fit_oscillation
-
-from _testbed import private_env, run_graph
 
 RATE = 1000.0
 

@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import math
 
+from maglev_ros import params
+from maglev_ros.io import topics as T
+from maglev_ros.ros import qos, ros_params
 import pytest
 from rclpy.parameter import Parameter
-
-from maglev_ros import params
-from maglev_ros.ros import qos, ros_params
-from maglev_ros.io import topics as T
 
 
 @pytest.fixture

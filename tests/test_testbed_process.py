@@ -16,22 +16,20 @@ from __future__ import annotations
 
 import ast
 import json
+from pathlib import Path
 import py_compile
 import re
 import signal
 import subprocess
 import time
-from pathlib import Path
-
-import psutil
-import pytest
-
-from maglev_ros import runner
-from maglev_ros.model import sampled
-from maglev_ros.testbed.control import LoopModel
-from maglev_ros.model.physics import MaglevParams
 
 from _testbed import MAGLEV, private_env, run_graph
+from maglev_ros import runner
+from maglev_ros.model import sampled
+from maglev_ros.model.physics import MaglevParams
+from maglev_ros.testbed.control import LoopModel
+import psutil
+import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 

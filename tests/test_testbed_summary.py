@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import math
 
+from maglev_ros.testbed.run_summary import envelope_growth, fit_oscillation, GAP_BAND, verdict
 import numpy as np
 import pytest
-
-from maglev_ros.testbed.run_summary import GAP_BAND, envelope_growth, fit_oscillation, verdict
 
 T = np.arange(14000) / 1000.0
 

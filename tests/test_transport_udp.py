@@ -19,10 +19,9 @@ import os
 import shutil
 import subprocess
 
+from _testbed import MAGLEV
 import numpy as np
 import pytest
-
-from _testbed import MAGLEV
 
 SETS = [
     'speed_profile=constant',

@@ -38,11 +38,10 @@ from typing import Any, Sequence
 # machine (measured: sampled figure 18.5 s vs 0.6 s). Must be set before numpy/scipy load.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
+from maglev_ros.model import physics as ph  # noqa: E402
+from maglev_ros.model import sampled as sp  # noqa: E402
+from maglev_ros.params import ConfigError, load_config, PHYSICS_KEYS, SCHEMA  # noqa: E402
 import numpy as np  # noqa: E402
-
-from maglev_ros.model import physics as ph
-from maglev_ros.model import sampled as sp
-from maglev_ros.params import PHYSICS_KEYS, SCHEMA, ConfigError, load_config
 
 __all__ = [
     'main',

@@ -21,15 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
-
-import numpy as np
+import sys
 
 from maglev_ros import params
 from maglev_ros.io import topics as T
-from maglev_ros.monitor.monitor import LEVEL_NAMES, MonitorConfig, run_offline
 from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
+from maglev_ros.monitor.monitor import LEVEL_NAMES, MonitorConfig, run_offline
+import numpy as np
 
 KMH = 3.6
 
@@ -85,11 +84,10 @@ def _log_parameters(metadata: dict) -> dict:
 
 def read_mcap(path: str) -> tuple[dict, dict, list, str]:
     """Arrays aligned on the sensor stamps, the log's parameters, live-monitor flags, read report."""
-    from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState
-
     from maglev_ros.io import mcap_io
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
 
     try:
         reader = mcap_io.McapRecordingReader(path)

@@ -14,9 +14,9 @@ file (default ``PATH.recovered.mcap``) and exits; no ROS needed.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 from maglev_ros.io import mcap_io
 from maglev_ros.params import ConfigError
@@ -71,8 +71,8 @@ def _message_class(type_name: str):
 
 def _publisher_qos(topic: str, meta: dict[str, str]):
     """The testbed's named profile for a testbed topic; else adapted to the recorded offers."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from maglev_ros.ros import qos as named
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     if topic in named.TOPIC_QOS:
         base = named.qos_for_topic(topic)
@@ -189,8 +189,8 @@ def play(
             else set()
         )
         if clock:
-            from rosgraph_msgs.msg import Clock
             from maglev_ros.ros import qos as named
+            from rosgraph_msgs.msg import Clock
 
             clock_pub = node.create_publisher(Clock, '/clock', named.CLOCK)
         if wait_subscribers > 0:

@@ -11,8 +11,8 @@ Timeline ``sim_time`` from the message stamps; entity tree in :mod:`maglev_ros.i
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
 from maglev_ros.params import ConfigError
 

@@ -24,8 +24,8 @@ and malformed bytes raise :class:`CdrError`.
 
 from __future__ import annotations
 
-import struct
 from operator import itemgetter
+import struct
 from typing import Callable, NamedTuple, Sequence
 
 __all__ = [

@@ -22,15 +22,15 @@ rewrites the readable part of a truncated or damaged file as a finished MCAP fil
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import io
 import os
+from pathlib import Path
 import re
 import struct
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import IO, Any, Callable, Iterable, Iterator, Mapping, NamedTuple, Sequence
+from typing import Any, Callable, IO, Iterable, Iterator, Mapping, NamedTuple, Sequence
 
 __all__ = [
     'McapError',
@@ -116,7 +116,7 @@ def _find_msg_file(package: str, kind: str, name: str, search: Sequence[Path]) -
         if candidate.is_file():
             return candidate
     try:  # a ROS install whose prefix is not on AMENT_PREFIX_PATH
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 
         try:
             candidate = Path(get_package_share_directory(package)) / kind / f'{name}.msg'
@@ -445,8 +445,8 @@ class McapRecordingWriter:
         ros_distro: str = 'jazzy',
         library: str | None = None,
     ):
-        from mcap.writer import CompressionType, Writer
         from maglev_ros import __version__
+        from mcap.writer import CompressionType, Writer
 
         comp = {
             'zstd': CompressionType.ZSTD,
@@ -773,8 +773,8 @@ class McapRecordingReader:
         )  # id -> (topic, schema, enc, meta)
         self.metadata: dict[str, dict[str, str]] = {}
         self.header_profile: str | None = None
-        from mcap.stream_reader import read_magic
         from mcap.data_stream import ReadDataStream
+        from mcap.stream_reader import read_magic
 
         if len(self._data) < 8:
             raise McapError(f'{self.path}: not an MCAP file (only {len(self._data)} bytes)')
@@ -836,7 +836,7 @@ class McapRecordingReader:
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
         """Yield every readable message in file order (optionally only ``topics``)."""
         from mcap.records import Chunk, Footer
-        from mcap.stream_reader import StreamReader, breakup_chunk
+        from mcap.stream_reader import breakup_chunk, StreamReader
 
         wanted = frozenset(topics) if topics is not None else None
         stream = io.BytesIO(self._data)

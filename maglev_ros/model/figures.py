@@ -14,11 +14,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
-
 from maglev_ros.model import physics as ph
 from maglev_ros.model import sampled as sp
 from maglev_ros.params import ConfigError
+import numpy as np
 
 __all__ = ['write_figures', 'FIGURES']
 

@@ -15,8 +15,8 @@ Conventions: gap ``Z`` grows when the magnet drops; lift ``F_lift > 0`` pushes t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
+import math
 from typing import Any, Mapping, NamedTuple
 
 import numpy as np

@@ -16,18 +16,17 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numpy as np
-from scipy.linalg import expm
-
 from maglev_ros.model.physics import (
     CriticalSpeed,
+    equilibrium,
     Instability,
     MaglevParams,
-    equilibrium,
     max_holdable_speed,
     scan_first_instability,
     state_space,
 )
+import numpy as np
+from scipy.linalg import expm
 
 __all__ = [
     'discretize',

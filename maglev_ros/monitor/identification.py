@@ -11,8 +11,8 @@ from the least-squares covariance.
 
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 from typing import NamedTuple
 
 import numpy as np

@@ -15,16 +15,15 @@ it is estimated by least squares of the measured lift against ``(U + v)^2``
 from __future__ import annotations
 
 import dataclasses
-import math
 from functools import lru_cache
+import math
 from typing import Mapping, NamedTuple
-
-import numpy as np
-from scipy import signal
 
 from maglev_ros.model import physics, sampled
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.monitor.config import MonitorConfig
+import numpy as np
+from scipy import signal
 
 __all__ = [
     'critical_speeds_cached',

@@ -16,13 +16,11 @@ are re-exported here, so that a user of the monitor needs one import.
 
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 from typing import NamedTuple
 
-import numpy as np
-
-from maglev_ros.monitor.config import KMH, RUNTIME_FIELDS, MonitorConfig
+from maglev_ros.monitor.config import KMH, MonitorConfig, RUNTIME_FIELDS
 from maglev_ros.monitor.fields import (
     CRITICAL_SPEED_STATUS,
     KIND_CODES,
@@ -30,25 +28,26 @@ from maglev_ros.monitor.fields import (
     MONITOR_MARGIN_FIELDS,
 )
 from maglev_ros.monitor.flags import (
+    critical_message,
     ERROR,
+    FlagLogic,
     LEVEL_NAMES,
     OK,
-    WARN,
-    FlagLogic,
     Status,
-    critical_message,
+    WARN,
 )
-from maglev_ros.monitor.health import AERO, COMMAND, SENSOR, InputHealth
+from maglev_ros.monitor.health import AERO, COMMAND, InputHealth, SENSOR
 from maglev_ros.monitor.identification import DataDrivenEstimator, DataEstimate, identify_armax
 from maglev_ros.monitor.model_estimate import (
+    critical_speeds_cached,
     LiftCoefficientEstimator,
     ModelBasedEstimator,
     ModelEstimate,
-    critical_speeds_cached,
     pair_of,
     real_root_of,
 )
 from maglev_ros.monitor.prediction import CriticalSpeedPredictor, Prediction
+import numpy as np
 
 __all__ = [
     'MonitorReport',

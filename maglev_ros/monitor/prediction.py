@@ -8,14 +8,13 @@ weighted linear fit over the recent history, extrapolated to zero, flutter-bound
 
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 from typing import NamedTuple
-
-import numpy as np
 
 from maglev_ros.monitor.config import KMH
 from maglev_ros.monitor.identification import DataEstimate
+import numpy as np
 
 __all__ = ['Prediction', 'CriticalSpeedPredictor']
 

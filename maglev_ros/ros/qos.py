@@ -17,9 +17,8 @@ This module imports rclpy's QoS types only (no node), so the recorder and tools 
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
 from maglev_ros.io import topics as T
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = [
     'LOCKSTEP_DEPTH',

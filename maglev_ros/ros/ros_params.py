@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from typing import Any, Callable, Iterable
 
+from maglev_ros import params
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -22,8 +23,6 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-
-from maglev_ros import params
 
 __all__ = ['READ_ONLY', 'descriptor', 'declare', 'read', 'validate_change']
 

@@ -14,18 +14,17 @@ The aero node is a thin wrapper over :class:`AeroModel`: it asks for the state o
 
 from __future__ import annotations
 
-import csv
-import math
 from collections import OrderedDict
+import csv
 from dataclasses import dataclass
+import math
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
 from maglev_ros import params
+from maglev_ros.model.physics import lift_force, MaglevParams
 from maglev_ros.params import ConfigError, kmh_to_ms
-from maglev_ros.model.physics import MaglevParams, lift_force
+import numpy as np
 
 __all__ = ['SpeedProfile', 'DrydenGust', 'AeroModel', 'AeroState', 'load_speed_csv', 'full_config']
 

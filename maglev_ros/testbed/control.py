@@ -26,29 +26,28 @@ speeds (:func:`realistic_critical_speeds`): that is the loop the monitor must us
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping
-
-import numpy as np
 
 from maglev_ros import params
 from maglev_ros.model.physics import (
-    Instability,
-    MaglevParams,
     equilibrium,
+    Instability,
     linearize,
+    MaglevParams,
     scan_first_instability,
     state_space,
 )
 from maglev_ros.model.sampled import (
-    SampledCriticalSpeeds,
     critical_speeds_from_abscissa,
     discretize,
     s_plane,
+    SampledCriticalSpeeds,
     split_multipliers,
 )
 from maglev_ros.testbed.sensor_model import latency_steps as _latency_steps
+import numpy as np
 
 __all__ = [
     'GapController',

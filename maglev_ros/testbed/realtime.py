@@ -23,9 +23,9 @@ records what really holds, read back from the kernel, for the run summary.
 from __future__ import annotations
 
 import ctypes
+from dataclasses import dataclass, field
 import gc
 import os
-from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 __all__ = [

@@ -20,14 +20,13 @@ step ``k`` depends on the seed and ``k`` only.
 
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 from typing import Any, Mapping
-
-import numpy as np
 
 from maglev_ros import params
 from maglev_ros.io.topics import SENSOR_FIELDS_IDEAL, SENSOR_FIELDS_REALISTIC
+import numpy as np
 
 __all__ = ['SensorModel', 'latency_steps', 'quantize', 'SENSOR_SPAWN_KEY']
 

@@ -23,14 +23,13 @@ import dataclasses
 import math
 from typing import Any, Mapping, NamedTuple
 
-import numpy as np
-
 from maglev_ros import params
 from maglev_ros.model import physics, sampled
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.testbed.aero import AeroModel, SpeedProfile
 from maglev_ros.testbed.control import GapController, LoopModel
 from maglev_ros.testbed.sensor_model import SensorModel
+import numpy as np
 
 __all__ = [
     'SimLog',

@@ -7,24 +7,23 @@ import sys
 import time
 from typing import Callable, Sequence
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
+from maglev_ros.params import ConfigError, DISPATCH_ENV, dispatch_mode
+from maglev_ros.ros import ros_params
+from maglev_ros.testbed import realtime
+import rclpy
 from rclpy.clock import ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from sensor_msgs.msg import JointState
 
 try:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 except ImportError:  # moved in another rclpy: make_dispatch_loop falls back to the executor
     _rclpy = None
-from sensor_msgs.msg import JointState
-
-from maglev_ros.io import cdr
-from maglev_ros.io import topics as T
-from maglev_ros.params import DISPATCH_ENV, ConfigError, dispatch_mode
-from maglev_ros.ros import ros_params
-from maglev_ros.testbed import realtime
 
 __all__ = [
     'LeanLoop',

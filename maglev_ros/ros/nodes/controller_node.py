@@ -18,16 +18,17 @@ import math
 import sys
 import time
 
-from rclpy.clock import Clock as RclClock, ClockType
+from maglev_ros import params
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.testbed.control import GapController
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from maglev_ros.io import cdr
-from maglev_ros import params
-from maglev_ros.ros import qos, ros_params
-from maglev_ros.io import topics as T
-from maglev_ros.testbed.control import GapController
-from ._common import ERROR, OK, WARN, diagnostic, run_main, wait_matched
+from ._common import diagnostic, ERROR, OK, run_main, wait_matched, WARN
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',

@@ -24,21 +24,21 @@ import dataclasses
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
-
-from maglev_ros.io import cdr
 from maglev_ros import params
-from maglev_ros.ros import qos, ros_params
+from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
+from maglev_ros.model.physics import MaglevParams
 from maglev_ros.monitor.config import MonitorConfig
+from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
 from maglev_ros.monitor.flags import Status
 from maglev_ros.monitor.health import AERO, COMMAND, SENSOR
 from maglev_ros.monitor.model_estimate import critical_speeds_cached
 from maglev_ros.monitor.monitor import MonitorReport, StampedMonitor
-from maglev_ros.monitor.fields import MONITOR_EIGENVALUE_FIELDS, MONITOR_MARGIN_FIELDS
-from maglev_ros.model.physics import MaglevParams
+from maglev_ros.ros import qos, ros_params
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
 from ._common import run_main, set_stamp
 
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop

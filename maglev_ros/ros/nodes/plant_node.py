@@ -40,23 +40,24 @@ from __future__ import annotations
 import gc
 import json
 import math
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
+from maglev_ros import params
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
+from maglev_ros.model import physics, sampled
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.testbed import control, realtime, run_summary
 import numpy as np
-from rclpy.clock import Clock as RclClock, ClockType
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from maglev_ros.io import cdr
-from maglev_ros import params
-from maglev_ros.model import physics, sampled
-from maglev_ros.ros import qos, ros_params
-from maglev_ros.testbed import control, realtime, run_summary
-from maglev_ros.io import topics as T
-from ._common import ERROR, OK, WARN, diagnostic, make_dispatch_loop, run_main, wait_matched
+from ._common import diagnostic, ERROR, make_dispatch_loop, OK, run_main, wait_matched, WARN
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',

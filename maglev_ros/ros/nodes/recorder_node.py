@@ -23,22 +23,21 @@ from __future__ import annotations
 
 import importlib
 import json
+from pathlib import Path
 import signal
 import sys
 import time
-from pathlib import Path
 
+from maglev_ros import __version__
+from maglev_ros.io import mcap_io
+from maglev_ros.io import topics as T
+from maglev_ros.ros import qos as named_qos
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-
-from maglev_ros import __version__
-from maglev_ros.io import mcap_io
-from maglev_ros.ros import qos as named_qos
-from maglev_ros.io import topics as T
 
 DISCOVER_PREFIX = '/maglev/'
 

@@ -15,19 +15,18 @@ from __future__ import annotations
 import signal
 import sys
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from maglev_ros.io import cdr, rerun_view
+from maglev_ros.io import topics as T
+from maglev_ros.ros import qos as named_qos
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from maglev_ros.io import cdr
-from maglev_ros.ros import qos as named_qos
-from maglev_ros.io import rerun_view
-from maglev_ros.io import topics as T
 from ._common import make_dispatch_loop
 
 JOINT_STATE_TOPICS = [t for t, ty in T.TOPIC_TYPES.items() if ty == 'sensor_msgs/msg/JointState']

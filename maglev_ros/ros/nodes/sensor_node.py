@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import sys
 
+from maglev_ros import params
+from maglev_ros.io import cdr
+from maglev_ros.io import topics as T
+from maglev_ros.ros import qos, ros_params
+from maglev_ros.testbed.sensor_model import SensorModel
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from maglev_ros.io import cdr
-from maglev_ros import params
-from maglev_ros.ros import qos, ros_params
-from maglev_ros.io import topics as T
-from maglev_ros.testbed.sensor_model import SensorModel
 from ._common import run_main, wait_matched
 
 SAMPLED = (
