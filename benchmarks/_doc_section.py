@@ -10,7 +10,8 @@ PREAMBLE = '# Benchmarks\n\nFigures printed by the scripts in `benchmarks/`.\n'
 
 
 def update_section(heading: str, section: str, path: Path = DOC) -> None:
-    """Replace the section that starts with ``heading`` up to the next '## ' heading, or append it.
+    """
+    Replace the section that starts with ``heading`` up to the next '## ' heading, or append it.
 
     ``section`` is the whole section text, its heading line included; other sections are kept.
     """

@@ -1,4 +1,5 @@
-"""Environment of the ROS processes a benchmark starts: SHM transport, a claimed private domain.
+"""
+Environment of the ROS processes a benchmark starts: SHM transport, a claimed private domain.
 
 A domain id is claimed with an flock on a file in the temp directory, the same lock files as
 ``tests/conftest.py`` uses, and held until the benchmark process exits: concurrent benchmark and
@@ -46,8 +47,10 @@ def claim_domain_id() -> int:
 
 
 def ros_env(domain: int | None = None) -> dict[str, str]:
-    """Environment of a child ROS process: SHM only (whatever the caller's environment says),
-    the given or a freshly claimed domain id, unbuffered output, one BLAS thread."""
+    """
+    Environment of a child ROS process: SHM only (whatever the caller's environment says),
+    the given or a freshly claimed domain id, unbuffered output, one BLAS thread.
+    """
     env = dict(os.environ)
     env['FASTDDS_BUILTIN_TRANSPORTS'] = 'SHM'
     env.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
@@ -71,7 +74,8 @@ _NETNS_SCRIPT = (
 
 
 def loopback_netns(cmd: list[str]) -> list[str]:
-    """``cmd`` wrapped to run over UDPv4 in a fresh network namespace holding only loopback.
+    """
+    ``cmd`` wrapped to run over UDPv4 in a fresh network namespace holding only loopback.
 
     The caller's environment stays SHM (:func:`ros_env`); the UDP settings exist only inside.
     """

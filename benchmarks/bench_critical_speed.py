@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark: parameter sets per second of the vectorised critical-speed computation.
+"""
+Benchmark: parameter sets per second of the vectorised critical-speed computation.
 
 Measures, in one run and on the same random parameter sets (gains, lift coefficient, mass, head
 wind drawn around the study's values):
@@ -106,7 +107,7 @@ def best_of(repeats: int, fn) -> tuple[float, object]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument(
         '--sets', type=int, default=1_000_000, help='parameter sets of the vectorised runs'
     )

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Lockstep steps/s of the testbed graph vs a raw rclpy 3-hop chain; realtime jitter at 1 kHz.
+"""
+Lockstep steps/s of the testbed graph vs a raw rclpy 3-hop chain; realtime jitter at 1 kHz.
 
 Measured in the same run, on the same machine, every process with FASTDDS_BUILTIN_TRANSPORTS=SHM
 and a ROS_DOMAIN_ID claimed for this run (``_ros_env.py``: an flock shared with the tests):
@@ -333,7 +334,8 @@ def maglev_run(
     sets: list[str] = (),
     wrap=lambda cmd: cmd,
 ) -> dict:
-    """One `maglev run` of graph ``kind``; its summary (the plant's, with the runner's).
+    """
+    One `maglev run` of graph ``kind``; its summary (the plant's, with the runner's).
 
     ``wrap`` turns the command into the one to start, e.g. ``_ros_env.loopback_netns``.
     """
@@ -386,7 +388,7 @@ def load_avg() -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument(
         '--duration',
         type=float,

@@ -1,4 +1,5 @@
-"""CPU cost of the monitor at its default rate; writes the '## Monitor' section of docs/benchmarks.md.
+"""
+CPU cost of the monitor at its default rate; writes the '## Monitor' section of docs/benchmarks.md.
 
 1. The estimation code alone (:class:`maglev_ros.monitor.monitor.Monitor`): per update at the
    default 10 Hz (model-based + ARMAX identification over the 8 s window + trend prediction +
@@ -191,7 +192,7 @@ def write_section(text: str, path: Path = REPO / 'docs' / 'benchmarks.md') -> No
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--no-write', action='store_true')
     ap.add_argument(
         '--node-seconds', type=float, default=10.0, help='0: skip the node measurement'

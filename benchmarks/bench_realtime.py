@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Realtime 1 kHz with the default graph (monitor + recorder): does the loop hold real time?
+"""
+Realtime 1 kHz with the default graph (monitor + recorder): does the loop hold real time?
 
 Each variant is one ``maglev run --mode realtime`` of ``--duration`` s (default 60) at 300 km/h,
 C_L = -0.03, with the recorder and the monitor (the default graph), every process over SHM with a
@@ -126,7 +127,7 @@ def describe(s: dict) -> tuple[str, str]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=60.0, help='s per run (default 60)')
     ap.add_argument('--monitor-duration', type=float, default=15.0)
     ap.add_argument('--only', default='', help='comma-separated variant numbers (default: all)')

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Recorder throughput: the recorder node over SHM vs a bare ``mcap`` writer loop, same run.
+"""
+Recorder throughput: the recorder node over SHM vs a bare ``mcap`` writer loop, same run.
 
 Three figures, each in messages/s and MB/s of serialized payload (100-byte JointState CDR):
 
@@ -141,7 +142,7 @@ def bench_node(count: int, rate: float, env: dict, executor: str = 'events') -> 
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--messages', type=int, default=200_000, help='messages for the writer loops')
     ap.add_argument(
         '--node-count', type=int, default=5000, help='steps published per node run (3 topics each)'

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""The testbed loop over shared memory vs over UDPv4 on loopback: lockstep steps/s, realtime delay.
+"""
+The testbed loop over shared memory vs over UDPv4 on loopback: lockstep steps/s, realtime delay.
 
 What a two-machine set-up changes first is the transport: UDPv4 instead of SHM. Measured here on
 one machine, the loop alone (plant, aero, sensor, controller; ``--no-monitor --no-record``):
@@ -55,7 +56,7 @@ def _late_share(r: dict) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--pairs', type=int, default=3, help='lockstep SHM/UDP pairs (default 3)')
     ap.add_argument(
         '--duration', type=float, default=5.0, help='simulated s of each lockstep run (default 5)'

@@ -1,4 +1,5 @@
-"""Accuracy figures and plots of the monitor's estimators on synthetic runs (docs/monitor.md).
+"""
+Accuracy figures and plots of the monitor's estimators on synthetic runs (docs/monitor.md).
 
 Runs the synthetic closed loop (``tests/helpers/synthetic_loop.py``: the testbed's lockstep
 loop -- nonlinear plant, sampled control law at 1 kHz, Dryden gusts 1 m/s rms) along ramps
@@ -65,7 +66,7 @@ def q(x):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--out', default='out/monitor')
     ap.add_argument('--seeds', type=int, default=3)
     a = ap.parse_args(argv)

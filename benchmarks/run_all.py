@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Run every ``benchmarks/bench_*.py`` in turn (``make bench``); each prints its figures and
+"""
+Run every ``benchmarks/bench_*.py`` in turn (``make bench``); each prints its figures and
 updates its own section of ``docs/benchmarks.md``.
 
 Every benchmark runs with ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` and one BLAS thread (the one

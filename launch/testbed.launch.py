@@ -1,4 +1,5 @@
-"""ros2 launch maglev_ros testbed.launch.py -- the testbed graph, equivalent to ``maglev run``.
+"""
+ros2 launch maglev_ros testbed.launch.py -- the testbed graph, equivalent to ``maglev run``.
 
 Same nodes (NODES below; a test checks they match maglev_ros.runner.CORE_NODES), same parameter
 file, every node its own process, ``use_sim_time`` in lockstep. When the plant finishes the run

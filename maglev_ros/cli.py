@@ -1,4 +1,5 @@
-"""maglev: command line of the maglev_ros testbed (dispatches to maglev_ros.commands.*).
+"""
+maglev: command line of the maglev_ros testbed (dispatches to maglev_ros.commands.*).
 
 User errors (:class:`maglev_ros.params.ConfigError`) are printed as one line and exit with
 status 2; no traceback.
@@ -27,7 +28,7 @@ COMMANDS = {
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(prog='maglev', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='maglev', description=__doc__.strip().splitlines()[0])
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for name, (_, help_) in COMMANDS.items():
         sub.add_parser(name, help=help_, add_help=False)

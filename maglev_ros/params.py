@@ -1,4 +1,5 @@
-"""One parameter schema for the whole testbed (no rclpy import).
+"""
+One parameter schema for the whole testbed (no rclpy import).
 
 Every tunable of the physics core, the nodes, the scenarios and the CLI is declared once here,
 with its SI unit, allowed range and default. The same table feeds
@@ -60,7 +61,8 @@ def ms_to_kmh(speed_ms: float) -> float:
 
 
 class ConfigError(ValueError):
-    """A user error in a parameter, a scenario or a config file.
+    """
+    A user error in a parameter, a scenario or a config file.
 
     The message is one line that names the key, the offending value and what is allowed; the
     CLI prints it without a traceback and exits with status 2.
@@ -69,7 +71,8 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class Param:
-    """Declaration of one parameter.
+    """
+    Declaration of one parameter.
 
     Attributes
     ----------
@@ -728,7 +731,8 @@ def _unknown(key: str) -> ConfigError:
 
 
 def validate_value(key: str, value: Any) -> Any:
-    """Check and coerce one value against the schema.
+    """
+    Check and coerce one value against the schema.
 
     Parameters
     ----------
@@ -817,7 +821,8 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 
 def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a ROS-format parameter file and return its validated flat parameters.
+    """
+    Read a ROS-format parameter file and return its validated flat parameters.
 
     Accepts ``/**:`` or ``/<node_name>:`` sections with ``ros__parameters``; the sections are
     merged in file order (the testbed uses one flat namespace of parameter names).
@@ -869,7 +874,8 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
 
 
 def config_dir() -> Path:
-    """Directory holding the shipped ``msg_config`` YAML files.
+    """
+    Directory holding the shipped ``msg_config`` YAML files.
 
     Looks in ``$MAGLEV_CONFIG_DIR``, the source checkout (editable install), the ament share
     directory (colcon install) and ``<prefix>/share/maglev_ros`` (pip install), in that order.
@@ -909,7 +915,8 @@ def load_config(
     overrides: Iterable[str] | Mapping[str, Any] = (),
     keys: Iterable[str] | None = None,
 ) -> dict[str, Any]:
-    """Layer defaults, the shipped ``params.yaml`` (or ``config``), a scenario and overrides.
+    """
+    Layer defaults, the shipped ``params.yaml`` (or ``config``), a scenario and overrides.
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""Process orchestration of a testbed run (no rclpy import): ``maglev run`` is a thin CLI over this.
+"""
+Process orchestration of a testbed run (no rclpy import): ``maglev run`` is a thin CLI over this.
 
 Every node is its own OS process (``python -m maglev_ros.ros.nodes.<name>_node --ros-args
 --params-file F -p use_sim_time:=...``), in its own process group, on real DDS. The transport is
@@ -73,7 +74,8 @@ def node_available(name: str) -> bool:
 
 @dataclass
 class RunPlan:
-    """Everything a run needs, validated.
+    """
+    Everything a run needs, validated.
 
     Attributes
     ----------
@@ -105,7 +107,8 @@ class RunPlan:
 
     @property
     def processes(self) -> list[tuple[str, list[str]]]:
-        """``(process name, its nodes)`` in start order.
+        """
+        ``(process name, its nodes)`` in start order.
 
         ``per_node``: one process per node, named after it. ``composed``: the observers as
         before, and one process ``loop`` holding controller, sensor, aero and plant.
@@ -129,7 +132,8 @@ def plan(
     workdir: str | os.PathLike | None = None,
     view: str | None = None,
 ) -> RunPlan:
-    """Validate the inputs and write the run's parameter file; no process is started.
+    """
+    Validate the inputs and write the run's parameter file; no process is started.
 
     ``view``: None (no rerun view), ``'spawn'`` (spawn a viewer), ``'connect'`` or a
     ``rerun+http://`` URL (connect to a running viewer), or a path ending in ``.rrd`` (save).
@@ -222,7 +226,8 @@ def plan(
 
 
 def _die_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the runner dies, even by SIGKILL (Linux prctl).
+    """
+    In the child, before exec: SIGTERM when the runner dies, even by SIGKILL (Linux prctl).
 
     The nodes run in their own sessions (so that a terminal's Ctrl-C reaches the runner, which
     stops them in order); without this a runner killed outright would leave them running.
@@ -314,7 +319,8 @@ def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) ->
 
 
 class Runner:
-    """Start the plan's nodes, follow the plant, stop everything, return the summary.
+    """
+    Start the plan's nodes, follow the plant, stop everything, return the summary.
 
     Parameters
     ----------

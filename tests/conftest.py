@@ -1,4 +1,5 @@
-"""Shared test fixtures.
+"""
+Shared test fixtures.
 
 Every ROS process a test starts gets ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` (no UDP, no multicast)
 and its own ``ROS_DOMAIN_ID``, so tests never see each other's graphs (or a user's).

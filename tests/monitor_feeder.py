@@ -1,4 +1,5 @@
-"""Publish a synthetic run (tests/helpers/synthetic_loop.py) on the testbed topics, with /clock.
+"""
+Publish a synthetic run (tests/helpers/synthetic_loop.py) on the testbed topics, with /clock.
 
 Test helper for the monitor node without the rest of the graph: ``python tests/monitor_feeder.py
 OUT.json [--duration S] [--start-kmh V] [--rate-kmh-s R] [--cl C] [--bad nan|inf|layout|none]

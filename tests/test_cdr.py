@@ -1,4 +1,5 @@
-"""Unit tests of maglev_ros.io.cdr against rclpy's serializer and rosbags (no ROS graph; ~1 s wall time).
+"""
+Unit tests of maglev_ros.io.cdr against rclpy's serializer and rosbags (no ROS graph; ~1 s wall time).
 
 Every byte string this module writes must be what rclpy (rmw_fastrtps) would read, what
 rosbags reads and writes (an independent CDR implementation), and, for the testbed's layouts,
@@ -147,7 +148,8 @@ def test_layout_reads_what_rclpy_writes(topic):
 
 @pytest.mark.parametrize('topic', sorted(LAYOUTS))
 def test_layout_match_is_exactly_the_same_message_structure(topic):
-    """Any single byte changed: matches() iff rosbags still reads the same frame id, names and lengths.
+    """
+    Any single byte changed: matches() iff rosbags still reads the same frame id, names and lengths.
 
     So padding (and the encapsulation options) may hold anything, everything else is checked.
     """

@@ -1,4 +1,5 @@
-"""End to end: the installed ``maglev analyze`` console script, run as a subprocess.
+"""
+End to end: the installed ``maglev analyze`` console script, run as a subprocess.
 
 Wall time: about 20 s on a shared 2-core machine (30 Python processes; figures about 3 s).
 """

@@ -1,4 +1,5 @@
-"""The path a ROS 2 Jazzy user takes: ``colcon build`` the package, source it, run an entry point.
+"""
+The path a ROS 2 Jazzy user takes: ``colcon build`` the package, source it, run an entry point.
 
 The package sources are copied into ``<tmp>/ws/src/maglev_ros`` first, because the repository
 itself must not be crawled (its ``.venv`` holds the ``share/<pkg>/package.xml`` of every ROS

@@ -1,4 +1,5 @@
-"""The dispatch loop's fallback: LeanLoop where rclpy has what it needs, else the stock executor.
+"""
+The dispatch loop's fallback: LeanLoop where rclpy has what it needs, else the stock executor.
 
 * (1) Unit, in this process (own rclpy context, SHM, a private domain): on the installed rclpy
   the check (``lean_loop_missing``) names nothing and ``make_dispatch_loop`` returns a LeanLoop
@@ -88,8 +89,10 @@ def context():
 
 @pytest.fixture
 def node(context, monkeypatch):
-    """A real node as the testbed builds them: use_sim_time (TimeSource with a /clock
-    subscription), a raw subscription, a lazy one, a timer; its logger recorded."""
+    """
+    A real node as the testbed builds them: use_sim_time (TimeSource with a /clock
+    subscription), a raw subscription, a lazy one, a timer; its logger recorded.
+    """
     monkeypatch.delenv(DISPATCH_ENV, raising=False)
     n = Node(
         'dispatch_probe',

@@ -1,4 +1,5 @@
-"""The layers: everything outside ``maglev_ros.ros`` imports without ROS (no rclpy).
+"""
+The layers: everything outside ``maglev_ros.ros`` imports without ROS (no rclpy).
 
 The model, the testbed logic, the monitor, the file formats, the parameter schema, the runner and
 the CLI must work on a machine without a ROS install (``maglev analyze`` needs no ROS), and the

@@ -175,8 +175,10 @@ def _run(gust, airspeed, n):
     [(1.0, 20.0, 200.0, 0.01), (2.5, 50.0, 100.0, 0.01), (0.5, 10.0, 100.0, 0.001)],
 )
 def test_dryden_variance_and_correlation_time(sigma, length, airspeed, dt):
-    """Over >= 2000 correlation times: variance within 6 % of sigma^2, lag-1 correlation within
-    0.005 of exp(-V*dt/L), and the correlation time (lag where rho = 1/e) within 8 % of L/V."""
+    """
+    Over >= 2000 correlation times: variance within 6 % of sigma^2, lag-1 correlation within
+    0.005 of exp(-V*dt/L), and the correlation time (lag where rho = 1/e) within 8 % of L/V.
+    """
     tau = length / airspeed
     n = int(2500 * tau / dt)
     x = _run(DrydenGust(sigma, length, 7, dt), airspeed, n)

@@ -1,4 +1,5 @@
-"""Unit tests of maglev_ros.io.mcap_io, read back with independent readers (mcap + mcap_ros2, rosbags).
+"""
+Unit tests of maglev_ros.io.mcap_io, read back with independent readers (mcap + mcap_ros2, rosbags).
 
 No ROS processes; rclpy is used only to serialize the test messages. Wall time: about 3 s.
 """

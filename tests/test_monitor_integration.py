@@ -1,4 +1,5 @@
-"""Integration tests of the monitor node over real node processes (lockstep, SHM).
+"""
+Integration tests of the monitor node over real node processes (lockstep, SHM).
 
 ``maglev run`` starts the whole graph with the monitor and records it; the monitor's live
 ``/diagnostics`` are read back from the MCAP file, and every ramp run also checks that the live
@@ -122,10 +123,12 @@ def test_ramp_through_b_warn_then_error(maglev_cmd, ros_env, tmp_path):
 
 
 def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_env, tmp_path):
-    """Realistic sensors (noise, 1 ms latency, estimated gap rate): the loop's v_A drops to
+    """
+    Realistic sensors (noise, 1 ms latency, estimated gap rate): the loop's v_A drops to
     548 km/h (controller loop model). The monitor is given only the sampled model
     (monitor_model=sampled, 668.7 km/h), as for hardware whose extra lags are not known: the
-    data-driven estimate must raise WARN before the recorded gap shows the instability."""
+    data-driven estimate must raise WARN before the recorded gap shows the instability.
+    """
     from maglev_ros import params
     from maglev_ros.testbed import control
 
@@ -173,9 +176,11 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
 
 
 def test_model_based_eigenvalues_settled_constant_speed(maglev_cmd, ros_env, tmp_path):
-    """Constant 300 km/h from equilibrium, no gusts, ideal sensors: the monitor's model-based
+    """
+    Constant 300 km/h from equilibrium, no gusts, ideal sensors: the monitor's model-based
     eigenvalues (published on /maglev/monitor/eigenvalues) equal the sampled analysis of the core
-    within 1e-3 relative, and its margin is the sampled one."""
+    within 1e-3 relative, and its margin is the sampled one.
+    """
     from maglev_ros.io import mcap_io
     from maglev_ros.io import topics as T
     from maglev_ros.model import sampled
@@ -273,8 +278,10 @@ def _statuses(got, name_part):
 
 
 def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
-    """NaN on every 100th measurement, then the sensor topic stops: the inputs status goes to
-    ERROR, counts them, and the monitor keeps running (critical_speed still published)."""
+    """
+    NaN on every 100th measurement, then the sensor topic stops: the inputs status goes to
+    ERROR, counts them, and the monitor keeps running (critical_speed still published).
+    """
     got = _feeder(
         ros_env,
         tmp_path,
@@ -300,7 +307,8 @@ def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
 
 
 def test_foreign_and_malformed_layouts(ros_env, tmp_path):
-    """Measurements in another channel order are read by name; every 100th lacks its current
+    """
+    Measurements in another channel order are read by name; every 100th lacks its current
     channel: counted as malformed and invalid, the estimates go on (the monitor reads CDR itself).
     """
     got = _feeder(

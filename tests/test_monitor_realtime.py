@@ -1,4 +1,5 @@
-"""The monitor models the loop that runs, over real node processes (SHM, composed default layout).
+"""
+The monitor models the loop that runs, over real node processes (SHM, composed default layout).
 
 In realtime mode a command acts at the earliest one step after its sample, so the loop's v_A
 is 548.1 km/h (C_L = -0.03, ka = 50, 1 kHz), not the lockstep loop's 668.7: the monitor takes

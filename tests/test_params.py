@@ -1,4 +1,5 @@
-"""The parameter schema, ROS-format YAML loading and ``--set`` parsing (maglev_ros.params).
+"""
+The parameter schema, ROS-format YAML loading and ``--set`` parsing (maglev_ros.params).
 
 Every bad-input class must raise ConfigError with one line naming the key, the value and what
 is allowed. Wall time: well under 1 s.

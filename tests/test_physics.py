@@ -1,4 +1,5 @@
-"""Physics core against docs/model.md: the study's tables, derived values, sampled loop, trends,
+"""
+Physics core against docs/model.md: the study's tables, derived values, sampled loop, trends,
 nonlinear plant.
 
 Pure unit tests (no ROS). Reference numbers are copied from docs/model.md here on purpose (not

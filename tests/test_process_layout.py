@@ -1,4 +1,5 @@
-"""Integration over real node processes: process_layout and the real-time process policy.
+"""
+Integration over real node processes: process_layout and the real-time process policy.
 
 * (a) Lockstep, gusts on, realistic sensors, seed 7, 2 s simulated at 1 kHz: one process per
   node (``per_node``) and the four loop nodes in one process (``composed``) give bit-identical
@@ -219,7 +220,8 @@ else:
 
 
 def unprivileged_prefix() -> tuple[list[str], int | None, str]:
-    """A command prefix under which SCHED_FIFO is refused, its uid, how; skip if there is none.
+    """
+    A command prefix under which SCHED_FIFO is refused, its uid, how; skip if there is none.
 
     Root: uid 65534 through setpriv if it can run this interpreter (it cannot when the
     interpreter lives under a private /root), else uid 0 without any capability. Every variant

@@ -1,4 +1,5 @@
-"""The real-time process policy (maglev_ros/testbed/realtime.py) and its parameters, no ROS graph.
+"""
+The real-time process policy (maglev_ros/testbed/realtime.py) and its parameters, no ROS graph.
 
 * parse_cpus: '' / 'auto' (one and two CPUs available) / lists and ranges; bad strings and CPUs
   this process may not use raise ValueError.

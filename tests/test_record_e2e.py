@@ -1,4 +1,5 @@
-"""End to end: ``maglev run --record`` (real node processes over SHM, lockstep 1 kHz), then the
+"""
+End to end: ``maglev run --record`` (real node processes over SHM, lockstep 1 kHz), then the
 MCAP read back with the independent readers (mcap + mcap_ros2, rosbags) and the recorded plant,
 sensor, controller and aero values checked against each other and the run's summary.
 

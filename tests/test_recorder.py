@@ -1,4 +1,5 @@
-"""The recorder node as a real process over SHM, fed by a publisher process at 1 kHz.
+"""
+The recorder node as a real process over SHM, fed by a publisher process at 1 kHz.
 
 Checks every topic, counts = published (no drops), monotonic times, stamps and values equal
 to what was published, the embedded run metadata, finishing on SIGINT and SIGTERM, and

@@ -1,4 +1,5 @@
-"""maglev replay into a subscriber process over SHM: same bytes, same order, recorded spacing;
+"""
+maglev replay into a subscriber process over SHM: same bytes, same order, recorded spacing;
 --clock; damaged input (clear error, readable part still played); --recover.
 
 Timing is checked only where it cannot depend on machine load: playback never runs ahead of

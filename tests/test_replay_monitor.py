@@ -1,4 +1,5 @@
-"""Replay a recorded run into a fresh monitor process and compare its critical-speed flags with
+"""
+Replay a recorded run into a fresh monitor process and compare its critical-speed flags with
 the live run's (both in ``bags/ramp_A.mcap``: the live monitor's ``/diagnostics`` are recorded).
 
 Only the inputs of the monitor are replayed (``/clock``, sensor, controller, aero), at RATE

@@ -1,4 +1,5 @@
-"""rerun view: an MCAP log converted to .rrd (``maglev view LOG --rrd OUT``) and the live bridge
+"""
+rerun view: an MCAP log converted to .rrd (``maglev view LOG --rrd OUT``) and the live bridge
 (``maglev view --rrd OUT``), read back with rerun's own reader (``rerun.chunk.RrdReader``):
 entities, sample counts, the ``sim_time`` timeline from the stamps. Missing rerun -> install hint.
 

@@ -1,4 +1,5 @@
-"""The shipped recordings are reproducible: re-running their scenario through the real graph
+"""
+The shipped recordings are reproducible: re-running their scenario through the real graph
 (every node its own process, lockstep, SHM, with the monitor and the recorder) gives the same
 messages on every loop topic and on the monitor's outputs as ``bags/``: same stamps, same
 channels, the values equal to 1e-9 relative on the loop topics and 1e-6 on the monitor's (the

@@ -1,4 +1,5 @@
-"""The monitor's synthetic runs are the testbed's loop: one lockstep graph run, bit for bit.
+"""
+The monitor's synthetic runs are the testbed's loop: one lockstep graph run, bit for bit.
 
 ``tests/helpers/synthetic_loop.py`` chains the testbed's own models (aero, plant start and
 ``rk4_step``, sensor, controller with its rate estimator) in one process as the nodes chain them.

@@ -1,4 +1,5 @@
-"""Integration: the real node graph (4 processes, SHM, lockstep 1 kHz, ideal sensors, steady wind)
+"""
+Integration: the real node graph (4 processes, SHM, lockstep 1 kHz, ideal sensors, steady wind)
 brackets the sampled-data critical speeds of docs/model.md section 7.
 
 A: C_L = -0.03, ka = 50, v_A,eff = 668.66 km/h (d = 0) and 548.14 km/h (control_delay_steps = 1);

@@ -1,4 +1,5 @@
-"""Integration: the loop that runs is the sampled-data model, and lockstep is deterministic.
+"""
+Integration: the loop that runs is the sampled-data model, and lockstep is deterministic.
 
 * 300 km/h (C_L = -0.03, pair well damped), 10 s lockstep at 1 kHz: the frequency and decay rate
   fitted to the gap oscillation match the sampled-data pair (-0.180 +- 6.320j) within 2 % and 5 %,

@@ -1,4 +1,5 @@
-"""ros_params: node parameters declared from the schema, validated on change (in-process rclpy node).
+"""
+ros_params: node parameters declared from the schema, validated on change (in-process rclpy node).
 
 About 2 s wall.
 """

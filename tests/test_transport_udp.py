@@ -1,4 +1,5 @@
-"""Lockstep over UDPv4 gives the same run as over shared memory, bit for bit.
+"""
+Lockstep over UDPv4 gives the same run as over shared memory, bit for bit.
 
 The same short scenario (constant 500 km/h, gusts and realistic sensors on, fixed seed, so every
 random stream is exercised) runs once over SHM and once over UDPv4 on loopback, and the plant's

@@ -1,4 +1,5 @@
-"""``maglev analyze``: critical speeds, the study's tables, figures and (delegated) log analysis.
+"""
+``maglev analyze``: critical speeds, the study's tables, figures and (delegated) log analysis.
 
 Sub-commands
 ------------
@@ -107,7 +108,8 @@ def _pairs(values: np.ndarray) -> list[list[float | None]]:
 
 
 def table_rows(kind: str, ka_values: Sequence[float] = (50.0, 60.0)) -> list[dict[str, Any]]:
-    """Rows of Table 2 (``kind='A'``, upward lift) or Table 3 (``kind='B'``, downward lift).
+    """
+    Rows of Table 2 (``kind='A'``, upward lift) or Table 3 (``kind='B'``, downward lift).
 
     Returns
     -------
@@ -137,7 +139,8 @@ def table_rows(kind: str, ka_values: Sequence[float] = (50.0, 60.0)) -> list[dic
 
 
 def printed_vb_formula(p: ph.MaglevParams) -> float | None:
-    """Critical speed B (m/s) by the study's *printed* Eq. 22, with its extra ``1/delta0^2``.
+    """
+    Critical speed B (m/s) by the study's *printed* Eq. 22, with its extra ``1/delta0^2``.
 
     Kept only to show the misprint: it is dimensionally wrong and does not give Table 3.
     """
@@ -260,7 +263,8 @@ def _instability(ins: ph.Instability) -> dict[str, Any]:
 def critical_report(
     values: dict[str, Any], max_speed_kmh: float = DEFAULT_MAX_SPEED_KMH
 ) -> dict[str, Any]:
-    """Everything ``maglev analyze critical`` reports for one validated parameter set.
+    """
+    Everything ``maglev analyze critical`` reports for one validated parameter set.
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""``maglev analyze log PATH``: re-run the monitor's estimation offline on a recorded run.
+"""
+``maglev analyze log PATH``: re-run the monitor's estimation offline on a recorded run.
 
 Reads a ROS 2 MCAP log (:mod:`maglev_ros.io.mcap_io`) -- or an ``.npz`` of aligned arrays ``t, gap,
 current, speed, wind_speed, lift`` (optional ``voltage, gap_acceleration``), e.g. synthetic data
@@ -36,9 +37,9 @@ KMH = 3.6
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='maglev analyze log',
-        description=__doc__.splitlines()[0],
+        description=__doc__.strip().splitlines()[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog='\n'.join(__doc__.splitlines()[2:]),
+        epilog='\n'.join(__doc__.strip().splitlines()[2:]),
     )
     p.add_argument('path', metavar='PATH', help='recorded run (.mcap) or arrays (.npz)')
     p.add_argument(

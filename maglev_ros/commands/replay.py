@@ -1,4 +1,5 @@
-"""maglev replay: publish a recorded MCAP log on its topics with the recorded timing.
+"""
+maglev replay: publish a recorded MCAP log on its topics with the recorded timing.
 
 ``maglev replay PATH.mcap [--rate R] [--topics T ...] [--loop] [--clock] [--wait-subscribers S]``
 publishes every recorded message (the recorded CDR bytes, no re-encoding) on its topic, spaced
@@ -23,7 +24,7 @@ from maglev_ros.params import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='maglev replay', description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog='maglev replay', description=__doc__.strip().splitlines()[0])
     p.add_argument('path', help='MCAP file to play')
     p.add_argument(
         '--rate',

@@ -1,4 +1,5 @@
-"""maglev run: start the testbed graph (every node its own OS process) and report the run.
+"""
+maglev run: start the testbed graph (every node its own OS process) and report the run.
 
 Examples::
 
@@ -29,9 +30,9 @@ from maglev_ros import runner
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='maglev run',
-        description=__doc__.splitlines()[0],
+        description=__doc__.strip().splitlines()[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog='\n'.join(__doc__.splitlines()[2:]),
+        epilog='\n'.join(__doc__.strip().splitlines()[2:]),
     )
     p.add_argument(
         '--config', metavar='FILE', help='parameter file (default: msg_config/params.yaml)'

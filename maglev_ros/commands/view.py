@@ -1,4 +1,5 @@
-"""maglev view: rerun view of the testbed, live or from an MCAP log.
+"""
+maglev view: rerun view of the testbed, live or from an MCAP log.
 
 * ``maglev view PATH.mcap --rrd OUT.rrd`` converts a log for offline viewing (``rerun OUT.rrd``);
 * ``maglev view PATH.mcap --spawn`` / ``--connect [URL]`` sends a log to a viewer;
@@ -18,7 +19,7 @@ from maglev_ros.params import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='maglev view', description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog='maglev view', description=__doc__.strip().splitlines()[0])
     p.add_argument('path', nargs='?', help='MCAP log to convert/show (omit for the live graph)')
     sink = p.add_mutually_exclusive_group(required=True)
     sink.add_argument('--rrd', metavar='OUT.rrd', help='save to an .rrd file')

@@ -1,4 +1,5 @@
-"""CDR bytes of the testbed's ``sensor_msgs/JointState`` and ``rosgraph_msgs/Clock``, without rclpy.
+"""
+CDR bytes of the testbed's ``sensor_msgs/JointState`` and ``rosgraph_msgs/Clock``, without rclpy.
 
 The lockstep nodes publish and take these two types serialized (``publisher.publish(bytes)``,
 ``create_subscription(..., raw=True)``): converting a ``JointState`` to and from its rclpy
@@ -80,7 +81,8 @@ def _split_stamp(stamp_ns: int) -> tuple[int, int]:
 
 
 class _Writer:
-    """Little-endian CDR writer with zero padding (alignment counted after the header).
+    """
+    Little-endian CDR writer with zero padding (alignment counted after the header).
 
     Records where padding and float64 values went (``gaps``: ``(start, stop)`` byte ranges), so
     a layout knows which bytes are fixed.
@@ -146,7 +148,8 @@ def encode_joint_state(
     effort: Sequence[float] = (),
     frame_id: str = '',
 ) -> bytes:
-    """Serialize a ``sensor_msgs/JointState`` to little-endian CDR.
+    """
+    Serialize a ``sensor_msgs/JointState`` to little-endian CDR.
 
     Parameters
     ----------
@@ -225,7 +228,8 @@ class _Reader:
 
 
 def decode_joint_state(buf: bytes) -> JointStateData:
-    """Deserialize a CDR ``sensor_msgs/JointState`` of either byte order.
+    """
+    Deserialize a CDR ``sensor_msgs/JointState`` of either byte order.
 
     Parameters
     ----------
@@ -263,7 +267,8 @@ def decode_joint_state(buf: bytes) -> JointStateData:
 
 
 class JointStateLayout:
-    """A ``JointState`` with fixed ``frame_id``, ``name`` and array lengths: bytes at fixed offsets.
+    """
+    A ``JointState`` with fixed ``frame_id``, ``name`` and array lengths: bytes at fixed offsets.
 
     Parameters
     ----------
@@ -340,7 +345,8 @@ class JointStateLayout:
         return self._pos_off
 
     def encode(self, stamp_ns: int, position: Sequence[float]) -> bytes:
-        """The message's bytes for ``stamp_ns`` and ``position`` (``velocity``/``effort`` zeros).
+        """
+        The message's bytes for ``stamp_ns`` and ``position`` (``velocity``/``effort`` zeros).
 
         Parameters
         ----------
@@ -370,7 +376,8 @@ class JointStateLayout:
         return bytes(t)
 
     def matches(self, buf: bytes) -> bool:
-        """Whether ``buf`` is a little-endian message of exactly this layout.
+        """
+        Whether ``buf`` is a little-endian message of exactly this layout.
 
         Every byte except the stamp, the float64 values and the padding must equal the layout's;
         bytes after the message (slack) are allowed.
@@ -404,7 +411,8 @@ class JointStateLayout:
 
 
 class JointStateReader:
-    """Reads serialized ``JointState`` messages of one topic: fast for known layouts, checked.
+    """
+    Reads serialized ``JointState`` messages of one topic: fast for known layouts, checked.
 
     Parameters
     ----------
@@ -450,7 +458,8 @@ class JointStateReader:
         return itemgetter(*idx)
 
     def read(self, buf: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...]]:
-        """``(stamp_ns, names, values)`` of one serialized message.
+        """
+        ``(stamp_ns, names, values)`` of one serialized message.
 
         ``names`` are ``fields`` (if given) or the message's ``name`` list; ``values`` the
         ``position`` values in that order.
@@ -496,7 +505,8 @@ def encode_clock(stamp_ns: int) -> bytes:
 
 
 def decode_clock(buf: bytes) -> int:
-    """``clock`` (integer ns) of a serialized ``rosgraph_msgs/Clock`` of either byte order.
+    """
+    ``clock`` (integer ns) of a serialized ``rosgraph_msgs/Clock`` of either byte order.
 
     Raises
     ------

@@ -1,4 +1,5 @@
-"""ROS 2 MCAP recording and reading, without rclpy.
+"""
+ROS 2 MCAP recording and reading, without rclpy.
 
 Files written here follow the MCAP ``ros2`` profile exactly as rosbag2's MCAP storage plugin
 (Jazzy) writes them, so ``ros2 bag play`` / ``ros2 bag info``, Foxglove, ``mcap`` and ``rosbags``
@@ -90,7 +91,8 @@ class McapError(Exception):
 
 
 def msg_search_paths() -> list[Path]:
-    """Share directories searched for ``<pkg>/msg/<Type>.msg``, most specific first.
+    """
+    Share directories searched for ``<pkg>/msg/<Type>.msg``, most specific first.
 
     ``AMENT_PREFIX_PATH`` entries (a sourced ROS install), the ament index of the running Python,
     and ``sys.prefix/share`` (the PyPI wheels put the ``.msg`` files into the venv there).
@@ -165,7 +167,8 @@ def _split_type_name(type_name: str) -> tuple[str, str, str]:
 
 
 def message_definition(type_name: str, search: Sequence[Path] | None = None) -> str:
-    """Full ``ros2msg`` schema text of ``type_name`` with every dependency (rosbag2 layout).
+    """
+    Full ``ros2msg`` schema text of ``type_name`` with every dependency (rosbag2 layout).
 
     Parameters
     ----------
@@ -206,7 +209,8 @@ def message_definition(type_name: str, search: Sequence[Path] | None = None) -> 
 def stamp_reader(
     type_name: str, search: Sequence[Path] | None = None
 ) -> Callable[[bytes], int | None] | None:
-    """A function reading the stamp (integer ns) from a CDR message of ``type_name``, or None.
+    """
+    A function reading the stamp (integer ns) from a CDR message of ``type_name``, or None.
 
     Types whose first field is ``std_msgs/Header`` (``header.stamp``) or ``builtin_interfaces/Time``
     (``rosgraph_msgs/Clock.clock``) start their CDR payload with ``int32 sec, uint32 nanosec``
@@ -246,7 +250,8 @@ def stamp_reader(
 
 @dataclass(frozen=True)
 class QosSpec:
-    """One offered QoS profile as rosbag2 records it (policy names as rmw spells them).
+    """
+    One offered QoS profile as rosbag2 records it (policy names as rmw spells them).
 
     Durations are ``(sec, nsec)``; :data:`_INFINITE` is rmw's infinite duration.
     """
@@ -341,7 +346,8 @@ def _rosbag2_serialized_metadata(
     custom: Mapping[str, str],
     ros_distro: str,
 ) -> str:
-    """``serialized_metadata`` of the ``rosbag2`` metadata record (BagMetadata, version 9).
+    """
+    ``serialized_metadata`` of the ``rosbag2`` metadata record (BagMetadata, version 9).
 
     Same keys as rosbag2's ``YAML::convert<BagMetadata>`` writes for version 9. The topic list is
     left empty on purpose: rosbag2's MCAP reader rebuilds it from the channel records (names,
@@ -409,7 +415,8 @@ class _DirectStream:
 
 
 class McapRecordingWriter:
-    """Typed, crash-safe ROS 2 MCAP writer for serialized (CDR) messages.
+    """
+    Typed, crash-safe ROS 2 MCAP writer for serialized (CDR) messages.
 
     Parameters
     ----------
@@ -544,7 +551,8 @@ class McapRecordingWriter:
         qos: Sequence[QosSpec] = (DEFAULT_QOS,),
         definition: str | None = None,
     ) -> int:
-        """Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns the channel id.
+        """
+        Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns the channel id.
 
         The schema text is resolved with :func:`message_definition` unless given. Registering the
         same topic again with the same type returns the existing id.
@@ -581,7 +589,8 @@ class McapRecordingWriter:
         publish_time: int | None = None,
         sequence: int = 0,
     ) -> None:
-        """Append one serialized message (CDR bytes) on a registered ``topic``.
+        """
+        Append one serialized message (CDR bytes) on a registered ``topic``.
 
         ``log_time`` is the receive time, ``publish_time`` the header stamp (or send time);
         both integer ns. Defaults: ``publish_time = log_time``.
@@ -629,7 +638,8 @@ class McapRecordingWriter:
         self._chunk_pub.clear()
 
     def flush_if_older(self, now_ns: int) -> bool:
-        """Close the open chunk if its first message is ``chunk_duration`` or more older than ``now_ns``.
+        """
+        Close the open chunk if its first message is ``chunk_duration`` or more older than ``now_ns``.
 
         Call it from a periodic timer so that a quiet topic does not keep data in memory.
         """
@@ -738,7 +748,8 @@ class ReadReport:
 
 
 class McapRecordingReader:
-    """Sequential, damage-tolerant reader of ROS 2 MCAP files (no summary section needed).
+    """
+    Sequential, damage-tolerant reader of ROS 2 MCAP files (no summary section needed).
 
     Reads records in file order; a chunk whose CRC or compression is broken is skipped (counted),
     a truncated tail ends the iteration. After iteration :attr:`report` says what was readable.
@@ -924,7 +935,8 @@ def read_metadata(source) -> dict[str, dict[str, str]]:
 def recover(
     source: str | os.PathLike, output: str | os.PathLike, *, compression: str = 'zstd'
 ) -> ReadReport:
-    """Rewrite the readable part of a truncated or damaged MCAP file as a finished file.
+    """
+    Rewrite the readable part of a truncated or damaged MCAP file as a finished file.
 
     The equivalent of ``mcap recover``; the command line is ``maglev replay --recover PATH``.
     Schemas, channels (with their QoS metadata), metadata records and every message in a

@@ -1,4 +1,5 @@
-"""Log testbed data to rerun (rerun-sdk 0.41), without rclpy.
+"""
+Log testbed data to rerun (rerun-sdk 0.41), without rclpy.
 
 Entity tree (one timeline, ``sim_time``, a duration taken from the message stamps):
 
@@ -77,7 +78,8 @@ def entity_prefix(topic: str) -> str:
 
 
 class RerunView:
-    """Feeds rerun from testbed messages.
+    """
+    Feeds rerun from testbed messages.
 
     Parameters
     ----------
@@ -220,7 +222,8 @@ class RerunView:
                 self.counts[entity] = self.counts.get(entity, 0) + 1
 
     def diagnostics(self, stamp_ns: int, statuses: Iterable[tuple[int, str, str]]) -> None:
-        """``/diagnostics``: ``(level, name, message)`` per status -> ``monitor/flags`` text events.
+        """
+        ``/diagnostics``: ``(level, name, message)`` per status -> ``monitor/flags`` text events.
 
         A status is logged when its level changes, and every time while it is WARN or worse
         and its message changes.
@@ -295,7 +298,8 @@ class RerunView:
 def convert_mcap(
     mcap_path: str | Path, rrd_path: str | Path, *, topics: Iterable[str] | None = None
 ):
-    """Convert an MCAP log to an ``.rrd`` file; returns ``(entity counts, read report)``.
+    """
+    Convert an MCAP log to an ``.rrd`` file; returns ``(entity counts, read report)``.
 
     A damaged log is converted as far as it is readable (see the report).
     """

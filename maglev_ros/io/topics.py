@@ -1,4 +1,5 @@
-"""Topic names, message types and field layouts of the testbed (no rclpy import).
+"""
+Topic names, message types and field layouts of the testbed (no rclpy import).
 
 This is the interface contract between nodes: any node may be replaced by real hardware or
 another implementation that publishes and subscribes the same topics. Every message is a
@@ -129,7 +130,8 @@ OBSERVER_SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
 
 
 def required_subscribers(topic: str, run_nodes) -> frozenset[str]:
-    """Nodes that must be matched on ``topic`` before its first lockstep message.
+    """
+    Nodes that must be matched on ``topic`` before its first lockstep message.
 
     ``run_nodes``: the run's node names (the ``wait_for_nodes`` parameter, comma-separated, or
     an iterable).
@@ -146,7 +148,8 @@ def required_subscribers(topic: str, run_nodes) -> frozenset[str]:
 
 
 def stamp_of_step(step: int, control_rate: float) -> int:
-    """Stamp (integer ns) of control step ``k``: ``round(k * 1e9 / control_rate)``.
+    """
+    Stamp (integer ns) of control step ``k``: ``round(k * 1e9 / control_rate)``.
 
     All nodes use this one function, so stamps can be compared exactly in the handshake.
     """

@@ -1,4 +1,5 @@
-"""PNG figures of ``maglev analyze figures`` (matplotlib, Agg backend; no rclpy import).
+"""
+PNG figures of ``maglev analyze figures`` (matplotlib, Agg backend; no rclpy import).
 
 Figures 2-13 follow the study: the real part of the complex pair and the real eigenvalue
 against speed for |C_L| = 0.01 ... 0.06, upward and downward lift, ka = 50 and 60 (Figs 2-9);
@@ -122,7 +123,8 @@ def _sampled_vs_rate(plt, path: Path) -> None:
 
 
 def write_figures(out: str | os.PathLike) -> list[Path]:
-    """Write every figure into ``out`` (created if missing) and return the written paths.
+    """
+    Write every figure into ``out`` (created if missing) and return the written paths.
 
     Raises
     ------

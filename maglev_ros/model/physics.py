@@ -1,4 +1,5 @@
-"""Physics core: EMS magnet model, equilibrium, linearisation, stability and critical speeds.
+"""
+Physics core: EMS magnet model, equilibrium, linearisation, stability and critical speeds.
 
 No rclpy import: the nodes, the runner, replay, the offline analysis and the tests all use this
 module. Equations and numbers are those of docs/model.md sections 1-6 (continuous time); the
@@ -59,7 +60,8 @@ ArrayLike = Any
 
 @dataclass(frozen=True)
 class MaglevParams:
-    """Physical parameters and controller gains (SI units).
+    """
+    Physical parameters and controller gains (SI units).
 
     Any field may be a NumPy array; the analysis functions broadcast over them.
 
@@ -127,7 +129,8 @@ class MaglevParams:
 
 
 class Equilibrium(NamedTuple):
-    """Operating point at the nominal gap for a given lift.
+    """
+    Operating point at the nominal gap for a given lift.
 
     ``exists`` is False where ``m*g + F_lift <= 0`` (the magnet cannot be held); there current
     and voltage are NaN.
@@ -149,7 +152,8 @@ class LinearModel(NamedTuple):
 
 
 def lift_force(p: MaglevParams, speed: ArrayLike) -> np.ndarray:
-    """Aerodynamic lift ``F_lift = C_L*rho*A_v*(U + v)^2/2`` (N, positive downward).
+    """
+    Aerodynamic lift ``F_lift = C_L*rho*A_v*(U + v)^2/2`` (N, positive downward).
 
     Parameters
     ----------
@@ -169,7 +173,8 @@ def inductance(p: MaglevParams, gap: ArrayLike | None = None) -> np.ndarray:
 def equilibrium(
     p: MaglevParams, speed: ArrayLike = 0.0, lift: ArrayLike | None = None
 ) -> Equilibrium:
-    """Current and voltage that hold the nominal gap against weight plus lift.
+    """
+    Current and voltage that hold the nominal gap against weight plus lift.
 
     Parameters
     ----------
@@ -206,7 +211,8 @@ def linearize(p: MaglevParams, current: ArrayLike) -> LinearModel:
 
 
 def state_space(p: MaglevParams, current: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Linear plant ``dx/dt = A x + B u`` and feedback ``u = K x`` for ``x = [z, dz, i]``.
+    """
+    Linear plant ``dx/dt = A x + B u`` and feedback ``u = K x`` for ``x = [z, dz, i]``.
 
     From ``m*z'' = -ki*i + kc*z`` and ``u = R*i + L0*di/dt - ki*dz``; the controller
     ``u = kp*z + kd*dz + ka*z''`` with ``z''`` replaced by the plant equation.
@@ -249,7 +255,8 @@ def state_space(p: MaglevParams, current: ArrayLike) -> tuple[np.ndarray, np.nda
 def characteristic_coefficients(
     p: MaglevParams, current: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Coefficients of ``lambda^3 + a1*lambda^2 + a2*lambda + a3`` of the closed loop at ``I0``.
+    """
+    Coefficients of ``lambda^3 + a1*lambda^2 + a2*lambda + a3`` of the closed loop at ``I0``.
 
     ``a1 = R/L0 + ka*I0/(delta0*m)``, ``a2 = kd*I0/(delta0*m)``,
     ``a3 = kp*I0/(delta0*m) - R*I0^2/(delta0^2*m)`` (docs/model.md section 3).
@@ -265,7 +272,8 @@ def characteristic_coefficients(
 def closed_loop_eigenvalues(
     p: MaglevParams, speed: ArrayLike = 0.0, *, current: ArrayLike | None = None
 ) -> np.ndarray:
-    """Continuous closed-loop eigenvalues (1/s), shape ``(..., 3)``.
+    """
+    Continuous closed-loop eigenvalues (1/s), shape ``(..., 3)``.
 
     Sorted as ``[pair with Im > 0, pair with Im < 0, real root]`` when there is a complex pair,
     otherwise by descending real part. NaN where no equilibrium exists.
@@ -301,7 +309,8 @@ def _sort_eigenvalues(eig: np.ndarray) -> np.ndarray:
 
 
 def split_eigenvalues(eig: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """Split continuous eigenvalues into the oscillatory and the non-oscillatory spectral abscissa.
+    """
+    Split continuous eigenvalues into the oscillatory and the non-oscillatory spectral abscissa.
 
     Returns
     -------
@@ -319,7 +328,8 @@ def split_eigenvalues(eig: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, n
 def routh_hurwitz_margins(
     p: MaglevParams, speed: ArrayLike = 0.0, *, current: ArrayLike | None = None
 ) -> dict[str, np.ndarray]:
-    """Routh-Hurwitz quantities: stable iff ``a1 > 0``, ``a3 > 0`` and ``a1*a2 - a3 > 0``.
+    """
+    Routh-Hurwitz quantities: stable iff ``a1 > 0``, ``a3 > 0`` and ``a1*a2 - a3 > 0``.
 
     Returns
     -------
@@ -340,7 +350,8 @@ def is_stable(p: MaglevParams, speed: ArrayLike = 0.0) -> np.ndarray:
 
 
 def critical_load_A(p: MaglevParams) -> np.ndarray:
-    """Total load ``m*g + F_lift`` (N) at the Hopf boundary ``a1*a2 = a3``.
+    """
+    Total load ``m*g + F_lift`` (N) at the Hopf boundary ``a1*a2 = a3``.
 
     docs/model.md section 4.
     """
@@ -367,7 +378,8 @@ def critical_load_B(p: MaglevParams) -> np.ndarray:
 
 
 def speed_for_load(p: MaglevParams, load: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Vehicle speed at which weight plus lift equals ``load``.
+    """
+    Vehicle speed at which weight plus lift equals ``load``.
 
     ``v = sqrt((load - m*g)/(C_L*rho*A_v/2)) - U``; it is reached only where the radicand is
     positive and ``v >= 0``.
@@ -386,7 +398,8 @@ def speed_for_load(p: MaglevParams, load: ArrayLike) -> tuple[np.ndarray, np.nda
 
 
 def critical_speed_A(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
-    """Critical speed of type A (Hopf), closed form. Returns ``(speed m/s, reached)``.
+    """
+    Critical speed of type A (Hopf), closed form. Returns ``(speed m/s, reached)``.
 
     Reached only as a *loss* of stability: the Hopf margin ``a1*a2 - a3`` is
     ``c*((R*kd/L0 - kp) + (ka*kd + m*R)*c)`` with ``c = I0/(delta0*m)``, so a boundary at positive
@@ -399,7 +412,8 @@ def critical_speed_A(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
 
 
 def critical_speed_B(p: MaglevParams) -> tuple[np.ndarray, np.ndarray]:
-    """Critical speed of type B (static), closed form. Returns ``(speed m/s, reached)``.
+    """
+    Critical speed of type B (static), closed form. Returns ``(speed m/s, reached)``.
 
     Note: the study's printed formula (its Eq. 22) divides by an extra ``delta0^2``; that is
     dimensionally wrong and does not reproduce its Table 3. This is the corrected formula.
@@ -440,7 +454,8 @@ def critical_speeds(p: MaglevParams) -> dict[str, CriticalSpeed]:
 
 
 def max_holdable_speed(p: MaglevParams) -> float:
-    """Speed (m/s) beyond which upward lift exceeds the weight (inf for downward or no lift).
+    """
+    Speed (m/s) beyond which upward lift exceeds the weight (inf for downward or no lift).
 
     0 when the magnet cannot be held even at rest (``m*g + F_lift(0) <= 0``).
     """
@@ -464,7 +479,8 @@ def scan_first_instability(
     abscissa=None,
     xtol: float = 1e-7,
 ) -> Instability:
-    """Find the first speed at which the loop loses stability, by an eigenvalue scan.
+    """
+    Find the first speed at which the loop loses stability, by an eigenvalue scan.
 
     The spectral abscissa (largest real part, or for a sampled loop ``log`` of the spectral
     radius) is evaluated on a grid of speeds from 0 to ``max_speed`` (or to where the lift
@@ -539,7 +555,8 @@ def gap_acceleration(p: MaglevParams, gap: float, current: float, lift: float) -
 
 
 def dynamics(t: float, x: ArrayLike, u: ArrayLike, p: MaglevParams) -> np.ndarray:
-    """Checked public form of the nonlinear plant ``dx/dt = f(t, x, u)``.
+    """
+    Checked public form of the nonlinear plant ``dx/dt = f(t, x, u)``.
 
     Parameters
     ----------
@@ -577,8 +594,10 @@ class _PlantConstants(NamedTuple):
         return cls(float(p.force_constant), float(p.mass), float(p.gravity), float(p.resistance))
 
     def gap_acceleration(self, gap: float, current: float, lift: float) -> float:
-        """``Z''`` (m/s^2) in plain floats, the same operations as the integrator's right-hand side
-        (the plant publishes it with each state)."""
+        """
+        ``Z''`` (m/s^2) in plain floats, the same operations as the integrator's right-hand side
+        (the plant publishes it with each state).
+        """
         return (
             self.gravity
             - self.force_constant * current * current / (gap * gap * self.mass)
@@ -623,7 +642,8 @@ class StepFlags(NamedTuple):
 def plant_start(
     p: MaglevParams, lift: float, gap_offset: float = 0.0
 ) -> tuple[tuple[float, float, float], float, bool]:
-    """Where the plant starts: at rest at ``delta0 + gap_offset``, carrying the load there.
+    """
+    Where the plant starts: at rest at ``delta0 + gap_offset``, carrying the load there.
 
     The magnet displaced statically, with the current that carries the load at that gap
     (``F ~ (I/Z)^2``, so ``I = I0*(delta0 + offset)/delta0``): a clean excitation of the
@@ -666,7 +686,8 @@ def rk4_step(
     dt: float,
     substeps: int = 10,
 ) -> tuple[tuple[float, float, float], StepFlags]:
-    """Advance the nonlinear plant by ``dt`` with fixed-step RK4, voltage and lift held.
+    """
+    Advance the nonlinear plant by ``dt`` with fixed-step RK4, voltage and lift held.
 
     Limits are applied after every sub-step: voltage saturated, gap clamped to
     ``[contact_gap, stop_gap]`` with the gap rate zeroed into the limit (inelastic contact),

@@ -1,4 +1,5 @@
-"""Sampled-data (digital, delayed) closed loop and its critical speeds (docs/model.md section 7).
+"""
+Sampled-data (digital, delayed) closed loop and its critical speeds (docs/model.md section 7).
 
 No rclpy import. The convention, used everywhere in the project: the controller samples
 ``z, dz, z''`` at ``t_k = k*T`` (``T = 1/control_rate``), computes ``u_k = kp*z_k + kd*dz_k +
@@ -44,7 +45,8 @@ __all__ = [
 
 
 def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation of ``dx/dt = A x + B u``.
+    """
+    Exact zero-order-hold discretisation of ``dx/dt = A x + B u``.
 
     Parameters
     ----------
@@ -70,7 +72,8 @@ def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray,
 def closed_loop_matrix(
     p: MaglevParams, current, control_rate: float, delay_steps: int = 0
 ) -> np.ndarray:
-    """One-step transition matrix of the sampled loop at operating current ``I0``.
+    """
+    One-step transition matrix of the sampled loop at operating current ``I0``.
 
     ``d = 0``: ``x_{k+1} = (Phi + Gamma K) x_k``. ``d >= 1``: state ``[x_k, u_{k-1}, ..., u_{k-d}]``,
     ``x_{k+1} = Phi x_k + Gamma u_{k-d}``, ``u_k = K x_k`` enters the delay line.
@@ -101,7 +104,8 @@ def closed_loop_matrix(
 def sampled_eigenvalues(
     p: MaglevParams, speed=0.0, control_rate: float = 1000.0, delay_steps: int = 0, *, current=None
 ) -> np.ndarray:
-    """Eigenvalues (multipliers ``mu``) of the sampled loop, shape ``(..., 3 + d)``, by descending modulus.
+    """
+    Eigenvalues (multipliers ``mu``) of the sampled loop, shape ``(..., 3 + d)``, by descending modulus.
 
     NaN where no equilibrium exists.
     """
@@ -127,7 +131,8 @@ def spectral_radius(
 
 
 def split_multipliers(mu: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """``log`` of the largest oscillatory and of the largest real-positive multiplier modulus.
+    """
+    ``log`` of the largest oscillatory and of the largest real-positive multiplier modulus.
 
     Oscillatory: complex multipliers and real negative ones (a period-2 oscillation), the
     sampled counterpart of critical state A. Static: real positive multipliers (crossing +1,
@@ -179,7 +184,8 @@ def sampled_critical_speeds(
     max_speed: float = 10000 / 3.6,
     points: int = 1001,
 ) -> SampledCriticalSpeeds:
-    """Speeds at which the sampled loop's oscillatory (A) and static (B) multipliers reach modulus 1.
+    """
+    Speeds at which the sampled loop's oscillatory (A) and static (B) multipliers reach modulus 1.
 
     Each kind is located separately: the first grid speed where its measure becomes >= 0,
     refined by Brent's method (1e-7 m/s). A kind already unstable at rest is reported at 0 m/s.
@@ -205,7 +211,8 @@ def sampled_critical_speeds(
 def critical_speeds_from_abscissa(
     p: MaglevParams, abscissa, max_speed: float = 10000 / 3.6, points: int = 1001
 ) -> SampledCriticalSpeeds:
-    """Critical speeds A and B of any discrete loop given its ``abscissa(speeds) -> (osc, static)``.
+    """
+    Critical speeds A and B of any discrete loop given its ``abscissa(speeds) -> (osc, static)``.
 
     The scan of :func:`sampled_critical_speeds`, shared with loop models that add an estimator or
     latency (:class:`maglev_ros.testbed.control.LoopModel`).

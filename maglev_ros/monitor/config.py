@@ -1,4 +1,5 @@
-"""The monitor's configuration (no rclpy import).
+"""
+The monitor's configuration (no rclpy import).
 
 :class:`MonitorConfig` holds everything the estimators, the flag logic and the input health need,
 in SI units; :meth:`MonitorConfig.from_mapping` builds it from a validated parameter mapping.
@@ -25,7 +26,8 @@ uses them."""
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    """Everything the monitor needs, SI units.
+    """
+    Everything the monitor needs, SI units.
 
     Attributes
     ----------
@@ -72,8 +74,10 @@ class MonitorConfig:
 
     @property
     def designed_delay_steps(self) -> int:
-        """The loop's delay before one is measured: ``control_delay_steps`` (+1 in realtime,
-        where a command acts at the earliest in the step after its sample)."""
+        """
+        The loop's delay before one is measured: ``control_delay_steps`` (+1 in realtime,
+        where a command acts at the earliest in the step after its sample).
+        """
         return self.control_delay_steps + (1 if self.realtime else 0)
 
     @classmethod

@@ -1,4 +1,5 @@
-"""Channel names of the monitor's JointState topics (no imports beyond the standard library).
+"""
+Channel names of the monitor's JointState topics (no imports beyond the standard library).
 
 ``MONITOR_EIGENVALUES`` and ``MONITOR_MARGINS`` (see :mod:`maglev_ros.io.topics`) are
 ``sensor_msgs/JointState`` messages whose ``name[i]`` labels ``position[i]``. Values are SI

@@ -1,4 +1,5 @@
-"""4. Flags: OK/WARN/ERROR of the critical-speed status and its one-line message (no rclpy import).
+"""
+4. Flags: OK/WARN/ERROR of the critical-speed status and its one-line message (no rclpy import).
 
 :class:`FlagLogic` raises a level only after ``persistence`` consecutive updates ask for it and
 lowers it only after as many updates no longer do, with a hysteresis band;
@@ -32,7 +33,8 @@ class Status(NamedTuple):
 
 
 class FlagLogic:
-    """OK/WARN/ERROR of the critical-speed status, robust to noise.
+    """
+    OK/WARN/ERROR of the critical-speed status, robust to noise.
 
     Conditions (each update):
 
@@ -68,7 +70,8 @@ class FlagLogic:
         self.reasons: list[str] = []
 
     def set_thresholds(self, warn_margin: float, warn_real_part: float, persistence: int) -> None:
-        """Change the WARN thresholds and the persistence; the present level and counts stay.
+        """
+        Change the WARN thresholds and the persistence; the present level and counts stay.
 
         Parameters
         ----------
@@ -172,8 +175,10 @@ def critical_message(
     reasons: list[str],
     loop_delay_steps: float | None = None,
 ) -> str:
-    """Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go (loop delay
-    1.00 steps)``; the delay (measured, sample to command acting) is that of the modelled loop."""
+    """
+    Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go (loop delay
+    1.00 steps)``; the delay (measured, sample to command acting) is that of the modelled loop.
+    """
     data_driven = bool(reasons) and all('identified' in r for r in reasons)
     if model is not None and model.nearest_kind is not None:
         k = model.nearest_kind

@@ -1,4 +1,5 @@
-"""Input health: counts and ages of the monitor's inputs, and their status (no rclpy import).
+"""
+Input health: counts and ages of the monitor's inputs, and their status (no rclpy import).
 
 :meth:`InputHealth.status` only reads: any number of callers (the monitor's update, the node's
 watchdog, a test) may ask for it. The "invalid since the last report" count is cleared by
@@ -20,7 +21,8 @@ SENSOR, COMMAND, AERO = 'sensor', 'command', 'aero'
 
 
 class InputHealth:
-    """Counts and ages of the monitor's inputs; ERROR when one is stale, missing or invalid.
+    """
+    Counts and ages of the monitor's inputs; ERROR when one is stale, missing or invalid.
 
     Parameters
     ----------
@@ -46,7 +48,8 @@ class InputHealth:
             self._invalid_since_report[topic] = self._invalid_since_report.get(topic, 0) + 1
 
     def seen_many(self, topic: str, now: float, received: int, invalid: int) -> None:
-        """Record ``received`` messages of ``topic`` at once, ``invalid`` of them invalid.
+        """
+        Record ``received`` messages of ``topic`` at once, ``invalid`` of them invalid.
 
         As many :meth:`seen` calls; the input's age restarts at ``now`` when any was valid.
         """
@@ -62,7 +65,8 @@ class InputHealth:
         return dict(self._invalid_since_report)
 
     def status(self, now: float) -> Status:
-        """Status at ``now`` (reads only).
+        """
+        Status at ``now`` (reads only).
 
         ERROR if any input is missing, stale or had invalid values since the last report.
         """

@@ -1,4 +1,5 @@
-"""2. The data-driven estimate: ARMAX identification of the closed loop (no rclpy import).
+"""
+2. The data-driven estimate: ARMAX identification of the closed loop (no rclpy import).
 
 An ARMAX(3, 4, 3) model from the measured lift (input; the gusts are the excitation) to the
 measured gap (output), identified over a sliding window by pseudo-linear regression
@@ -22,7 +23,8 @@ __all__ = ['DataEstimate', 'identify_armax', 'DataDrivenEstimator']
 
 
 class DataEstimate(NamedTuple):
-    """Identified closed-loop eigenvalues over one window (s-plane equivalents, 1/s).
+    """
+    Identified closed-loop eigenvalues over one window (s-plane equivalents, 1/s).
 
     ``pair`` is NaN when the model has no complex pair; ``real_root`` NaN when it has no real
     pole. Standard deviations from the least-squares covariance (first order).
@@ -72,7 +74,8 @@ def identify_armax(
     nc: int = 3,
     iterations: int = 3,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """ARMAX ``A(q) y = B(q) u + C(q) e`` by pseudo-linear regression (extended least squares).
+    """
+    ARMAX ``A(q) y = B(q) u + C(q) e`` by pseudo-linear regression (extended least squares).
 
     Both signals are first differenced (the same LTI filter on input and output keeps their
     relation and removes offsets and ramps) and normalised. The first pass is ARX; each further
@@ -145,7 +148,8 @@ def identify_armax(
 
 
 class DataDrivenEstimator:
-    """Sliding-window ARMAX identification of the closed loop from measured gap and lift.
+    """
+    Sliding-window ARMAX identification of the closed loop from measured gap and lift.
 
     Samples are buffered as they come and processed in chunks at :meth:`estimate`: a 4th-order
     Butterworth low-pass (``cutoff`` Hz) applied identically to gap and lift at the sample rate,

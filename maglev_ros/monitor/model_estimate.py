@@ -1,4 +1,5 @@
-"""1. The model-based estimate of the closed-loop eigenvalues (no rclpy import).
+"""
+1. The model-based estimate of the closed-loop eigenvalues (no rclpy import).
 
 Operating current from the *measured* current (with the measured gap and acceleration: the
 equilibrium current at the nominal gap for the load carried now) through a first-order filter
@@ -68,7 +69,8 @@ def _critical_speeds_key(
 def critical_speeds_cached(
     p: MaglevParams, control_rate: float, delay_steps: int = 0, loop_model=None
 ) -> dict[str, float | None]:
-    """Critical speeds of the loop model and the continuous ones (m/s, None if never reached).
+    """
+    Critical speeds of the loop model and the continuous ones (m/s, None if never reached).
 
     Memoised.
 
@@ -82,7 +84,8 @@ def critical_speeds_cached(
 
 
 class LiftCoefficientEstimator:
-    """Least-squares C_L from measured lift ``F = C_L*rho*A_v/2*(U + v)^2`` (through the origin).
+    """
+    Least-squares C_L from measured lift ``F = C_L*rho*A_v/2*(U + v)^2`` (through the origin).
 
     ``U + v`` is the measured air speed (steady wind plus gust plus vehicle speed). Running sums,
     O(1) per sample.
@@ -111,7 +114,8 @@ class LiftCoefficientEstimator:
 
 
 class ModelEstimate(NamedTuple):
-    """Result of :meth:`ModelBasedEstimator.estimate`; speeds in m/s, eigenvalues in 1/s.
+    """
+    Result of :meth:`ModelBasedEstimator.estimate`; speeds in m/s, eigenvalues in 1/s.
 
     ``nearest_kind`` is the first critical state met as speed grows ('A', 'B' or None);
     margins are ``v_crit - v`` (negative past it) and that divided by ``v_crit``.
@@ -169,7 +173,8 @@ def _nearest(
 
 
 class ModelBasedEstimator:
-    """Closed-loop eigenvalues and margins of the running loop at the measured operating point.
+    """
+    Closed-loop eigenvalues and margins of the running loop at the measured operating point.
 
     Parameters
     ----------
@@ -188,7 +193,8 @@ class ModelBasedEstimator:
         self.set_loop_delay(config.designed_delay_steps)
 
     def set_loop_delay(self, delay_steps: float) -> None:
-        """Model the loop with this sample-to-command delay (steps; measured, may be fractional).
+        """
+        Model the loop with this sample-to-command delay (steps; measured, may be fractional).
 
         The configured loop (``control_delay_steps``, and ``loop_model``) is used as it is when
         the delay equals ``control_delay_steps`` (lockstep: always); otherwise the loop model
@@ -223,7 +229,8 @@ class ModelBasedEstimator:
         return self._current
 
     def operating_current(self, gap, current, gap_acceleration=0.0) -> np.ndarray:
-        """Equilibrium current at the nominal gap for the load the magnet carries now (A).
+        """
+        Equilibrium current at the nominal gap for the load the magnet carries now (A).
 
         From the measured current, gap and gap acceleration: the load is
         ``m*g + F_lift = F(I, Z) + m*Z''`` (docs/model.md section 1), so
@@ -243,7 +250,8 @@ class ModelBasedEstimator:
             )
 
     def add_current(self, current, dt: float | None = None) -> None:
-        """Filter operating-current samples (scalar or array, spaced ``dt``, default the period).
+        """
+        Filter operating-current samples (scalar or array, spaced ``dt``, default the period).
 
         The samples are those of :meth:`operating_current` (or raw measured current).
 
@@ -276,7 +284,8 @@ class ModelBasedEstimator:
         return float(f'{c:.4g}') if math.isfinite(c) else math.nan
 
     def estimate(self, speed: float) -> ModelEstimate | None:
-        """Estimate at the present filtered current and the given measured speed (m/s).
+        """
+        Estimate at the present filtered current and the given measured speed (m/s).
 
         Returns None before a current sample (or a C_L estimate, if needed) is available.
         """

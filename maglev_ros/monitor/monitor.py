@@ -1,4 +1,5 @@
-"""The monitor: the estimators, the prediction, the flags and the input health behind one
+"""
+The monitor: the estimators, the prediction, the flags and the input health behind one
 interface (no rclpy import).
 
 * :class:`Monitor` -- feed messages (``on_measurement / on_command / on_aero``, or chunks with
@@ -83,7 +84,8 @@ __all__ = [
 
 
 class MonitorReport(NamedTuple):
-    """One monitor update: statuses and the two channel vectors.
+    """
+    One monitor update: statuses and the two channel vectors.
 
     Channel names: :mod:`maglev_ros.monitor.fields`.
     """
@@ -99,7 +101,8 @@ class MonitorReport(NamedTuple):
 
 
 class Monitor:
-    """The monitor's logic: feed messages, call :meth:`update` at the monitor rate.
+    """
+    The monitor's logic: feed messages, call :meth:`update` at the monitor rate.
 
     Parameters
     ----------
@@ -139,7 +142,8 @@ class Monitor:
         gap_acceleration: float = 0.0,
         aero: tuple[float, float, float] | None = None,
     ) -> None:
-        """Sensor measurement (m, A, m/s^2) at node time ``now``.
+        """
+        Sensor measurement (m, A, m/s^2) at node time ``now``.
 
         Paired with ``aero`` = (speed, wind speed, lift) of the same step when given (the node
         matches stamps, :class:`StampedMonitor`), else with the latest aero state. The paired
@@ -178,7 +182,8 @@ class Monitor:
         voltage=None,
         gap_acceleration=None,
     ) -> None:
-        """Feed a chunk of aligned per-step samples at once (offline analysis; vectorised).
+        """
+        Feed a chunk of aligned per-step samples at once (offline analysis; vectorised).
 
         Equivalent to calling :meth:`on_aero` then :meth:`on_measurement` (and :meth:`on_command`)
         for each step; ``now`` (s) is the node time of the chunk's last sample.
@@ -226,7 +231,8 @@ class Monitor:
         self.health.seen(topic, now, valid=False)
 
     def reconfigure(self, config: MonitorConfig) -> None:
-        """Take over new thresholds (:data:`~maglev_ros.monitor.config.RUNTIME_FIELDS`).
+        """
+        Take over new thresholds (:data:`~maglev_ros.monitor.config.RUNTIME_FIELDS`).
 
         The estimates, the flag level and the input counts carry on.
 
@@ -241,7 +247,8 @@ class Monitor:
         self.health.stale_timeout = config.stale_timeout
 
     def update(self, now: float, stamp: float | None = None) -> MonitorReport:
-        """Run the estimators and the flag logic.
+        """
+        Run the estimators and the flag logic.
 
         ``now`` (s) is the time the input ages are measured in (the node uses the wall clock);
         ``stamp`` (s, default ``now``) is the report's time (simulated time in the node).
@@ -367,7 +374,8 @@ class Monitor:
 
 
 class StampedMonitor:
-    """A :class:`Monitor` driven by message stamps: what the monitor node runs.
+    """
+    A :class:`Monitor` driven by message stamps: what the monitor node runs.
 
     Each measurement is paired with the aero state *of the same stamp* (held back until that
     state has arrived), and the monitor updates at the multiples of ``1/monitor_rate`` of the
@@ -442,7 +450,8 @@ class StampedMonitor:
     def on_aero(
         self, now: float, stamp_ns: int, speed: float, wind_speed: float, lift: float
     ) -> list[tuple[int, MonitorReport]]:
-        """Aero state stamped ``stamp_ns`` (integer ns) received at node time ``now`` (s).
+        """
+        Aero state stamped ``stamp_ns`` (integer ns) received at node time ``now`` (s).
 
         Returns the updates that became due (``(stamp_ns, report)``, usually none).
         """
@@ -463,7 +472,8 @@ class StampedMonitor:
     def on_measurement(
         self, now: float, stamp_ns: int, gap: float, current: float, gap_acceleration: float = 0.0
     ) -> list[tuple[int, MonitorReport]]:
-        """Sensor measurement stamped ``stamp_ns`` received at ``now``.
+        """
+        Sensor measurement stamped ``stamp_ns`` received at ``now``.
 
         Returns the updates that became due (``(stamp_ns, report)``).
         """
@@ -475,7 +485,8 @@ class StampedMonitor:
         self.monitor.on_command(now, voltage)
 
     def on_timing(self, stamp_ns: int, delay_steps: float) -> None:
-        """The plant's measured command delay over the period ending at ``stamp_ns`` (steps).
+        """
+        The plant's measured command delay over the period ending at ``stamp_ns`` (steps).
 
         An update at stamp ``s`` models the loop with the mean delay of the timing messages
         stamped in ``[s - DELAY_WINDOW, s)`` (:func:`loop_delay_at`); the one stamped ``s``
@@ -492,8 +503,10 @@ class StampedMonitor:
         self.monitor.on_invalid(topic, now)
 
     def input_status(self, now: float) -> Status:
-        """The inputs status at ``now`` without an update (reads only: the next report is the same
-        whether or not this was asked)."""
+        """
+        The inputs status at ``now`` without an update (reads only: the next report is the same
+        whether or not this was asked).
+        """
         return self.monitor.health.status(now)
 
     def _release(self) -> list[tuple[int, MonitorReport]]:
@@ -545,7 +558,8 @@ DELAY_WINDOW = 1.0
 
 
 def loop_delay_at(tick_ns: int, stamps_ns: np.ndarray, delays: np.ndarray) -> float | None:
-    """Mean measured delay (steps) of the timing messages stamped in the window before a tick.
+    """
+    Mean measured delay (steps) of the timing messages stamped in the window before a tick.
 
     The window is ``[tick - DELAY_WINDOW, tick)``.
 
@@ -569,7 +583,8 @@ def run_offline(
     stride: int = 1,
     timing=None,
 ) -> list[MonitorReport]:
-    """Re-run the monitor on aligned per-step arrays (a log or synthetic data).
+    """
+    Re-run the monitor on aligned per-step arrays (a log or synthetic data).
 
     Updates at the multiples of ``1/config.monitor_rate`` of the stamps ``t`` (s) after the
     first sample, each over the samples stamped up to that instant (as :class:`StampedMonitor`

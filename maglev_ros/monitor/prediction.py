@@ -1,4 +1,5 @@
-"""3. Critical-speed prediction from data (no rclpy import).
+"""
+3. Critical-speed prediction from data (no rclpy import).
 
 The identified real part of the pair (A) and of the real root (B) against ``q = (U + v)^2``
 (lift is linear in q, and so very nearly are the eigenvalues near a crossing) or against speed,
@@ -20,7 +21,8 @@ __all__ = ['Prediction', 'CriticalSpeedPredictor']
 
 
 class Prediction(NamedTuple):
-    """Data-only critical-speed prediction (m/s); ``kind`` None when none can be made.
+    """
+    Data-only critical-speed prediction (m/s); ``kind`` None when none can be made.
 
     ``real_now``/``real_now_std`` is the trend fit evaluated at the present speed (1/s), for the
     kind closest to instability (NaN without a fit): it pools many windows and removes the
@@ -40,7 +42,8 @@ _NO_PREDICTION = Prediction(None, math.nan, math.nan, math.nan, math.nan)
 
 
 class CriticalSpeedPredictor:
-    """Extrapolate identified real parts to zero against speed (flutter-boundary style).
+    """
+    Extrapolate identified real parts to zero against speed (flutter-boundary style).
 
     Keeps the identified (window speed, q = (U + v)^2, real part, std) of the pair and of the
     real root; fits ``Re = c0 + c1*x`` by weighted least squares over the history whose speed lies

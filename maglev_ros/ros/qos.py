@@ -1,4 +1,5 @@
-"""Named QoS profiles of the testbed (the one place where QoS is chosen).
+"""
+Named QoS profiles of the testbed (the one place where QoS is chosen).
 
 * :data:`LOCKSTEP` -- every topic of the per-step handshake (plant state, aero state, sensor
   measurement, controller command): RELIABLE, KEEP_LAST, depth 5000 (5 s at 1 kHz), VOLATILE.
@@ -95,7 +96,8 @@ TOPIC_QOS: dict[str, QoSProfile] = {
 
 
 def qos_for_topic(topic: str) -> QoSProfile:
-    """Profile a topic of :data:`maglev_ros.io.topics.TOPIC_TYPES` is published with.
+    """
+    Profile a topic of :data:`maglev_ros.io.topics.TOPIC_TYPES` is published with.
 
     Raises
     ------

@@ -1,4 +1,5 @@
-"""Declare node parameters from :data:`maglev_ros.params.SCHEMA` and validate changes.
+"""
+Declare node parameters from :data:`maglev_ros.params.SCHEMA` and validate changes.
 
 Every node calls :func:`declare` with the schema keys it uses. Each parameter gets a
 ``ParameterDescriptor`` with the schema's description and unit, an integer or floating-point
@@ -95,7 +96,8 @@ def descriptor(name: str) -> ParameterDescriptor:
 
 
 def validate_change(parameters: Iterable[Any], keys: Iterable[str]) -> SetParametersResult:
-    """Validate ``rclpy.parameter.Parameter`` changes against the schema.
+    """
+    Validate ``rclpy.parameter.Parameter`` changes against the schema.
 
     Returns ``SetParametersResult(successful=False, reason=<ConfigError text>)`` on the first bad
     value; parameters outside ``keys`` (``use_sim_time`` ...) are left to rclpy.
@@ -114,7 +116,8 @@ def validate_change(parameters: Iterable[Any], keys: Iterable[str]) -> SetParame
 def declare(
     node: Any, keys: Iterable[str], on_change: Callable[[dict[str, Any]], None] | None = None
 ) -> dict[str, Any]:
-    """Declare ``keys`` on ``node`` with schema defaults and descriptors; return the validated values.
+    """
+    Declare ``keys`` on ``node`` with schema defaults and descriptors; return the validated values.
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""Vehicle speed profiles, head wind with Dryden turbulence, and the resulting lift (no rclpy).
+"""
+Vehicle speed profiles, head wind with Dryden turbulence, and the resulting lift (no rclpy).
 
 The aero node is a thin wrapper over :class:`AeroModel`: it asks for the state of step ``k``
 (``t_k = k / control_rate``) and publishes ``speed``, ``wind_speed`` and ``lift``
@@ -42,7 +43,8 @@ def full_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a ``time_s,speed_kmh`` CSV file.
+    """
+    Read a ``time_s,speed_kmh`` CSV file.
 
     One header line is allowed (a first row that is not two numbers); blank lines and lines
     starting with ``#`` are skipped. Times must be strictly increasing, speeds finite and >= 0.
@@ -112,7 +114,8 @@ def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class SpeedProfile:
-    """Vehicle speed as a function of time (SI inside: s and m/s).
+    """
+    Vehicle speed as a function of time (SI inside: s and m/s).
 
     Attributes
     ----------
@@ -146,7 +149,8 @@ class SpeedProfile:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'SpeedProfile':
-        """Build from the ``scenario`` parameters (km/h keys converted to m/s here).
+        """
+        Build from the ``scenario`` parameters (km/h keys converted to m/s here).
 
         ``constant``: ``speed_kmh``. ``ramp``: ``ramp_start_kmh`` held until ``ramp_start_time``,
         then ``ramp_rate_kmh_s`` towards ``ramp_end_kmh``, then held. ``steps``: levels
@@ -212,7 +216,8 @@ class SpeedProfile:
 
 
 class DrydenGust:
-    """Longitudinal Dryden gust ``u_g`` (m/s), exactly discretised, seeded.
+    """
+    Longitudinal Dryden gust ``u_g`` (m/s), exactly discretised, seeded.
 
     Parameters
     ----------
@@ -304,7 +309,8 @@ class AeroState:
 
 
 class AeroModel:
-    """Speed profile + head wind (+ Dryden gusts) -> lift, per control step.
+    """
+    Speed profile + head wind (+ Dryden gusts) -> lift, per control step.
 
     Parameters
     ----------
@@ -345,7 +351,8 @@ class AeroModel:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], control_rate: float | None = None) -> 'AeroModel':
-        """Build from a parameter mapping (missing keys take the schema defaults).
+        """
+        Build from a parameter mapping (missing keys take the schema defaults).
 
         Uses ``lift_coefficient, air_density, reference_area, wind_speed``, the ``scenario``
         profile keys, ``gusts, gust_intensity, gust_length_scale, seed``; ``control_rate``
@@ -371,7 +378,8 @@ class AeroModel:
         return k / self.control_rate
 
     def state_at_step(self, k: int) -> tuple[float, float, float]:
-        """``(speed m/s, wind_speed m/s, lift N positive down)`` at step ``k``.
+        """
+        ``(speed m/s, wind_speed m/s, lift N positive down)`` at step ``k``.
 
         Raises
         ------

@@ -1,4 +1,5 @@
-"""Gap controller, gap-rate estimator and the model of the loop that actually runs (no rclpy).
+"""
+Gap controller, gap-rate estimator and the model of the loop that actually runs (no rclpy).
 
 The controller node is a thin wrapper over :class:`GapController`: for each measurement of step
 ``k`` it calls :meth:`GapController.command` and publishes ``voltage`` (``V0 + u``, saturated)
@@ -74,7 +75,8 @@ def _alpha(cutoff_hz: float, dt: float) -> float:
 
 
 class RateEstimator:
-    """Low-lag gap-rate estimate from the gap and the accelerometer (complementary filter).
+    """
+    Low-lag gap-rate estimate from the gap and the accelerometer (complementary filter).
 
     Parameters
     ----------
@@ -151,7 +153,8 @@ class RateEstimator:
 def estimator_frequency_response(
     freq_hz, control_rate: float, cutoff_hz: float, velocity: str = 'complementary'
 ) -> np.ndarray:
-    """Steady-state ratio ``dz_hat/dz`` of a gap-rate estimator for ``z = exp(j*w*t)`` sampled at ``control_rate``.
+    """
+    Steady-state ratio ``dz_hat/dz`` of a gap-rate estimator for ``z = exp(j*w*t)`` sampled at ``control_rate``.
 
     ``abs`` is the gain error, ``-angle`` the phase lag (rad). ``velocity``: ``complementary``
     (:class:`RateEstimator`), ``difference`` (backward difference), ``lowpass`` (backward
@@ -185,7 +188,8 @@ def estimator_frequency_response(
 
 
 class GapController:
-    """PD + acceleration feedback with a lift feed-forward (or integral) bias and saturation.
+    """
+    PD + acceleration feedback with a lift feed-forward (or integral) bias and saturation.
 
     Parameters
     ----------
@@ -239,7 +243,8 @@ class GapController:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'GapController':
-        """Build from a parameter mapping (missing keys take the schema defaults).
+        """
+        Build from a parameter mapping (missing keys take the schema defaults).
 
         ``prediction_steps`` is ``round(sensor_latency*control_rate)`` when ``latency_compensation``
         is true and ``sensor_mode`` is realistic, else 0.
@@ -273,9 +278,11 @@ class GapController:
 
     @property
     def bias_source(self) -> str:
-        """Where the last ``V0`` came from: ``lift`` (this step's), ``last_lift`` (lift missing, the
+        """
+        Where the last ``V0`` came from: ``lift`` (this step's), ``last_lift`` (lift missing, the
         last known used), ``weight_only`` (no lift known yet: ``I0`` for the weight alone),
-        ``no_equilibrium`` (lift >= weight: ``V0 = 0``), ``integral``, or ``hold``."""
+        ``no_equilibrium`` (lift >= weight: ``V0 = 0``), ``integral``, or ``hold``.
+        """
         return self._bias_source
 
     @property
@@ -309,7 +316,8 @@ class GapController:
         return self._resistance * (self.nominal_gap * math.sqrt(load / self._force_constant))
 
     def feedback(self, measurement: Mapping[str, float], dt: float) -> float:
-        """``u = kp*z + kd*dz + ka*z''`` (V) from one measurement (advances the estimator).
+        """
+        ``u = kp*z + kd*dz + ka*z''`` (V) from one measurement (advances the estimator).
 
         With ``prediction_steps = P > 0`` and an estimated rate, the ``P``-step-old sample is
         predicted to now (``tau = P*dt``): ``a' = a + P*(a - a_prev)`` (linear extrapolation),
@@ -338,7 +346,8 @@ class GapController:
     def command(
         self, measurement: Mapping[str, float], lift: float | None, dt: float
     ) -> tuple[float, float]:
-        """Total voltage and bias for one measurement.
+        """
+        Total voltage and bias for one measurement.
 
         Parameters
         ----------
@@ -397,7 +406,8 @@ class GapController:
         return out, v0
 
     def hold_safe(self) -> tuple[float, float]:
-        """Output for stale inputs: hold the bias ``V0``, no feedback. Returns ``(V0, V0)``.
+        """
+        Output for stale inputs: hold the bias ``V0``, no feedback. Returns ``(V0, V0)``.
 
         Notes
         -----
@@ -438,7 +448,8 @@ def estimator_closed_loop_matrix(
     prediction_steps: int = 0,
     delay_fraction: float = 0.0,
 ) -> np.ndarray:
-    """One-step transition matrix of the loop as it runs, at operating current ``I0``.
+    """
+    One-step transition matrix of the loop as it runs, at operating current ``I0``.
 
     The plant is docs/model.md section 7's exact ZOH discretisation (:func:`sampled.discretize` of
     :func:`physics.state_space`). The controller at step ``k`` sees the sample of step ``k - L``
@@ -601,7 +612,8 @@ def estimator_closed_loop_matrix(
 
 @dataclass(frozen=True)
 class LoopModel:
-    """The discrete loop that runs: rate, command delay, sensor latency, gap-rate source, integral.
+    """
+    The discrete loop that runs: rate, command delay, sensor latency, gap-rate source, integral.
 
     Attributes
     ----------
@@ -633,8 +645,10 @@ class LoopModel:
 
     @classmethod
     def with_delay(cls, delay: float, control_rate: float = 1000.0, **kwargs: Any) -> 'LoopModel':
-        """Loop whose command acts ``delay`` seconds after its sample (whole plus fractional steps),
-        e.g. a realtime loop's measured sample-to-command delay."""
+        """
+        Loop whose command acts ``delay`` seconds after its sample (whole plus fractional steps),
+        e.g. a realtime loop's measured sample-to-command delay.
+        """
         steps = delay * control_rate
         whole = int(math.floor(steps + 1e-9))
         return cls(
@@ -646,9 +660,11 @@ class LoopModel:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'LoopModel':
-        """The loop a config runs: ideal sensor -> measured rate, no latency; realistic -> the
+        """
+        The loop a config runs: ideal sensor -> measured rate, no latency; realistic -> the
         estimator and ``round(sensor_latency*control_rate)`` steps (predicted away when
-        ``latency_compensation``); integral only for ``bias_mode = integral``."""
+        ``latency_compensation``); integral only for ``bias_mode = integral``.
+        """
         c = params.defaults()
         c.update(cfg)
         rate = float(c['control_rate'])
@@ -708,7 +724,8 @@ class LoopModel:
     def critical_speeds(
         self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001
     ) -> SampledCriticalSpeeds:
-        """Speeds (m/s) at which this loop's oscillatory (A) and static (B) multipliers reach modulus 1.
+        """
+        Speeds (m/s) at which this loop's oscillatory (A) and static (B) multipliers reach modulus 1.
 
         Same procedure as :func:`sampled.sampled_critical_speeds` (grid, then Brent to 1e-7 m/s).
         """

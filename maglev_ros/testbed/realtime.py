@@ -1,4 +1,5 @@
-"""Real-time process set-up and the deadline rule of the realtime loop (no rclpy).
+"""
+Real-time process set-up and the deadline rule of the realtime loop (no rclpy).
 
 A hardware-in-the-loop run holds its rate only if the loop's processes run ahead of everything
 else on the machine. What real-time ROS 2 systems do, and what this module gives the nodes:
@@ -63,7 +64,8 @@ receive threads (``dds.shm.<port>``), which deliver the loop's own messages, kee
 
 
 def parse_cpus(text: str, available: Iterable[int] | None = None) -> tuple[int, ...] | None:
-    """CPU set of a ``loop_cpus`` value.
+    """
+    CPU set of a ``loop_cpus`` value.
 
     Parameters
     ----------
@@ -107,7 +109,8 @@ def parse_cpus(text: str, available: Iterable[int] | None = None) -> tuple[int, 
 
 @dataclass(frozen=True)
 class ProcessPolicy:
-    """What a process should run with.
+    """
+    What a process should run with.
 
     Attributes
     ----------
@@ -132,7 +135,8 @@ class ProcessPolicy:
 
 
 def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
-    """The policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
+    """
+    The policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
 
     Real-time settings apply in ``clock_mode = realtime`` only: in lockstep no wall clock is
     involved, results do not depend on scheduling, and a FIFO process would only take the
@@ -204,7 +208,8 @@ def _threads(pid: int | None = None) -> list[int]:
 
 
 def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
-    """Apply ``policy`` to every thread of this process; one warning line per refused setting.
+    """
+    Apply ``policy`` to every thread of this process; one warning line per refused setting.
 
     Threads created later inherit the creating thread's policy and affinity (pthreads'
     default), so calling this once after the node and its middleware are up covers the run.
@@ -321,7 +326,8 @@ def drop_priority() -> None:
 
 
 def freeze_garbage() -> None:
-    """Collect once, then move every object alive now out of the collector's generations.
+    """
+    Collect once, then move every object alive now out of the collector's generations.
 
     Called after start-up (imports, node, middleware, preallocated logs): collections during
     the run then walk only what the run allocates itself, microseconds instead of milliseconds.
@@ -331,7 +337,8 @@ def freeze_garbage() -> None:
 
 
 def next_deadline(start: float, period: float, now: float) -> tuple[int, float]:
-    """Index and time of the first tick ``start + j * period`` strictly after ``now``.
+    """
+    Index and time of the first tick ``start + j * period`` strictly after ``now``.
 
     Absolute deadlines: a late wake-up does not shift the ticks after it (a relative timer
     that re-arms after each callback drifts by every delay it meets).

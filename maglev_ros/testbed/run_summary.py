@@ -1,4 +1,5 @@
-"""Run summaries: oscillation fits of the recorded gap and the stability verdict (no rclpy).
+"""
+Run summaries: oscillation fits of the recorded gap and the stability verdict (no rclpy).
 
 Used by the plant node (summary at the end of a run), the runner and the tests.
 
@@ -48,7 +49,8 @@ def fit_oscillation(
     t_end: float | None = None,
     decimate: int | None = None,
 ) -> dict[str, float]:
-    """Fit the dominant oscillating pair of ``z(t)`` (deviation from the operating point).
+    """
+    Fit the dominant oscillating pair of ``z(t)`` (deviation from the operating point).
 
     Parameters
     ----------
@@ -117,7 +119,8 @@ def envelope_growth(
     t_end: float | None = None,
     window: float = 0.5,
 ) -> float:
-    """Growth rate (1/s) of the envelope: fit ``log max|z|`` per ``window`` against time.
+    """
+    Growth rate (1/s) of the envelope: fit ``log max|z|`` per ``window`` against time.
 
     ``window`` should be about half the oscillation period (0.5 s for the ~1 Hz suspension mode).
     NaN if fewer than 3 windows.
@@ -148,7 +151,8 @@ def verdict(
     limits: Mapping[str, Any],
     t_settle: float = 1.0,
 ) -> dict[str, Any]:
-    """Stability verdict of one run.
+    """
+    Stability verdict of one run.
 
     Unstable when a gap limit (rail contact or the lower stop) was hit, when the gap left
     ``nominal +- GAP_BAND``, or when ``gap - nominal`` grows faster than :data:`GROWTH_TOLERANCE`
@@ -212,7 +216,8 @@ REALTIME_LATE_LIMIT = 0.01
 def realtime_verdict(
     steps: int, misses: int, delay_steps: np.ndarray, design_delay: int
 ) -> dict[str, Any]:
-    """Whether a realtime run held real time, and the loop it really ran.
+    """
+    Whether a realtime run held real time, and the loop it really ran.
 
     Parameters
     ----------

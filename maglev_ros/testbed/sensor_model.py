@@ -1,4 +1,5 @@
-"""Sensor model: what the controller gets from the plant state (no rclpy).
+"""
+Sensor model: what the controller gets from the plant state (no rclpy).
 
 The sensor node is a thin wrapper over :class:`SensorModel`: for each plant state of step ``k``
 it calls :meth:`SensorModel.measure` and publishes the returned channels on
@@ -47,7 +48,8 @@ def quantize(x: float, resolution: float) -> float:
 
 
 class SensorModel:
-    """Per-step measurement of gap, gap acceleration, current (and gap rate in ideal mode).
+    """
+    Per-step measurement of gap, gap acceleration, current (and gap rate in ideal mode).
 
     Parameters
     ----------
@@ -153,7 +155,8 @@ class SensorModel:
     def measure(
         self, step: int, gap: float, gap_rate: float, current: float, gap_acceleration: float
     ) -> dict[str, float]:
-        """Measurement delivered at step ``step`` from the plant state sampled at that step.
+        """
+        Measurement delivered at step ``step`` from the plant state sampled at that step.
 
         Parameters
         ----------

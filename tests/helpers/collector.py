@@ -1,4 +1,5 @@
-"""Test helper process: subscribe (raw) to topics and dump what arrives as JSON.
+"""
+Test helper process: subscribe (raw) to topics and dump what arrives as JSON.
 
 ``python collector.py OUT.json IDLE_S TIMEOUT_S TOPIC:TYPE[:COUNT] ...`` prints ``ready`` once its
 subscriptions exist, then collects until IDLE_S seconds pass without a message (after the

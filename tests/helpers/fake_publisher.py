@@ -1,4 +1,5 @@
-"""Test helper process: publishes JointState, Clock and DiagnosticArray at a fixed rate.
+"""
+Test helper process: publishes JointState, Clock and DiagnosticArray at a fixed rate.
 
 ``python fake_publisher.py COUNT RATE [extra] [nowait=TOPIC,...]`` waits until every topic
 (but the ``nowait`` ones) has a subscriber, then publishes COUNT messages per topic at RATE Hz (stamps k/RATE s; values a deterministic

@@ -1,4 +1,5 @@
-"""Synthetic closed-loop runs for the monitor's tests, from the testbed's own code (no rclpy).
+"""
+Synthetic closed-loop runs for the monitor's tests, from the testbed's own code (no rclpy).
 
 One loop: what the lockstep graph runs, chained in one process, step by step, as the nodes chain
 it -- :class:`~maglev_ros.testbed.aero.AeroModel` (speed profile, head wind, Dryden gusts, lift;
@@ -43,7 +44,8 @@ __all__ = [
 
 
 class SimLog(NamedTuple):
-    """Per-step signals of a synthetic run (arrays of length ``n``), SI units.
+    """
+    Per-step signals of a synthetic run (arrays of length ``n``), SI units.
 
     The monitor may use ``gap_meas``, ``accel_meas``, ``current_meas`` (the sensor's output),
     ``voltage``, ``speed``, ``wind_speed`` and ``lift``; ``gap``, ``gap_rate``, ``current`` and
@@ -93,7 +95,8 @@ def loop_config(
     sensor_mode: str = 'ideal',
     **settings: Any,
 ) -> dict[str, Any]:
-    """The full, validated parameter mapping of a run (what ``maglev run`` would give the nodes).
+    """
+    The full, validated parameter mapping of a run (what ``maglev run`` would give the nodes).
 
     Parameters
     ----------
@@ -134,7 +137,8 @@ def loop_config(
 
 
 def simulate(p: MaglevParams, duration: float, profile: SpeedProfile, **options: Any) -> SimLog:
-    """Run the lockstep loop of :func:`loop_config` ``(p, duration, **options)`` along ``profile``.
+    """
+    Run the lockstep loop of :func:`loop_config` ``(p, duration, **options)`` along ``profile``.
 
     Returns
     -------
@@ -144,7 +148,8 @@ def simulate(p: MaglevParams, duration: float, profile: SpeedProfile, **options:
 
 
 def run_lockstep(config: Mapping[str, Any], profile: SpeedProfile | None = None) -> SimLog:
-    """The loop of the lockstep graph for ``config``, in one process.
+    """
+    The loop of the lockstep graph for ``config``, in one process.
 
     Per step ``k``, in the graph's order: the aero state of ``t_k``; the plant's state at
     ``t_k`` (at ``k = 0`` its start state for the lift of ``t_0``) with its gap acceleration;
@@ -251,7 +256,8 @@ def realistic_loop_eigenvalues(
     velocity_filter_cutoff: float = 200.0,
     delay_steps: int = 0,
 ) -> np.ndarray:
-    """s-plane eigenvalues (1/s) of the loop a realistic-sensor run has, by descending real part.
+    """
+    s-plane eigenvalues (1/s) of the loop a realistic-sensor run has, by descending real part.
 
     That loop is :class:`~maglev_ros.testbed.control.LoopModel` with the sensor latency and the
     controller's gap-rate estimator (:class:`~maglev_ros.testbed.control.RateEstimator`), as

@@ -90,7 +90,8 @@ def diagnostic(
 
 
 class LeanLoop:
-    """A lean single-threaded dispatch loop for one node's subscriptions and timers.
+    """
+    A lean single-threaded dispatch loop for one node's subscriptions and timers.
 
     ``SingleThreadedExecutor.spin_once`` rebuilds its wait set and walks every entity in Python on
     each call: ~150 us of CPU per dispatched message on this machine, which at 1 kHz and ~10
@@ -215,7 +216,8 @@ class LeanLoop:
         self.executor.spin_once(timeout_sec=0)
 
     def spin_once(self, timeout_sec: float = 0.1, service: bool = True) -> None:
-        """Wait up to ``timeout_sec`` and dispatch everything that is ready.
+        """
+        Wait up to ``timeout_sec`` and dispatch everything that is ready.
 
         ``service=False`` skips the regular executor's turn (a realtime tick calls :meth:`serve`
         in its slack instead: the executor rebuilds its wait set, ~0.1-1 ms).
@@ -268,7 +270,8 @@ class LeanLoop:
 
 
 class ExecutorLoop:
-    """The public-API stand-in for :class:`LeanLoop`: a stock ``SingleThreadedExecutor``.
+    """
+    The public-API stand-in for :class:`LeanLoop`: a stock ``SingleThreadedExecutor``.
 
     The same interface (``spin_once(timeout_sec, service=True)``, :meth:`serve`,
     :attr:`service_due`), used by :func:`make_dispatch_loop` when an rclpy release lacks an
@@ -301,8 +304,10 @@ class ExecutorLoop:
         self.executor.spin_once(timeout_sec=0)
 
     def spin_once(self, timeout_sec: float = 0.1, service: bool = True) -> None:
-        """Wait up to ``timeout_sec`` and run one ready callback (before it, with ``service`` and
-        :attr:`service_due`, :meth:`serve`, as LeanLoop does: the executor has only one queue)."""
+        """
+        Wait up to ``timeout_sec`` and run one ready callback (before it, with ``service`` and
+        :attr:`service_due`, :meth:`serve`, as LeanLoop does: the executor has only one queue).
+        """
         if service and self.service_due:
             self.serve()
         self.executor.spin_once(timeout_sec=timeout_sec)
@@ -329,7 +334,8 @@ _WAITSET_METHODS = (
 
 
 def lean_loop_missing(nodes) -> list[str]:
-    """What of the rclpy internals :class:`LeanLoop` relies on is missing here; ``[]``: none.
+    """
+    What of the rclpy internals :class:`LeanLoop` relies on is missing here; ``[]``: none.
 
     Checked on the nodes as built (every subscription and timer they have, their TimeSource and
     its clocks) and on the ``rcl`` binding (a WaitSet is built and destroyed). Presence is checked
@@ -404,7 +410,8 @@ def lean_loop_missing(nodes) -> list[str]:
 
 
 def make_dispatch_loop(nodes, executor, service_period: float = 0.25):
-    """The dispatch loop of this process's node(s): :class:`LeanLoop`, or :class:`ExecutorLoop`.
+    """
+    The dispatch loop of this process's node(s): :class:`LeanLoop`, or :class:`ExecutorLoop`.
 
     ``nodes``: one node or a list (``process_layout = composed``); ``executor``: the process's
     regular ``SingleThreadedExecutor`` (LeanLoop serves services with it; the fallback adds every
@@ -431,7 +438,8 @@ def make_dispatch_loop(nodes, executor, service_period: float = 0.25):
 
 
 def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: float = 10.0) -> int:
-    """Block until ``publisher`` is matched with every subscriber its first message must reach.
+    """
+    Block until ``publisher`` is matched with every subscriber its first message must reach.
 
     Called once, before a node's first message on a lockstep topic: the topics are VOLATILE, so a
     message published before a subscriber has matched is lost to it, and in lockstep a lost message
@@ -470,7 +478,8 @@ REALTIME_KEYS = (
 
 
 def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
-    """Give this process the policy of its nodes' role (loop or observer); WARN what the OS refused.
+    """
+    Give this process the policy of its nodes' role (loop or observer); WARN what the OS refused.
 
     Called once the nodes (and so the middleware's threads) exist: the policy is applied to every
     thread, and threads started later inherit it.
@@ -499,7 +508,8 @@ def run_main(
     args=None,
     spin: Callable[[object, object], int | None] | None = None,
 ) -> int:
-    """Jazzy main(): init, build the node(s), set the process policy, spin, shut down.
+    """
+    Jazzy main(): init, build the node(s), set the process policy, spin, shut down.
 
     ``make_node()`` returns one node or a list of nodes (several nodes in one process:
     ``process_layout = composed``). ``spin(node, executor)`` (the node, or the list) replaces the
@@ -554,7 +564,8 @@ def run_main(
 
 
 def flush_publishers(node, timeout: float = 2.0) -> None:
-    """Wait (bounded) until reliable subscribers acknowledged what this node published.
+    """
+    Wait (bounded) until reliable subscribers acknowledged what this node published.
 
     A node that ends its run by itself (the plant at the end of the duration) would otherwise
     take its last, not yet acknowledged messages with it, and a slower recorder would miss the

@@ -1,4 +1,5 @@
-"""aero: vehicle speed profile, head wind (+ Dryden gusts) and the resulting lift, as an rclpy node.
+"""
+aero: vehicle speed profile, head wind (+ Dryden gusts) and the resulting lift, as an rclpy node.
 
 Thin wrapper over :class:`maglev_ros.testbed.aero.AeroModel`. Answers every ``/clock`` tick ``t_k`` with
 ``/maglev/aero/state`` (JointState ``speed`` m/s, ``wind_speed`` m/s, ``lift`` N positive down)

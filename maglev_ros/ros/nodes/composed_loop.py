@@ -1,4 +1,5 @@
-"""composed_loop: plant, aero, sensor and controller as four nodes in one process (composition).
+"""
+composed_loop: plant, aero, sensor and controller as four nodes in one process (composition).
 
 ROS 2's composition idea, for rclpy: each node keeps its name, its parameters and its topics,
 and still talks over real DDS (a recorder, a monitor or ``ros2 topic echo`` in another process

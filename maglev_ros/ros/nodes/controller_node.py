@@ -1,4 +1,5 @@
-"""controller: the gap controller (V = V0 + kp z + kd dz + ka z'') as an rclpy node.
+"""
+controller: the gap controller (V = V0 + kp z + kd dz + ka z'') as an rclpy node.
 
 Thin wrapper over :class:`maglev_ros.testbed.control.GapController`. Answers each
 ``/maglev/sensor/measurement`` with exactly one ``/maglev/controller/command`` (JointState

@@ -1,4 +1,5 @@
-"""monitor: online closed-loop eigenvalues and critical-speed flags (thin rclpy wrapper).
+"""
+monitor: online closed-loop eigenvalues and critical-speed flags (thin rclpy wrapper).
 
 Subscribes ``SENSOR_MEASUREMENT`` (gap, current, gap acceleration), ``CONTROLLER_COMMAND``
 (voltage; input health only) and ``AERO_STATE`` (speed, wind speed, lift); the estimates never use

@@ -1,4 +1,5 @@
-"""plant: the nonlinear EMS magnet (docs/model.md section 1) as an rclpy node; owns the clock.
+"""
+plant: the nonlinear EMS magnet (docs/model.md section 1) as an rclpy node; owns the clock.
 
 Integrates :func:`maglev_ros.model.physics.rk4_step` (``plant_substeps`` RK4 sub-steps per control
 step, limits of :class:`~maglev_ros.model.physics.PlantLimits`) from the commanded voltage and the
@@ -390,7 +391,8 @@ class PlantNode(Node):
 
     # -- realtime -------------------------------------------------------------------------------
     def run_realtime(self, loop) -> None:
-        """Tick at the absolute deadlines ``t0 + j T`` until the run is done.
+        """
+        Tick at the absolute deadlines ``t0 + j T`` until the run is done.
 
         Before a deadline the loop waits for messages (commands) until ``spin_ahead`` before it,
         then polls without blocking until the deadline (a wait's wake-up comes late by tens to
@@ -437,7 +439,8 @@ class PlantNode(Node):
             gc.enable()
 
     def on_tick(self, now: float, target: int) -> None:
-        """Tick ``j = target``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``,
+        """
+        Tick ``j = target``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``,
         publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now.
         """
         self.rt_tick_wall.append(now)
@@ -546,8 +549,10 @@ class PlantNode(Node):
         return False
 
     def spin(self, executor, nodes=None) -> int:
-        """The plant's own loop; ``nodes``: every node of this process (``process_layout = composed``),
-        dispatched by the same loop (LeanLoop, or the standard executor: make_dispatch_loop)."""
+        """
+        The plant's own loop; ``nodes``: every node of this process (``process_layout = composed``),
+        dispatched by the same loop (LeanLoop, or the standard executor: make_dispatch_loop).
+        """
         loop = make_dispatch_loop(nodes if nodes is not None else self, executor)
         if not self.wait_for_peers(loop):
             return self.abort(loop)
@@ -568,7 +573,8 @@ class PlantNode(Node):
         return 0
 
     def housekeeping(self, loop) -> bool | None:
-        """Progress lines, 1 Hz diagnostics, stale-peer check; None when a peer is stale.
+        """
+        Progress lines, 1 Hz diagnostics, stale-peer check; None when a peer is stale.
 
         Returns True when the regular executor may be served now (realtime: in the slack).
         """

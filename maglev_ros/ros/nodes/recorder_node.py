@@ -1,4 +1,5 @@
-"""recorder: write every testbed topic to a ROS 2 MCAP file (serialized, no re-encoding).
+"""
+recorder: write every testbed topic to a ROS 2 MCAP file (serialized, no re-encoding).
 
 Subscribes (raw, serialized) to every topic of :data:`maglev_ros.io.topics.TOPIC_TYPES` at start
 and to any other ``/maglev/*`` topic discovered later, and writes them with
@@ -77,9 +78,11 @@ def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
 
 
 def subscription_qos(topic: str) -> QoSProfile:
-    """QoS the recorder subscribes with: :func:`maglev_ros.ros.qos.recorder_qos` (the publisher's
+    """
+    QoS the recorder subscribes with: :func:`maglev_ros.ros.qos.recorder_qos` (the publisher's
     reliability and durability), with a history at least ``LOCKSTEP_DEPTH`` deep so that a
-    short stall of the recorder (start-up, discovery, a chunk write) drops nothing."""
+    short stall of the recorder (start-up, discovery, a chunk write) drops nothing.
+    """
     base = named_qos.recorder_qos(topic)
     return QoSProfile(
         history=base.history,
@@ -328,8 +331,10 @@ def _has_events_executor() -> bool:
 
 
 def make_executor(kind: str):
-    """``events``: rclpy's EventsExecutor (C++ event queue, several times cheaper per message);
-    ``single``: the SingleThreadedExecutor. Falls back to ``single`` where events is missing."""
+    """
+    ``events``: rclpy's EventsExecutor (C++ event queue, several times cheaper per message);
+    ``single``: the SingleThreadedExecutor. Falls back to ``single`` where events is missing.
+    """
     if kind == 'events':
         try:
             from rclpy.experimental.events_executor import EventsExecutor

@@ -1,4 +1,5 @@
-"""rerun_bridge: stream the testbed topics to rerun (live view, or an ``.rrd`` file).
+"""
+rerun_bridge: stream the testbed topics to rerun (live view, or an ``.rrd`` file).
 
 Subscribes to the JointState topics of :mod:`maglev_ros.io.topics` and ``/diagnostics`` and feeds
 :class:`maglev_ros.io.rerun_view.RerunView` (timeline ``sim_time`` from the header stamps).

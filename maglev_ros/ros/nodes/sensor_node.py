@@ -1,4 +1,5 @@
-"""sensor: samples the plant state and publishes what a gap / accelerometer / current sensor reads.
+"""
+sensor: samples the plant state and publishes what a gap / accelerometer / current sensor reads.
 
 Thin wrapper over :class:`maglev_ros.testbed.sensor_model.SensorModel`: answers each
 ``/maglev/plant/state`` (stamped ``t_k``) with exactly one ``/maglev/sensor/measurement`` with the
