@@ -5,12 +5,14 @@ Benchmark: parameter sets per second of the vectorised critical-speed computatio
 Measures, in one run and on the same random parameter sets (gains, lift coefficient, mass, head
 wind drawn around the study's values):
 
-* the vectorised closed-form critical speeds A and B (:func:`maglev_ros.model.physics.critical_speed_A`
+* the vectorised closed-form critical speeds A and B
+  (:func:`maglev_ros.model.physics.critical_speed_A`
   and ``_B`` on arrays), target >= 1e6 parameter sets/s;
 * a plain-Python scalar loop (``math`` module, same formulas and existence conditions) as the
   baseline, checked to give the same numbers;
 * the vectorised continuous closed-loop eigenvalues (:func:`closed_loop_eigenvalues`) and the
-  sampled loop's multipliers (:func:`maglev_ros.model.sampled.sampled_eigenvalues`, batched ``expm``).
+  sampled loop's multipliers (:func:`maglev_ros.model.sampled.sampled_eigenvalues`, batched
+  ``expm``).
 
 Prints the figures and writes them into the ``## Critical-speed computation`` section of
 ``docs/benchmarks.md`` (the section is replaced, other sections are kept).
@@ -161,8 +163,8 @@ def main(argv=None) -> int:
         ('sampled-loop multipliers (1 kHz, d = 1, batched expm)', nsmp, t_smp, rate_smp),
     ]
     machine = (
-        f'{platform.machine()}, {os.cpu_count()} CPU(s) shared, Python {platform.python_version()}, '
-        f'NumPy {np.__version__}'
+        f'{platform.machine()}, {os.cpu_count()} CPU(s) shared, Python '
+        f'{platform.python_version()}, NumPy {np.__version__}'
     )
     lines = [
         f'| computation | parameter sets | best of {args.repeats}, s | sets/s |',
@@ -170,8 +172,8 @@ def main(argv=None) -> int:
     ]
     lines += [f'| {name} | {n:,} | {t:.4f} | {r:,.0f} |' for name, n, t, r in rows]
     verdict = (
-        f'Vectorised speed-up over the scalar loop: {rate_vec / rate_sca:.0f}x; target >= 1e6 sets/s '
-        f"{'met' if rate_vec >= 1e6 else 'NOT met'} ({rate_vec:.3g}/s)."
+        f'Vectorised speed-up over the scalar loop: {rate_vec / rate_sca:.0f}x; target >= 1e6 '
+        f"sets/s {'met' if rate_vec >= 1e6 else 'NOT met'} ({rate_vec:.3g}/s)."
     )
     print(f'machine: {machine}')
     for name, n, t, r in rows:
@@ -183,9 +185,10 @@ def main(argv=None) -> int:
             [
                 HEADING,
                 '',
-                '`benchmarks/bench_critical_speed.py` (random gains, lift coefficient, mass and head wind '
-                'around the study\'s values; the scalar loop is checked to give the same numbers). '
-                f'Last run {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} on {machine}:',
+                '`benchmarks/bench_critical_speed.py` (random gains, lift coefficient, mass and '
+                "head wind around the study's values; the scalar loop is checked to give the same "
+                f'numbers). Last run {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} on '
+                f'{machine}:',
                 '',
                 *lines,
                 '',

@@ -3,7 +3,8 @@ CPU cost of the monitor at its default rate; writes the '## Monitor' section of 
 
 1. The estimation code alone (:class:`maglev_ros.monitor.monitor.Monitor`): per update at the
    default 10 Hz (model-based + ARMAX identification over the 8 s window + trend prediction +
-   flags), per input message (the node's callbacks' share), and the one-off sampled critical-speed scan.
+   flags), per input message (the node's callbacks' share), and the one-off sampled critical-speed
+   scan.
 2. The monitor node process: CPU time (user + system from /proc) while a feeder publishes the
    three input topics at 1 kHz simulated = 1 kHz wall (lockstep-like), over SHM.
 
@@ -147,35 +148,39 @@ def section(logic: dict, node: dict | None) -> str:
     lines = [
         '## Monitor',
         '',
-        f'`benchmarks/bench_monitor.py`. Last run {when} on {platform.machine()}, {os.cpu_count()} CPU(s) shared, '
-        f'Python {platform.python_version()}, NumPy {np.__version__}.',
+        f'`benchmarks/bench_monitor.py`. Last run {when} on {platform.machine()}, '
+        f'{os.cpu_count()} CPU(s) shared, Python {platform.python_version()}, NumPy '
+        f'{np.__version__}.',
         '',
         '| what | figure |',
         '|---|---|',
-        f"| estimate per update at {logic['monitor_rate']:g} Hz (model-based + ARMAX over the 8 s window + "
-        f"trend + flags), median / p99 / max | {logic['update_ms_median']:.2f} / {logic['update_ms_p99']:.2f} / "
-        f"{logic['update_ms_max']:.2f} ms |",
-        f"| input handling per message (3 topics at {logic['control_rate']:g} Hz), estimation code only | "
-        f"{logic['message_us']:.1f} us |",
+        f"| estimate per update at {logic['monitor_rate']:g} Hz (model-based + ARMAX over the 8 s "
+        f"window + trend + flags), median / p99 / max | {logic['update_ms_median']:.2f} / "
+        f"{logic['update_ms_p99']:.2f} / {logic['update_ms_max']:.2f} ms |",
+        f"| input handling per message (3 topics at {logic['control_rate']:g} Hz), estimation "
+        f"code only | {logic['message_us']:.1f} us |",
         f"| estimation code at the default rates, share of one core | {share / 10:.1f} % |",
-        f"| one-off sampled critical-speed scan (cached per parameter set) | {logic['critical_scan_s']:.2f} s |",
+        '| one-off sampled critical-speed scan (cached per parameter set) | '
+        f"{logic['critical_scan_s']:.2f} s |",
     ]
     if node:
         lines += [
-            f"| monitor node process, inputs at 1 kHz wall (3 topics, SHM), CPU | {node['core_percent']:.0f} % of a core "
-            f"({node['cpu_s']:.1f} s CPU in {node['wall_s']:.1f} s) |",
-            f"| ... messages received / published, updates | {node['received']} / {node['published']}, "
-            f"{node['updates']} |",
+            '| monitor node process, inputs at 1 kHz wall (3 topics, SHM), CPU | '
+            f"{node['core_percent']:.0f} % of a core ({node['cpu_s']:.1f} s CPU in "
+            f"{node['wall_s']:.1f} s) |",
+            f"| ... messages received / published, updates | {node['received']} / "
+            f"{node['published']}, {node['updates']} |",
         ]
     lines += [
         '',
         'The estimate itself is cheap; the node process is message handling, now much less of it. '
-        'Updates are driven by the message stamps (no timer on the node clock), so `_common.LeanLoop` '
-        'polls the `TimeSource`\'s `/clock` instead of waking up for it, and the three inputs are taken '
-        'as CDR bytes and read with `maglev_ros.io.cdr` (checked per layout) instead of rclpy `JointState` '
-        'objects (~45 us each of `take_message` in a profile before). Same measurement before these '
-        'changes (timer-driven node, rclpy messages): 61 % of a core (8.7 s CPU in 14.2 s); A/B of the '
-        'CDR reading alone, 3 pairs of 8 s at load ~3: 2.21 -> 1.74 s CPU (-21 %).',
+        'Updates are driven by the message stamps (no timer on the node clock), so '
+        "`_common.LeanLoop` polls the `TimeSource`'s `/clock` instead of waking up for it, and "
+        'the three inputs are taken as CDR bytes and read with `maglev_ros.io.cdr` (checked per '
+        'layout) instead of rclpy `JointState` objects (~45 us each of `take_message` in a '
+        'profile before). Same measurement before these changes (timer-driven node, rclpy '
+        'messages): 61 % of a core (8.7 s CPU in 14.2 s); A/B of the CDR reading alone, 3 pairs '
+        'of 8 s at load ~3: 2.21 -> 1.74 s CPU (-21 %).',
         '',
     ]
     return '\n'.join(lines)

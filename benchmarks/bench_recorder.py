@@ -199,8 +199,9 @@ def main() -> int:
         lines = [
             HEADING,
             '',
-            f'`benchmarks/bench_recorder.py`: {len(data)}-byte JointState payloads. Last run {stamp} on '
-            f'{platform.machine()}, {os.cpu_count()} CPU(s) shared, Python {platform.python_version()}.',
+            f'`benchmarks/bench_recorder.py`: {len(data)}-byte JointState payloads. Last run '
+            f'{stamp} on {platform.machine()}, {os.cpu_count()} CPU(s) shared, Python '
+            f'{platform.python_version()}.',
             '',
             '| writer | messages | msg/s | MB/s (payload) | dropped |',
             '|---|---|---|---|---|',
@@ -211,15 +212,18 @@ def main() -> int:
         ]
         lines += [
             '',
-            f'The typed writer runs at {ours and bare / ours:.0%} of the bare writer loop. The node is bounded '
-            f'by rclpy\'s executor (one Python callback per message), not by writing: '
-            f'{fast["rate"] / (args.messages / bare):.1%} of the bare loop\'s rate, i.e. '
-            f'{fast["rate"] / 8000:.1f}x the testbed\'s nominal load of 8 topics at 1 kHz '
-            f'(publisher flat out: {fast["sent"] / fast["elapsed_pub"]:,.0f} msg/s offered; the drops there '
-            'are the test publisher\'s depth-1000 history being overwritten before the recorder acknowledged '
-            'it: the testbed publishes with depth 5000, see `maglev_ros/ros/qos.py`). '
-            f'Recorder CPU: {1e6 * fast["cpu"] / max(fast["received"], 1):.0f} us per message '
-            '(including process start-up).',
+            f'The typed writer runs at {ours and bare / ours:.0%} of the bare writer loop. The '
+            "node is bounded by rclpy's executor (one Python callback per message), not by "
+            f'writing: {fast["rate"] / (args.messages / bare):.1%} of the bare '
+            "loop's rate, i.e. "
+            f'{fast["rate"] / 8000:.1f}x the '
+            "testbed's nominal load of 8 topics at 1 kHz (publisher flat out: "
+            f'{fast["sent"] / fast["elapsed_pub"]:,.0f} msg/s offered; the drops there are the '
+            "test publisher's depth-1000 history being overwritten before the recorder "
+            'acknowledged it: the testbed publishes with depth 5000, see '
+            '`maglev_ros/ros/qos.py`). Recorder CPU: '
+            f'{1e6 * fast["cpu"] / max(fast["received"], 1):.0f} us per message (including '
+            'process start-up).',
         ]
         update_section(HEADING, '\n'.join(lines))
         print(f'updated {REPO / "docs" / "benchmarks.md"}')

@@ -33,7 +33,9 @@ for sigma, L, V, dt in [(1.0, 200.0, 100.0, 0.001), (1.0, 20.0, 200.0, 0.01)]:
     lag = int(round(tau / dt))
     r = np.dot(x[:-lag], x[lag:]) / np.dot(x, x)
     print(
-        f'sigma={sigma} L={L} V={V} dt={dt} n={n}: std {x.std():.4f}, rho1 {np.dot(x[:-1],x[1:])/np.dot(x,x):.6f} (exp {math.exp(-V*dt/L):.6f}), tau_est {-lag*dt/math.log(r):.4f} (L/V {tau})'
+        f'sigma={sigma} L={L} V={V} dt={dt} n={n}: std {x.std():.4f}, rho1 '
+        f'{np.dot(x[:-1],x[1:])/np.dot(x,x):.6f} (exp {math.exp(-V*dt/L):.6f}), tau_est '
+        f'{-lag*dt/math.log(r):.4f} (L/V {tau})'
     )
 print('## estimator frequency response (1 kHz)')
 for v, fc in [
@@ -48,7 +50,8 @@ for v, fc in [
     for f in [1.0, 6.4 / (2 * math.pi), 10.0, 50.0, 200.0]:
         h = estimator_frequency_response(f, 1000.0, fc, v)
         row.append(
-            f'{f:.2f}Hz: gain {abs(h):.6f} lag {-np.angle(h):.3g} rad ({-np.angle(h)/(2*math.pi*f)*1e6:.3g} us)'
+            f'{f:.2f}Hz: gain {abs(h):.6f} lag {-np.angle(h):.3g} rad '
+            f'({-np.angle(h)/(2*math.pi*f)*1e6:.3g} us)'
         )
     print(v, fc, ' | '.join(row))
 print('## v_A,eff (km/h), C_L=-0.03 ka=50')
@@ -122,8 +125,8 @@ def run(cfg, speed_kmh=300.0, seconds=10.0):
 for fc in (200, 50, 20, 5):
     x = run({'sensor_mode': 'realistic', 'velocity_filter_cutoff': fc})
     print(
-        f'f_c {fc} Hz: gap std {x[:, 0].std():.3g} m, rate error std {(x[:, 2] - x[:, 1]).std():.3g} m/s, '
-        f'feedback voltage std {x[:, 3].std():.3g} V'
+        f'f_c {fc} Hz: gap std {x[:, 0].std():.3g} m, rate error std '
+        f'{(x[:, 2] - x[:, 1]).std():.3g} m/s, feedback voltage std {x[:, 3].std():.3g} V'
     )
 print('## latency compensation (latency_compensation=true)')
 for L in (1, 2, 3):
@@ -135,10 +138,12 @@ for L in (1, 2, 3):
 for comp in (False, True):
     x = run({'sensor_mode': 'realistic', 'latency_compensation': comp})
     print(
-        f'noise, compensation {comp}: gap std {x[:, 0].std():.3g} m, feedback voltage std {x[:, 3].std():.3g} V'
+        f'noise, compensation {comp}: gap std {x[:, 0].std():.3g} m, feedback voltage std '
+        f'{x[:, 3].std():.3g} V'
     )
 print('## fractional command delay (ideal sensing, 1 kHz)')
 for dl in (0.0, 0.0001, 0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002):
     print(
-        f'delay {dl * 1e3:.2f} ms: v_A,eff {LoopModel.with_delay(dl, 1000.0).critical_speeds(p).A.speed_kmh:.2f} km/h'
+        f'delay {dl * 1e3:.2f} ms: v_A,eff '
+        f'{LoopModel.with_delay(dl, 1000.0).critical_speeds(p).A.speed_kmh:.2f} km/h'
     )

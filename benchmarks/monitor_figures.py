@@ -6,7 +6,8 @@ loop -- nonlinear plant, sampled control law at 1 kHz, Dryden gusts 1 m/s rms) a
 through v_A,eff and v_B for several seeds, re-runs the monitor offline, and prints the errors
 against the analytic sampled-loop values: model-based pair, data-driven pair (real part,
 frequency), real root, data-only critical-speed prediction at 0.9 of the critical speed, first
-WARN / ERROR; the same with realistic sensors against that loop's own analytic eigenvalues. Writes PNGs to ``--out`` (default out/monitor).
+WARN / ERROR; the same with realistic sensors against that loop's own analytic eigenvalues. Writes
+PNGs to ``--out`` (default out/monitor).
 
 Usage: ``python benchmarks/monitor_figures.py [--out DIR] [--seeds N]``.
 """
@@ -168,24 +169,28 @@ def main(argv=None) -> int:
                 ),
             )
     print(
-        f'{a.seeds} seeds; ramp A 0.70-1.05 v_A,eff at 10 km/h/s, ramp B 0.70-1.05 v_B at 20 km/h/s'
+        f'{a.seeds} seeds; ramp A 0.70-1.05 v_A,eff at 10 km/h/s, ramp B 0.70-1.05 v_B at 20 '
+        'km/h/s'
     )
     print(f"model-based pair real part along ramp A (1/s): {q(acc['m_re'])}")
     print(f"data-driven pair real part, ramp A (1/s): {q(acc['d_re'])}")
     print(f"data-driven pair frequency, ramp A (relative): {q(acc['d_f'])}")
     print(
-        f"data-only prediction of v_A,eff at 0.9 v_A,eff: errors {[f'{100 * x:+.2f} %' for x in acc['pred_a']]},"
-        f" 90 % interval covers the true value in {sum(acc['cover_a'])} of {a.seeds}"
+        'data-only prediction of v_A,eff at 0.9 v_A,eff: errors '
+        f"{[f'{100 * x:+.2f} %' for x in acc['pred_a']]}, 90 % interval covers the true value in "
+        f"{sum(acc['cover_a'])} of {a.seeds}"
     )
     print(
-        f"first WARN / ERROR (fraction of v_A,eff): {np.round(acc['warn_a'], 3)} / {np.round(acc['err_a'], 3)}"
+        f"first WARN / ERROR (fraction of v_A,eff): {np.round(acc['warn_a'], 3)} / "
+        f"{np.round(acc['err_a'], 3)}"
     )
     print(f"data-driven real root, ramp B 0.75-0.97 v_B (1/s): {q(acc['b_root'])}")
     print(
         f"data-only prediction of v_B at 0.9 v_B: {[f'{100 * x:+.2f} %' for x in acc['pred_b']]}"
     )
     print(
-        f"first WARN / ERROR (fraction of v_B): {np.round(acc['warn_b'], 3)} / {np.round(acc['err_b'], 3)}"
+        f"first WARN / ERROR (fraction of v_B): {np.round(acc['warn_b'], 3)} / "
+        f"{np.round(acc['err_b'], 3)}"
     )
     print(
         f"realistic sensors, data-driven pair real part vs that loop (1/s): {q(acc['r_re'])}; "

@@ -17,7 +17,8 @@ Arguments:
                       (composed_loop); per_node: one process per loop node (swap one for hardware)
 
 Examples (after colcon build and sourcing install/setup.bash):
-  ros2 launch maglev_ros testbed.launch.py scenario:=$(ros2 pkg prefix maglev_ros)/share/maglev_ros/msg_config/scenario_ramp_A.yaml
+  ros2 launch maglev_ros testbed.launch.py scenario:=$(ros2 pkg prefix
+  maglev_ros)/share/maglev_ros/msg_config/scenario_ramp_A.yaml
   ros2 launch maglev_ros testbed.launch.py params_file:=my_params.yaml record:=runs/a.mcap
 Note: ``maglev run`` validates every parameter before starting nodes and merges the files into
 one; here each node validates its own parameters at start-up and exits with status 2 on bad input.
@@ -76,7 +77,8 @@ def generate_launch_description():
         DeclareLaunchArgument(
             'process_layout', default_value='composed', description='per_node or composed'
         ),
-        # as maglev run: the project's Fast DDS profile (50 ms heartbeats) and one BLAS thread per node
+        # as maglev run: the project's Fast DDS profile (50 ms heartbeats) and one BLAS thread per
+        # node
         SetEnvironmentVariable(
             'FASTRTPS_DEFAULT_PROFILES_FILE',
             os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')

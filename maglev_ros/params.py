@@ -269,13 +269,13 @@ _PARAMS: tuple[Param, ...] = (
         4.5,
         group='loop',
     ),
-    # --- processes and real time (docs/testbed.md, "Real time") ------------------------------------
+    # --- processes and real time (docs/testbed.md, "Real time") ----------------------------------
     _p(
         'process_layout',
         'composed',
         '',
-        'per_node: each loop node its own process (swap one for hardware); '
-        'composed: plant, aero, sensor and controller as separate nodes in one process on one dispatch loop',
+        'per_node: each loop node its own process (swap one for hardware); composed: plant, aero, '
+        'sensor and controller as separate nodes in one process on one dispatch loop',
         choices=('per_node', 'composed'),
         group='realtime',
     ),
@@ -293,9 +293,9 @@ _PARAMS: tuple[Param, ...] = (
         'loop_cpus',
         'auto',
         '',
-        "realtime mode: CPUs of the loop processes ('auto': composed, the last CPU "
-        "when there are two or more; per_node, no pinning; '': no pinning; or a list such as '1' or '2-3'); "
-        "observers get the other CPUs",
+        "realtime mode: CPUs of the loop processes ('auto': composed, the last CPU when there are "
+        "two or more; per_node, no pinning; '': no pinning; or a list such as '1' or '2-3'); "
+        'observers get the other CPUs',
         group='realtime',
     ),
     _p(
@@ -607,7 +607,8 @@ _PARAMS: tuple[Param, ...] = (
         'monitor_rate',
         10.0,
         'Hz',
-        'rate of monitor estimates and diagnostics (at the multiples of 1/rate of the message stamps)',
+        'rate of monitor estimates and diagnostics (at the multiples of 1/rate of the message '
+        'stamps)',
         0.1,
         1000.0,
         group='monitor',
@@ -679,9 +680,10 @@ _PARAMS: tuple[Param, ...] = (
         'monitor_model',
         'loop',
         '',
-        "monitor's model of the loop: loop = the loop that runs (control rate, "
-        'command delay, sensor latency, gap-rate estimator, integral; control.LoopModel); sampled = only rate '
-        'and command delay (docs/model.md section 7), as for hardware whose extra lags are unknown',
+        "monitor's model of the loop: loop = the loop that runs (control rate, command delay, "
+        'sensor latency, gap-rate estimator, integral; control.LoopModel); sampled = only rate '
+        'and command delay (docs/model.md section 7), as for hardware whose extra lags are '
+        'unknown',
         choices=('sampled', 'loop'),
         group='monitor',
     ),

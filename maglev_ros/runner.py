@@ -158,8 +158,8 @@ def plan(
         path = Path(cfg['speed_csv'])
         if not cfg['speed_csv'] or not path.is_file():
             raise ConfigError(
-                f"invalid value for 'speed_csv': {cfg['speed_csv']!r}; allowed: an existing CSV file "
-                "of time_s,speed_kmh rows (speed_profile=csv)"
+                f"invalid value for 'speed_csv': {cfg['speed_csv']!r}; allowed: an existing CSV "
+                'file of time_s,speed_kmh rows (speed_profile=csv)'
             )
         try:
             from maglev_ros.testbed.aero import load_speed_csv
@@ -175,7 +175,8 @@ def plan(
             )
         if not rec.resolve().parent.is_dir():
             raise ConfigError(
-                f"invalid value for '--record': {record!r}; allowed: a file in an existing directory"
+                f"invalid value for '--record': {record!r}; allowed: a file in an existing "
+                'directory'
             )
     use_monitor = node_available('monitor') if monitor is None else bool(monitor)
     if use_monitor and not node_available('monitor'):
@@ -254,7 +255,8 @@ def _view_args(view: str | None) -> list[str]:
     if out.suffix == '.rrd':
         if not out.resolve().parent.is_dir():
             raise ConfigError(
-                f"invalid value for '--view': {view!r}; allowed: an .rrd file in an existing directory"
+                f"invalid value for '--view': {view!r}; allowed: an .rrd file in an existing "
+                'directory'
             )
         return ['-p', 'sink:=rrd', '-p', f'rrd_path:={out.resolve()}']
     raise ConfigError(
@@ -582,14 +584,16 @@ def _realtime_lines(rt: dict[str, Any]) -> list[str]:
     hist = ', '.join(f'{d}: {n}' for d, n in rt.get('delay_histogram', {}).items())
     mean = rt.get('delay_steps_mean')
     ran = (
-        f"the loop that ran: command delay mean {mean:.3f} steps (steps: count {hist}), critical speed A "
-        f"{_kmh(rt.get('critical_speed_A_kmh'))} (designed loop {_kmh(rt.get('designed_critical_speed_A_kmh'))})"
+        f'the loop that ran: command delay mean {mean:.3f} steps (steps: count {hist}), critical '
+        f"speed A {_kmh(rt.get('critical_speed_A_kmh'))} (designed loop "
+        f"{_kmh(rt.get('designed_critical_speed_A_kmh'))})"
         if mean is not None
         else 'no command was applied'
     )
     if rt['held']:
         return [
-            f"  real time          held: {rt['deadline_misses']} of {rt['ticks']} ticks missed; {ran}"
+            f"  real time          held: {rt['deadline_misses']} of {rt['ticks']} ticks missed; "
+            f'{ran}'
         ]
     pad = ' ' * 21
     out = [f"  REAL TIME NOT HELD {rt['reasons'][0]}"]
@@ -619,13 +623,14 @@ def format_summary(s: dict[str, Any]) -> str:
         )
         rtf = s.get('real_time_factor')
         lines.append(
-            f"  wall time          {s.get('wall_time', 0):.2f} s stepping, {r.get('total_wall_time', 0):.2f} s "
-            f"in all; real-time factor {rtf:.2f}"
+            f"  wall time          {s.get('wall_time', 0):.2f} s stepping, "
+            f"{r.get('total_wall_time', 0):.2f} s in all; real-time factor {rtf:.2f}"
             if rtf
             else f"  wall time          {s.get('wall_time', 0):.2f} s"
         )
         lines.append(
-            f"  final gap          {_mm(s.get('final_gap'))}   (nominal {_mm(s.get('nominal_gap'))})"
+            f"  final gap          {_mm(s.get('final_gap'))}   (nominal "
+            f"{_mm(s.get('nominal_gap'))})"
         )
         lines.append(f"  max gap deviation  {_mm(s.get('max_gap_deviation'))}")
         g, f = s.get('envelope_growth'), s.get('final_growth_rate')
@@ -661,15 +666,16 @@ def format_summary(s: dict[str, Any]) -> str:
                 f"{us(rt['jitter_p50_s'])}, p99 {us(rt['jitter_p99_s'])}"
             )
             lines.append(
-                f"  end-to-end delay   sample -> command applied: p50 {us(rt['end_to_end_delay_p50_s'])}, "
-                f"p99 {us(rt['end_to_end_delay_p99_s'])}; median {rt.get('delay_steps_median')} step(s)"
+                '  end-to-end delay   sample -> command applied: p50 '
+                f"{us(rt['end_to_end_delay_p50_s'])}, p99 {us(rt['end_to_end_delay_p99_s'])}; "
+                f"median {rt.get('delay_steps_median')} step(s)"
             )
             pol = rt.get('process_policy')
             if pol:
                 lines.append(
-                    f"  loop process       scheduler {pol['scheduler']} priority {pol['priority']} on "
-                    f"{pol['threads_fifo']}/{pol['threads']} threads, CPUs {pol['cpus']}, memory "
-                    f"{'locked' if pol['memory_locked'] else 'not locked'}"
+                    f"  loop process       scheduler {pol['scheduler']} priority "
+                    f"{pol['priority']} on {pol['threads_fifo']}/{pol['threads']} threads, CPUs "
+                    f"{pol['cpus']}, memory {'locked' if pol['memory_locked'] else 'not locked'}"
                 )
                 for w in pol.get('warnings', []):
                     lines.append(f'  WARN               {w}')

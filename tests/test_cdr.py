@@ -238,7 +238,7 @@ def test_reader_fields_select_and_order():
     assert one.decoded == 1
 
 
-# -- foreign layouts: checked, decoded, learned ----------------------------------------------------
+# -- foreign layouts: checked, decoded, learned ---------------------------------------------------
 
 
 def test_reader_foreign_layouts_are_read_by_name():
@@ -329,7 +329,7 @@ def test_names_without_values_are_malformed():
         cdr.JointStateReader().read(data)
 
 
-# -- the generic codec: alignment edge cases, empty arrays, both directions --------------------------
+# -- the generic codec: alignment edge cases, empty arrays, both directions -----------------------
 
 
 def _cases():
@@ -394,7 +394,7 @@ def test_empty_string_with_length_zero_is_read():
     assert cdr.decode_joint_state(data) == cdr.JointStateData(1_000_000_002, '', (), (), (), ())
 
 
-# -- malformed bytes ---------------------------------------------------------------------------------
+# -- malformed bytes ------------------------------------------------------------------------------
 
 
 def test_every_truncation_raises_cdr_error():
@@ -466,7 +466,7 @@ def test_layout_encode_accepts_numpy_and_int_values():
     assert lay.encode(0, np.array([1.5, 2.0])) == lay.encode(0, (1.5, 2.0))
 
 
-# -- rosgraph_msgs/Clock -----------------------------------------------------------------------------
+# -- rosgraph_msgs/Clock --------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize('stamp', STAMPS)

@@ -229,8 +229,9 @@ def test_data_driven_pair_along_ramp_a(ramp_a, capsys):
     )
     with capsys.disabled():
         print(
-            f'\n[data-driven A] |dRe| median {np.median(d_re):.4f} p90 {np.quantile(d_re, 0.9):.4f} 1/s; '
-            f'|df/f| median {100 * np.median(d_f):.3f} % p90 {100 * np.quantile(d_f, 0.9):.3f} %'
+            f'\n[data-driven A] |dRe| median {np.median(d_re):.4f} p90 '
+            f'{np.quantile(d_re, 0.9):.4f} 1/s; |df/f| median {100 * np.median(d_f):.3f} % p90 '
+            f'{100 * np.quantile(d_f, 0.9):.3f} %'
         )
     assert np.median(d_re) <= 0.01 and np.quantile(d_re, 0.9) <= 0.05
     assert np.median(d_f) <= 0.005 and np.quantile(d_f, 0.9) <= 0.02
@@ -249,8 +250,8 @@ def test_data_only_prediction_of_v_a_eff_at_90_percent(ramp_a, capsys):
     err = pred.speed / V_A_EFF - 1.0
     with capsys.disabled():
         print(
-            f'\n[prediction A at 0.9 v_A,eff] {pred.speed * KMH:.1f} km/h '
-            f'[{pred.low * KMH:.1f}, {pred.high * KMH:.1f}] vs {V_A_EFF * KMH:.1f}: {100 * err:+.2f} %'
+            f'\n[prediction A at 0.9 v_A,eff] {pred.speed * KMH:.1f} km/h [{pred.low * KMH:.1f}, '
+            f'{pred.high * KMH:.1f}] vs {V_A_EFF * KMH:.1f}: {100 * err:+.2f} %'
         )
     assert pred.kind == 'A'
     assert abs(err) <= 0.03
@@ -265,8 +266,9 @@ def test_data_driven_real_root_and_prediction_b(ramp_b, capsys):
     err = r.prediction.speed / V_B - 1.0
     with capsys.disabled():
         print(
-            f'\n[data-driven B] real root |d| median {np.median(d):.3f} p90 {np.quantile(d, 0.9):.3f} 1/s; '
-            f'prediction at 0.9 v_B {r.prediction.speed * KMH:.0f} km/h ({100 * err:+.2f} %)'
+            f'\n[data-driven B] real root |d| median {np.median(d):.3f} p90 '
+            f'{np.quantile(d, 0.9):.3f} 1/s; prediction at 0.9 v_B {r.prediction.speed * KMH:.0f} '
+            f'km/h ({100 * err:+.2f} %)'
         )
     assert np.median(d) < 0.1 and np.quantile(d, 0.9) < 0.2
     assert r.prediction.kind == 'B'

@@ -115,8 +115,8 @@ def test_ramp_through_b_warn_then_error(maglev_cmd, ros_env, tmp_path):
     )
     warn, err = _first(live, 1), _first(live, 2)
     print(
-        f'\n[integration B] WARN at {warn:.1f} km/h ({warn / V_B:.3f} v_B), ERROR at {err:.1f} km/h '
-        f'({err / V_B:.3f} v_B)'
+        f'\n[integration B] WARN at {warn:.1f} km/h ({warn / V_B:.3f} v_B), ERROR at {err:.1f} '
+        f'km/h ({err / V_B:.3f} v_B)'
     )
     assert 0.80 * V_B <= warn <= 0.95 * V_B
     assert 0.99 * V_B <= err <= 1.03 * V_B
@@ -165,9 +165,10 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
         k -= 1
     onset = float(np.interp(starts[k], t, v)) if k < len(env) else None
     print(
-        f'\n[integration realistic] WARN at {warn:.1f} km/h; loop v_A {v_loop:.1f} km/h (monitor model: 668.7); '
-        f'recorded gap oscillation above 2.5x its 400 km/h level from {onset} km/h (final {env[-1] / ref:.1f}x); '
-        f'run summary: stable {summary.get("stable")}, envelope growth {summary.get("envelope_growth")}'
+        f'\n[integration realistic] WARN at {warn:.1f} km/h; loop v_A {v_loop:.1f} km/h (monitor '
+        f'model: 668.7); recorded gap oscillation above 2.5x its 400 km/h level from {onset} km/h '
+        f'(final {env[-1] / ref:.1f}x); run summary: stable {summary.get("stable")}, envelope '
+        f'growth {summary.get("envelope_growth")}'
     )
     assert warn is not None
     assert warn < v_loop

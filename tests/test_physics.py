@@ -260,7 +260,8 @@ def _sweep(kind, **arrays):
 @pytest.mark.parametrize(
     'kind, gain, values, sign',
     [
-        # ranges where the boundary is reached (e.g. kp > 20.4e3 puts F_A above the weight: A-unstable at rest)
+        # ranges where the boundary is reached (e.g. kp > 20.4e3 puts F_A above the weight:
+        # A-unstable at rest)
         ('A', 'kp', np.linspace(12000.0, 20300.0, 31), -1),
         ('A', 'kd', np.linspace(500.0, 1000.0, 26), +1),
         ('A', 'ka', np.linspace(50.0, 100.0, 26), +1),

@@ -176,7 +176,8 @@ def test_realtime_composed_summary(ros_env, tmp_path):
     if os.geteuid() == 0:
         cpu = max(os.sched_getaffinity(0))
         assert pol['scheduler'] == 'fifo' and pol['priority'] == 10, pol
-        # every thread FIFO but the middleware's background ones (realtime.MIDDLEWARE_BACKGROUND_THREADS)
+        # every thread FIFO but the middleware's background ones
+        # (realtime.MIDDLEWARE_BACKGROUND_THREADS)
         assert (
             pol['threads'] > 1
             and pol['threads_fifo'] + pol['background_threads'] == pol['threads']

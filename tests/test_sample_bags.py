@@ -111,5 +111,6 @@ def test_rerun_of_the_scenario_reproduces_the_shipped_bag(
                 f'{vb[~ok]} against {va[~ok]} in bags/{bag}'
             )
     print(
-        f'\n[{bag}] {total} messages over {seconds:g} s equal to the shipped bag, {identical} byte-identical'
+        f'\n[{bag}] {total} messages over {seconds:g} s equal to the shipped bag, {identical} '
+        'byte-identical'
     )

@@ -194,8 +194,8 @@ def test_time_going_back_restarts_the_estimates(ramp, aero_lead):
     (another run: other gusts) reports what a fresh monitor reports for it alone: exactly with
     the aero state ahead; with it behind, the 2-3 measurements that arrive before the first aero
     state after the jump are paired with the first pass's aero state of their stamp (the pairing
-    cannot tell that it is old), which leaves the speed margins exact after the first update and the
-    identified real part within 1e-3 1/s.
+    cannot tell that it is old), which leaves the speed margins exact after the first update and
+    the identified real part within 1e-3 1/s.
     """
     log, _ = ramp
     other = simulate(P_A, 12.0, ramp_profile(0.85 * V_A_EFF, 10 / 3.6, t0=1.0), seed=12)

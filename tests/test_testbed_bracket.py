@@ -3,8 +3,8 @@ Integration: the real node graph (4 processes, SHM, lockstep 1 kHz, ideal sensor
 brackets the sampled-data critical speeds of docs/model.md section 7.
 
 A: C_L = -0.03, ka = 50, v_A,eff = 668.66 km/h (d = 0) and 548.14 km/h (control_delay_steps = 1);
-a constant-speed run at 0.97 v decays and at 1.03 v grows. The growth rate of the gap oscillation is
-fitted (second-order Prony fit over 2..T s, after the fast real root has died out) and compared
+a constant-speed run at 0.97 v decays and at 1.03 v grows. The growth rate of the gap oscillation
+is fitted (second-order Prony fit over 2..T s, after the fast real root has died out) and compared
 with the real part of the sampled-data pair (+-0.0126 1/s and +-0.0088 1/s there). B: C_L = +0.03,
 v_B = 1868.44 km/h: stable at 0.97 v_B, runs away at 1.03 v_B.
 
@@ -94,8 +94,8 @@ def test_critical_speed_A_bracket(runs_A, delay, factor):
     fit = fit_oscillation(run.log['t'], run.z(), t_start=2.0)
     expected = sampled_pair(-0.03, factor * V_A[delay], delay)
     print(
-        f'A d={delay} {factor:.2f} v_A,eff: fitted sigma {fit["sigma"]:+.5f} 1/s, omega {fit["omega"]:.4f} rad/s; '
-        f'sampled-data {expected.real:+.5f} {expected.imag:.4f}'
+        f'A d={delay} {factor:.2f} v_A,eff: fitted sigma {fit["sigma"]:+.5f} 1/s, omega '
+        f'{fit["omega"]:.4f} rad/s; sampled-data {expected.real:+.5f} {expected.imag:.4f}'
     )
     if factor < 1:
         assert fit['sigma'] < 0, 'below the sampled critical speed the oscillation must decay'
@@ -129,6 +129,7 @@ def test_critical_speed_B_bracket(runs_B):
     mu = sampled.sampled_eigenvalues(p, 1.03 * V_B / 3.6, RATE, 0)
     real_root = float(np.max(sampled.s_plane(mu, RATE)[np.abs(mu.imag) < 1e-9].real))
     print(
-        f'B 1.03 v_B: fitted runaway rate {rate:+.4f} 1/s, sampled-data real root {real_root:+.4f} 1/s'
+        f'B 1.03 v_B: fitted runaway rate {rate:+.4f} 1/s, sampled-data real root '
+        f'{real_root:+.4f} 1/s'
     )
     assert rate == pytest.approx(real_root, rel=0.10)

@@ -10,8 +10,8 @@ Integration: the loop that runs is the sampled-data model, and lockstep is deter
 
 Five runs, 32 s simulated; about 1.5 min wall on the shared 2-core machine.
 
-* The shipped ramp through A (scenario_ramp_A.yaml, 550 -> 720 km/h): the real part of the pair fitted in
-  sliding 3 s windows crosses zero within 1.5 % of v_A,eff = 668.66 km/h.
+* The shipped ramp through A (scenario_ramp_A.yaml, 550 -> 720 km/h): the real part of the pair
+  fitted in sliding 3 s windows crosses zero within 1.5 % of v_A,eff = 668.66 km/h.
 """
 
 from __future__ import annotations
@@ -64,9 +64,10 @@ def test_300kmh_matches_sampled_pair(run300):
     err_w = fit['omega'] / disc.imag - 1
     err_s = fit['sigma'] / disc.real - 1
     print(
-        f'300 km/h: fitted {fit["sigma"]:+.4f} +- {fit["omega"]:.4f}j; sampled {disc.real:+.4f} +- {disc.imag:.4f}j '
-        f'(errors {err_s:+.2%} decay, {err_w:+.2%} frequency); continuous {cont.real:+.4f} +- {cont.imag:.4f}j '
-        f'({fit["sigma"] / cont.real - 1:+.2%}, {fit["omega"] / cont.imag - 1:+.2%})'
+        f'300 km/h: fitted {fit["sigma"]:+.4f} +- {fit["omega"]:.4f}j; sampled {disc.real:+.4f} '
+        f'+- {disc.imag:.4f}j (errors {err_s:+.2%} decay, {err_w:+.2%} frequency); continuous '
+        f'{cont.real:+.4f} +- {cont.imag:.4f}j ({fit["sigma"] / cont.real - 1:+.2%}, '
+        f'{fit["omega"] / cont.imag - 1:+.2%})'
     )
     assert abs(err_w) < 0.02
     assert abs(err_s) < 0.05
@@ -128,7 +129,8 @@ def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
         centres.append(v[int((t0 + 1.5) * RATE)])
         sigmas.append(fit['sigma'])
     centres, sigmas = np.asarray(centres), np.asarray(sigmas)
-    # sigma(v) is smooth and nearly linear over 565..705 km/h: a quadratic through the windows, its root
+    # sigma(v) is smooth and nearly linear over 565..705 km/h: a quadratic through the windows, its
+    # root
     coef = np.polyfit(centres, sigmas, 2)
     assert (
         np.polyval(np.polyder(coef), centres).min() > 0
@@ -137,8 +139,8 @@ def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
     roots = roots[np.isreal(roots)].real
     crossing = float(roots[np.argmin(np.abs(roots - centres.mean()))])
     print(
-        f'ramp A: windowed real part crosses zero at {crossing:.1f} km/h (sampled-data v_A,eff 668.66, '
-        f'continuous 721.7)'
+        f'ramp A: windowed real part crosses zero at {crossing:.1f} km/h (sampled-data v_A,eff '
+        '668.66, continuous 721.7)'
     )
     assert crossing == pytest.approx(668.66, rel=0.015)
     assert (

@@ -7,7 +7,8 @@ Integration: process handling of `maglev run` -- a killed node, realtime mode, b
 * Realtime mode (3 s at 1 kHz): loop jitter, deadline misses and the end-to-end delay (sample ->
   command applied) are measured and reported together with the critical speed sampled.py predicts
   for that delay. Timing is printed, not asserted tightly (shared machine).
-* Bad scenario / parameter input: exit status 2 with one line naming the key, before any node starts.
+* Bad scenario / parameter input: exit status 2 with one line naming the key, before any node
+  starts.
 * The launch file compiles and starts the same nodes as the runner.
 
 About 40 s wall.

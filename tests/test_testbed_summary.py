@@ -43,8 +43,8 @@ def test_verdict():
 
 
 def test_verdict_uses_the_rate_at_the_end():
-    # decays for 10 s, then grows slowly (a ramp past the critical speed): the second-half envelope still
-    # shrinks, the last 3 s decide
+    # decays for 10 s, then grows slowly (a ramp past the critical speed): the second-half envelope
+    # still shrinks, the last 3 s decide
     rate = np.where(T < 10.0, -0.08, 0.03)
     amp = 5e-4 * np.exp(np.cumsum(rate) / 1000.0)
     v = verdict(T, 0.01 + amp * np.cos(6.4 * T), 0.01, {})

@@ -211,8 +211,9 @@ def format_tables() -> str:
             worst[kind] = max(worst[kind], abs(diff or 0.0))
             scan_worst = max(scan_worst, abs(sdiff or 0.0))
             lines.append(
-                f"{r['ka']:4.0f} {r['cl']:+6.2f} {_f(r['closed_kmh'], '12.2f')} {_f(r['scan_kmh'], '10.2f')} "
-                f"{str(r['scan_kind']):>4} {r['study_kmh']:8.1f} {_f(diff, '+12.2f')} {_f(sdiff, '+11.4f')}"
+                f"{r['ka']:4.0f} {r['cl']:+6.2f} {_f(r['closed_kmh'], '12.2f')} "
+                f"{_f(r['scan_kmh'], '10.2f')} {str(r['scan_kind']):>4} {r['study_kmh']:8.1f} "
+                f"{_f(diff, '+12.2f')} {_f(sdiff, '+11.4f')}"
             )
         lines.append('')
     lines.append(
@@ -232,8 +233,8 @@ def format_tables() -> str:
         'C_L = -0.03, ka = 50; km/h'
     )
     head = (
-        f"{'rate Hz':>8} {'d':>2} {'v_A sampled':>11} {'spec':>7} {'diff':>6} {'v_A cont.':>9} {'shift %':>8} "
-        f"{'v_B sampled':>11} {'v_B cont.':>9}"
+        f"{'rate Hz':>8} {'d':>2} {'v_A sampled':>11} {'spec':>7} {'diff':>6} {'v_A cont.':>9} "
+        f"{'shift %':>8} {'v_B sampled':>11} {'v_B cont.':>9}"
     )
     lines += [head, '-' * len(head)]
     for r in sampled_table_rows():
@@ -359,8 +360,8 @@ def format_critical(r: dict[str, Any]) -> str:
         _line('critical speed A (closed form)', r['critical_speed_A_kmh']),
         _line('critical speed B (closed form)', r['critical_speed_B_kmh']),
         f"  first instability (eigen scan)     {_ins_text(r['first_instability'])}",
-        f"sampled loop at {r['control_rate']:g} Hz, {r['control_delay_steps']} extra sample(s) of delay "
-        '(zero-order hold):',
+        f"sampled loop at {r['control_rate']:g} Hz, {r['control_delay_steps']} extra sample(s) of "
+        'delay (zero-order hold):',
         _line('critical speed A', r['sampled_critical_speed_A_kmh']),
         _line('critical speed B', r['sampled_critical_speed_B_kmh']),
         f"  first instability                  {_ins_text(r['sampled_first_instability'])}",
@@ -370,7 +371,8 @@ def format_critical(r: dict[str, Any]) -> str:
     if op['exists']:
         eig = ', '.join(f'{re:+.3f}{im:+.3f}j' for re, im in r['eigenvalues_at_rest'])
         lines += [
-            f"at rest: I0 = {op['current_A']:.3f} A, V0 = {op['voltage_V']:.2f} V, L0 = {op['inductance_H']:.3f} H",
+            f"at rest: I0 = {op['current_A']:.3f} A, V0 = {op['voltage_V']:.2f} V, L0 = "
+            f"{op['inductance_H']:.3f} H",
             f"  continuous eigenvalues (1/s): {eig}",
         ]
     else:
@@ -396,12 +398,11 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Critical speeds, the study's tables, figures and (delegated) log analysis.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog='examples:\n'
-        '  maglev analyze tables\n'
-        '  maglev analyze critical --set lift_coefficient=-0.05 --set control_delay_steps=1 --json\n'
-        '  maglev analyze figures --out out/figures\n'
-        '  maglev analyze log runs/run.mcap\n\n'
-        'Speeds are reported in km/h; every parameter is SI (see msg_config/params.yaml).\n'
-        "Run 'maglev analyze WHAT --help' for the options of one sub-command.",
+        '  maglev analyze tables\n  maglev analyze critical --set lift_coefficient=-0.05 --set '
+        'control_delay_steps=1 --json\n  maglev analyze figures --out out/figures\n  maglev '
+        'analyze log runs/run.mcap\n\nSpeeds are reported in km/h; every parameter is SI (see '
+        "msg_config/params.yaml).\nRun 'maglev analyze WHAT --help' for the options of one "
+        'sub-command.',
     )
     sub = parser.add_subparsers(dest='what', metavar='WHAT', required=True)
     sub.add_parser(
@@ -470,7 +471,8 @@ def _run_log(argv: list[str]) -> int:
         if exc.name not in ('maglev_ros.commands.analyze_log',):
             raise
         print(
-            'maglev analyze log: error: not available yet (maglev_ros.commands.analyze_log is not installed)',
+            'maglev analyze log: error: not available yet (maglev_ros.commands.analyze_log is not '
+            'installed)',
             file=sys.stderr,
         )
         return 2
@@ -489,7 +491,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == 'critical':
         if not (args.max_speed_kmh > 0 and math.isfinite(args.max_speed_kmh)):
             raise ConfigError(
-                f"invalid value for '--max-speed': {args.max_speed_kmh!r}; allowed: a number > 0 (km/h)"
+                f"invalid value for '--max-speed': {args.max_speed_kmh!r}; allowed: a number > 0 "
+                '(km/h)'
             )
         values = load_config(args.config, args.scenario, args.overrides)
         report = critical_report(values, args.max_speed_kmh)

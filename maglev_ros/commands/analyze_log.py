@@ -330,9 +330,10 @@ def _text(summary: dict, live: list, read: str) -> str:
     lines = [read] if read else []
     fmt = lambda x: 'never reached' if x is None else f'{x:.1f} km/h'  # noqa: E731
     lines.append(
-        f"critical speeds (sampled loop): A {fmt(summary['critical_speed_A_kmh'])}, "
-        f"B {fmt(summary['critical_speed_B_kmh'])}; continuous (study): "
-        f"A {fmt(summary['continuous_critical_speed_A_kmh'])}, B {fmt(summary['continuous_critical_speed_B_kmh'])}"
+        f"critical speeds (sampled loop): A {fmt(summary['critical_speed_A_kmh'])}, B "
+        f"{fmt(summary['critical_speed_B_kmh'])}; continuous (study): A "
+        f"{fmt(summary['continuous_critical_speed_A_kmh'])}, B "
+        f"{fmt(summary['continuous_critical_speed_B_kmh'])}"
     )
     for key, name in (('first_warn', 'WARN'), ('first_error', 'ERROR')):
         f = summary[key]
@@ -355,7 +356,8 @@ def _text(summary: dict, live: list, read: str) -> str:
         )
     )
     lines.append(
-        f"data-driven estimates: {summary['data_driven_estimates']} of {summary['updates']} updates"
+        f"data-driven estimates: {summary['data_driven_estimates']} of {summary['updates']} "
+        'updates'
         + ('' if summary['data_driven_estimates'] else ' (no excitation? gusts off)')
     )
     if live:

@@ -3,10 +3,10 @@ maglev run: start the testbed graph (every node its own OS process) and report t
 
 Examples::
 
-    maglev run --scenario scenario_constant.yaml --duration 10        # records to runs/run-<time>.mcap
+    maglev run --scenario scenario_constant.yaml --duration 10  # records to runs/run-<time>.mcap
     maglev run --scenario scenario_ramp_A.yaml --view runs/ramp_A.rrd  # and a rerun recording
-    maglev run --no-record --view                                     # live view in a spawned viewer
-    maglev run --scenario scenario_ramp_A.yaml --record runs/ramp_A.mcap --summary-json runs/ramp_A.json
+    maglev run --no-record --view  # live view in a spawned viewer
+    maglev run --scenario scenario_ramp_A.yaml --record runs/A.mcap --summary-json runs/A.json
     maglev run --set speed_kmh=650 --set initial_gap_offset=0.0002 --mode lockstep
     FASTDDS_BUILTIN_TRANSPORTS=UDPv4 maglev run --domain-id 42   # let other machines see the graph
 

@@ -70,8 +70,8 @@ def main(argv: list[str]) -> int:
         return 2
     if not report.complete:
         print(
-            f'maglev view: error: {path} is damaged ({"; ".join(report.errors)}); converted the readable '
-            f'part: {report.messages} messages, {report.duration:.3f} s',
+            f'maglev view: error: {path} is damaged ({"; ".join(report.errors)}); converted the '
+            f'readable part: {report.messages} messages, {report.duration:.3f} s',
             file=sys.stderr,
         )
     where = args.rrd if sink == 'rrd' else 'the viewer'

@@ -17,8 +17,8 @@ count then elements, padding bytes zero, no slack at the end.
 
 Reading checks the layout: :class:`JointStateReader` takes the fast path only for a message
 whose every byte outside the stamp, the values and the padding equals the layout's (encoding,
-frame id, names, counts), and decodes any other message completely (:func:`decode_joint_state`, both
-byte orders), learning its layout for the next ones. So a foreign publisher (a user's node, a
+frame id, names, counts), and decodes any other message completely (:func:`decode_joint_state`,
+both byte orders), learning its layout for the next ones. So a foreign publisher (a user's node, a
 bag of another program: other names, order, frame id, non-empty velocity) is read correctly,
 and malformed bytes raise :class:`CdrError`.
 """
@@ -449,7 +449,8 @@ class JointStateReader:
         missing = [f for f in self._fields if f not in names]
         if missing:
             raise CdrError(
-                f"JointState without the channel(s) {', '.join(missing)} (names: {', '.join(names)})"
+                f"JointState without the channel(s) {', '.join(missing)} (names: "
+                f"{', '.join(names)})"
             )
         idx = [names.index(f) for f in self._fields]
         if len(idx) == 1:
@@ -483,7 +484,8 @@ class JointStateReader:
         msg = decode_joint_state(buf)
         if len(msg.position) != len(msg.name):
             raise CdrError(
-                f'JointState with {len(msg.name)} name(s) but {len(msg.position)} position value(s)'
+                f'JointState with {len(msg.name)} name(s) but {len(msg.position)} position '
+                'value(s)'
             )
         pick = self._picker(msg.name)
         if len(self._known) < self._max:

@@ -11,7 +11,8 @@ read them:
 * channels with message encoding ``cdr`` and the ``offered_qos_profiles`` metadata entry in the
   YAML layout rosbag2 (metadata version 9) uses;
 * a ``rosbag2`` metadata record with ``serialized_metadata`` (so rosbag2 parses the QoS strings
-  as version 9), written at the start and again, with counts, at :meth:`McapRecordingWriter.finish`;
+  as version 9), written at the start and again, with counts, at
+  :meth:`McapRecordingWriter.finish`;
 * a ``maglev_run`` metadata record with the run's parameters, scenario, seed, package version;
 * chunked, zstd (or lz4) compressed, with chunk CRCs, message indexes and a summary section.
 
@@ -212,7 +213,8 @@ def stamp_reader(
     """
     A function reading the stamp (integer ns) from a CDR message of ``type_name``, or None.
 
-    Types whose first field is ``std_msgs/Header`` (``header.stamp``) or ``builtin_interfaces/Time``
+    Types whose first field is ``std_msgs/Header`` (``header.stamp``) or
+    ``builtin_interfaces/Time``
     (``rosgraph_msgs/Clock.clock``) start their CDR payload with ``int32 sec, uint32 nanosec``
     right after the 4-byte encapsulation header; no deserialisation needed.
     """
@@ -285,7 +287,8 @@ def qos_profiles_yaml(profiles: Iterable[QosSpec]) -> str:
         sec, nsec = p.liveliness_lease_duration
         lines += ['  liveliness_lease_duration:', f'    sec: {int(sec)}', f'    nsec: {int(nsec)}']
         lines.append(
-            f'  avoid_ros_namespace_conventions: {"true" if p.avoid_ros_namespace_conventions else "false"}'
+            '  avoid_ros_namespace_conventions: '
+            f'{"true" if p.avoid_ros_namespace_conventions else "false"}'
         )
     return '\n'.join(lines)
 

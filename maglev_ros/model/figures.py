@@ -7,7 +7,8 @@ critical speed A against kp, kd and ka (Figs 10-12) and critical speed B against
 Fig 14 is beyond the study: the sampled loop's critical speed A against the control rate for
 0, 1 and 2 extra samples of delay, next to the continuous value (docs/model.md section 7).
 
-Every curve is one vectorised call over speeds (and |C_L|, gains) of :mod:`maglev_ros.model.physics`.
+Every curve is one vectorised call over speeds (and |C_L|, gains) of
+:mod:`maglev_ros.model.physics`.
 """
 
 from __future__ import annotations
@@ -134,7 +135,8 @@ def write_figures(out: str | os.PathLike) -> list[Path]:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(
-            f"invalid value for '--out': '{out}' exists and is not a directory; allowed: a directory"
+            f"invalid value for '--out': '{out}' exists and is not a directory; allowed: a "
+            'directory'
         )
     try:
         out.mkdir(parents=True, exist_ok=True)

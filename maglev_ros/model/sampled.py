@@ -75,8 +75,8 @@ def closed_loop_matrix(
     """
     One-step transition matrix of the sampled loop at operating current ``I0``.
 
-    ``d = 0``: ``x_{k+1} = (Phi + Gamma K) x_k``. ``d >= 1``: state ``[x_k, u_{k-1}, ..., u_{k-d}]``,
-    ``x_{k+1} = Phi x_k + Gamma u_{k-d}``, ``u_k = K x_k`` enters the delay line.
+    ``d = 0``: ``x_{k+1} = (Phi + Gamma K) x_k``. ``d >= 1``: state ``[x_k, u_{k-1}, ...,
+    u_{k-d}]``, ``x_{k+1} = Phi x_k + Gamma u_{k-d}``, ``u_k = K x_k`` enters the delay line.
 
     Returns
     -------

@@ -392,8 +392,9 @@ class AeroModel:
             return hit
         if k < self._next:
             raise ValueError(
-                f'aero step {k} is older than the cached steps {min(self._cache, default=self._next)}..'
-                f'{self._next - 1}: steps are consumed in order'
+                f'aero step {k} is older than the cached steps '
+                f'{min(self._cache, default=self._next)}..{self._next - 1}: steps are consumed in '
+                'order'
             )
         result = None
         while self._next <= k:

@@ -3,7 +3,8 @@ Gap controller, gap-rate estimator and the model of the loop that actually runs 
 
 The controller node is a thin wrapper over :class:`GapController`: for each measurement of step
 ``k`` it calls :meth:`GapController.command` and publishes ``voltage`` (``V0 + u``, saturated)
-and ``bias_voltage`` (``V0``); when its inputs go stale it publishes :meth:`GapController.hold_safe`.
+and ``bias_voltage`` (``V0``); when its inputs go stale it publishes
+:meth:`GapController.hold_safe`.
 
 Control law (docs/model.md sections 2-3)::
 
@@ -246,8 +247,8 @@ class GapController:
         """
         Build from a parameter mapping (missing keys take the schema defaults).
 
-        ``prediction_steps`` is ``round(sensor_latency*control_rate)`` when ``latency_compensation``
-        is true and ``sensor_mode`` is realistic, else 0.
+        ``prediction_steps`` is ``round(sensor_latency*control_rate)`` when
+        ``latency_compensation`` is true and ``sensor_mode`` is realistic, else 0.
         """
         c = params.defaults()
         c.update(cfg)
@@ -370,7 +371,8 @@ class GapController:
         Raises
         ------
         ValueError
-            A non-finite input, or ``dt <= 0``; the node should then count it and use :meth:`hold_safe`.
+            A non-finite input, or ``dt <= 0``; the node should then count it and use
+            :meth:`hold_safe`.
         """
         for key in ('gap', 'gap_acceleration', 'gap_rate'):
             if key in measurement and not math.isfinite(float(measurement[key])):

@@ -3,8 +3,8 @@ Run summaries: oscillation fits of the recorded gap and the stability verdict (n
 
 Used by the plant node (summary at the end of a run), the runner and the tests.
 
-* :func:`fit_oscillation` fits the dominant damped oscillation ``e^{sigma t} cos(omega t + phi)`` of
-  the gap deviation by least squares on a second-order linear recursion (Prony, order 2) of the
+* :func:`fit_oscillation` fits the dominant damped oscillation ``e^{sigma t} cos(omega t + phi)``
+  of the gap deviation by least squares on a second-order linear recursion (Prony, order 2) of the
   signal decimated to ``~50`` samples per period: exact for a linear decaying or growing pair
   once the faster real root has died out, and independent of the starting phase.
 * :func:`envelope_growth` fits ``log`` of the per-half-period peak ``|z|`` against time (a plain
@@ -67,7 +67,8 @@ def fit_oscillation(
     -------
     dict
         ``sigma`` (1/s, real part), ``omega`` (rad/s), ``frequency_hz``, ``residual`` (relative rms
-        of the recursion), ``samples``. ``sigma``/``omega`` are NaN if there is no oscillating pair.
+        of the recursion), ``samples``. ``sigma``/``omega`` are NaN if there is no oscillating
+        pair.
     """
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -94,7 +95,8 @@ def fit_oscillation(
     }
     if x.size < 8 or not np.all(np.isfinite(x)):
         return nan
-    # x_{n+2} = c0 x_{n+1} + c1 x_n + c2  (the constant absorbs a small offset of the operating point)
+    # x_{n+2} = c0 x_{n+1} + c1 x_n + c2  (the constant absorbs a small offset of the operating
+    # point)
     a = np.column_stack([x[1:-1], x[:-2], np.ones(x.size - 2)])
     b = x[2:]
     coef, *_ = np.linalg.lstsq(a, b, rcond=None)
@@ -162,7 +164,8 @@ def verdict(
     Returns
     -------
     dict
-        ``stable`` (bool), ``reason``, ``envelope_growth`` (1/s, second half), ``final_growth_rate``
+        ``stable`` (bool), ``reason``, ``envelope_growth`` (1/s, second half),
+        ``final_growth_rate``
         (1/s, last 3 s), ``max_gap_deviation`` (m), ``final_gap`` (m), and the Prony
         ``sigma``/``omega`` over the second half.
     """
@@ -260,7 +263,8 @@ def realtime_verdict(
     if late_fraction > REALTIME_LATE_LIMIT:
         reasons.append(
             f'{late} of {d.size} steps ran on a command older than {design_delay} step(s) '
-            f'({100 * late_fraction:.2f} % > {100 * REALTIME_LATE_LIMIT:g} %; max {int(d.max())} steps)'
+            f'({100 * late_fraction:.2f} % > {100 * REALTIME_LATE_LIMIT:g} %; max {int(d.max())} '
+            'steps)'
         )
     values, counts = np.unique(d, return_counts=True) if d.size else (np.zeros(0), np.zeros(0))
     return {

@@ -2,7 +2,8 @@
 Test helper process: publishes JointState, Clock and DiagnosticArray at a fixed rate.
 
 ``python fake_publisher.py COUNT RATE [extra] [nowait=TOPIC,...]`` waits until every topic
-(but the ``nowait`` ones) has a subscriber, then publishes COUNT messages per topic at RATE Hz (stamps k/RATE s; values a deterministic
+(but the ``nowait`` ones) has a subscriber, then publishes COUNT messages per topic at RATE Hz
+(stamps k/RATE s; values a deterministic
 function of k, see :func:`values`), waits 1 s and prints one JSON line with the counts.
 """
 

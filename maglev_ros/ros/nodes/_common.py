@@ -98,7 +98,8 @@ class LeanLoop:
     messages per step across the graph is the whole CPU budget. This loop keeps one
     ``rcl`` wait set, takes every ready message of a subscription in one go, and calls the
     callbacks directly: a two-process ping-pong runs 2-4x faster with it than with ``rclpy.spin``
-    on the same machine (``benchmarks/bench_lockstep.py``). Services (parameter get/set) and anything else are
+    on the same machine (``benchmarks/bench_lockstep.py``). Services (parameter get/set) and
+    anything else are
     served by the node's regular executor, which :meth:`spin_once` runs without blocking every
     ``service_period`` seconds, so ``ros2 param`` keeps working.
 
@@ -111,7 +112,8 @@ class LeanLoop:
     when the node is blocked on it.
 
     Limitations: subscriptions with ``MessageOnly`` callbacks and timers only (what the testbed
-    nodes use); entities created later are picked up (the wait set is rebuilt when the counts change).
+    nodes use); entities created later are picked up (the wait set is rebuilt when the counts
+    change).
 
     It relies on rclpy internals (private attributes, the ``rcl`` wait set binding): build it with
     :func:`make_dispatch_loop`, which checks them first (:func:`lean_loop_missing`) and falls back
@@ -164,8 +166,8 @@ class LeanLoop:
         # pass through this loop per step, on the critical path of a lockstep graph. It is taken
         # (the newest message: its QoS keeps one) before every dispatch instead, so the node's ROS
         # time is as current as before whenever a callback runs; a wait times out after at most
-        # ``timeout_sec``, so an idle node still follows the clock. Not when the node has a timer on
-        # the ROS clock (such a timer needs the clock's update to become ready).
+        # ``timeout_sec``, so an idle node still follows the clock. Not when the node has a timer
+        # on the ROS clock (such a timer needs the clock's update to become ready).
         ts = getattr(node, '_time_source', None)
         clock_sub = getattr(ts, '_clock_sub', None)
         ros_timer = any(t.clock.clock_type == ClockType.ROS_TIME for t in timers)
@@ -497,8 +499,9 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
     if not policy.empty:
         node.get_logger().info(
             f"{role} process ({', '.join(sorted(names))}): scheduler {applied.scheduler} priority "
-            f'{applied.priority} on {applied.threads_fifo}/{applied.threads} threads, CPUs {list(applied.cpus)}, '
-            f"nice {applied.nice}, memory {'locked' if applied.memory_locked else 'not locked'}"
+            f'{applied.priority} on {applied.threads_fifo}/{applied.threads} threads, CPUs '
+            f'{list(applied.cpus)}, nice {applied.nice}, memory '
+            f"{'locked' if applied.memory_locked else 'not locked'}"
         )
     return applied
 

@@ -1,7 +1,8 @@
 """
 aero: vehicle speed profile, head wind (+ Dryden gusts) and the resulting lift, as an rclpy node.
 
-Thin wrapper over :class:`maglev_ros.testbed.aero.AeroModel`. Answers every ``/clock`` tick ``t_k`` with
+Thin wrapper over :class:`maglev_ros.testbed.aero.AeroModel`. Answers every ``/clock`` tick ``t_k``
+with
 ``/maglev/aero/state`` (JointState ``speed`` m/s, ``wind_speed`` m/s, ``lift`` N positive down)
 for ``t_{k+1}`` -- and at the first tick for ``t_k`` as well -- so the lift is one step ahead and
 never on the loop's critical path (see :mod:`maglev_ros.io.topics`). Ticks that were skipped (a

@@ -85,7 +85,8 @@ class MonitorNode(Node):
         self.values = ros_params.declare(self, KEYS, on_change=self._on_change)
         self.config = MonitorConfig.from_mapping(self.values)
         if not self.config.estimate_lift_coefficient:
-            # the sampled critical speeds depend on the parameters only: compute them before spinning
+            # the sampled critical speeds depend on the parameters only: compute them before
+            # spinning
             critical_speeds_cached(
                 MaglevParams.from_mapping(self.values),
                 self.config.control_rate,
@@ -269,7 +270,8 @@ class MonitorNode(Node):
         set_stamp(arr, self.get_clock().now().nanoseconds)
         st = st._replace(
             message=st.message + ('; ' if st.level else '') + 'no monitor update for '
-            f'{wall - self._last_publish_wall:.1f} s (no measurements: sensor silent or clock stopped?)',
+            f'{wall - self._last_publish_wall:.1f} s (no measurements: sensor silent or clock '
+            'stopped?)',
             level=2,
         )
         arr.status = [self._status(st)]

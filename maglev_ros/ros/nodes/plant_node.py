@@ -164,7 +164,8 @@ class PlantNode(Node):
         # faster than the monitor can follow (the composed loop on a loaded machine) would
         # overwrite what the monitor has not taken yet, and its estimates would silently differ
         # from the recording's. So the plant holds a step until the monitor's latest update is
-        # recent enough (its outputs are stamped). Realtime: never (observers never delay the loop).
+        # recent enough (its outputs are stamped). Realtime: never (observers never delay the
+        # loop).
         self.max_lag_ns = int(round(float(cfg['observer_max_lag']) * 1e9))
         self.watch_monitor = (
             self.mode == 'lockstep'
@@ -441,7 +442,8 @@ class PlantNode(Node):
     def on_tick(self, now: float, target: int) -> None:
         """
         Tick ``j = target``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``,
-        publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now.
+        publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received
+        by now.
         """
         self.rt_tick_wall.append(now)
         if self.done:

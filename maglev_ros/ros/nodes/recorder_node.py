@@ -143,14 +143,16 @@ class RecorderNode(Node):
             'executor',
             'events',
             ParameterDescriptor(
-                description='events (rclpy EventsExecutor, faster) | single (SingleThreadedExecutor)'
+                description='events (rclpy EventsExecutor, faster) | single '
+                            '(SingleThreadedExecutor)'
             ),
         )
         self.declare_parameter(
             'drain_idle',
             0.3,
             ParameterDescriptor(
-                description='on SIGINT/SIGTERM, keep recording until no message came for this many s',
+                description='on SIGINT/SIGTERM, keep recording until no message came for this '
+                            'many s',
                 floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
             ),
         )
