@@ -50,7 +50,7 @@ from _ros_env import ros_env
 REPO = Path(__file__).resolve().parent.parent
 SECTION = '## Lockstep and realtime loop'
 
-PINGPONG = r'''
+PINGPONG = r"""
 import sys, time, rclpy
 from sensor_msgs.msg import JointState
 from maglev_ros.ros import qos
@@ -96,7 +96,7 @@ while not st['done'] and time.time() < end:
         loop.spin_once(0.1)
 if role == 'ping': print(json.dumps({'round_trips_per_s': st['rate']}) if st['rate'] else '{}')
 node.destroy_node(); rclpy.try_shutdown()
-'''.replace('import sys, time, rclpy', 'import sys, time, json, rclpy')
+""".replace('import sys, time, rclpy', 'import sys, time, json, rclpy')
 
 CHAIN = r'''
 import json, sys, time
@@ -569,14 +569,14 @@ def main(argv=None) -> int:
             else ''
         )
         text = (
-            f"{SECTION}\n\n`benchmarks/bench_lockstep.py`, all in one run: {stamp}, "
-            f"{platform.machine()}, {os.cpu_count()} CPU(s) shared with other work, Python "
-            f"{platform.python_version()}, SHM transport, {elapsed:.0f} s. The chain, the "
+            f'{SECTION}\n\n`benchmarks/bench_lockstep.py`, all in one run: {stamp}, '
+            f'{platform.machine()}, {os.cpu_count()} CPU(s) shared with other work, Python '
+            f'{platform.python_version()}, SHM transport, {elapsed:.0f} s. The chain, the '
             f"graph runs{' and the ping-pongs' if raws else ''} are repeated {n} times, "
-            "interleaved; figures are median (min-max) over the rounds, each ratio taken "
-            "within its round. Load average (`/proc/loadavg`, 1/5/15 min) after each round: "
+            'interleaved; figures are median (min-max) over the rounds, each ratio taken '
+            'within its round. Load average (`/proc/loadavg`, 1/5/15 min) after each round: '
             f"{'; '.join(loads)}.{sets_txt}\n\n"
-            f"| measurement | figure |\n|---|---|\n{table}\n\n{NOTES}\n"
+            f'| measurement | figure |\n|---|---|\n{table}\n\n{NOTES}\n'
         )
         update_section(SECTION, text)
     return 0

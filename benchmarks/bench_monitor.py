@@ -63,7 +63,7 @@ def bench_logic(seconds: float = 40.0) -> dict:
         t_msg += t2 - t1
         t_upd.append(t3 - t2)
     t_upd = np.array(t_upd)
-    warm = t_upd[int(cfg.identification_window * cfg.monitor_rate) :]  # with a full window
+    warm = t_upd[int(cfg.identification_window * cfg.monitor_rate):]  # with a full window
     return {
         'critical_scan_s': t_crit,
         'update_ms_median': 1e3 * float(np.median(warm)),
@@ -159,7 +159,7 @@ def section(logic: dict, node: dict | None) -> str:
         f"{logic['update_ms_p99']:.2f} / {logic['update_ms_max']:.2f} ms |",
         f"| input handling per message (3 topics at {logic['control_rate']:g} Hz), estimation "
         f"code only | {logic['message_us']:.1f} us |",
-        f"| estimation code at the default rates, share of one core | {share / 10:.1f} % |",
+        f'| estimation code at the default rates, share of one core | {share / 10:.1f} % |',
         '| one-off sampled critical-speed scan (cached per parameter set) | '
         f"{logic['critical_scan_s']:.2f} s |",
     ]

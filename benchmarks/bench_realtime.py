@@ -113,7 +113,7 @@ def describe(s: dict) -> tuple[str, str]:
         f"{misses} of {s.get('steps')} steps missed ({100 * misses / ticks:.3f} %); "
         f"delay p50 {r.get('end_to_end_delay_p50_s', math.nan) * 1e3:.2f} ms, p99 "
         f"{r.get('end_to_end_delay_p99_s', math.nan) * 1e3:.2f} ms; latest tick "
-        f"{latest * 1e3:.1f} ms late"
+        f'{latest * 1e3:.1f} ms late'
     )
     loop = (
         f"real time {held}; command delay mean {r.get('delay_steps_mean', math.nan):.3f} "

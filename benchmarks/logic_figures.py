@@ -5,9 +5,7 @@ that runs, estimator noise, hold-safe roots). Run: .venv/bin/python benchmarks/l
 """
 
 import math
-import time
 
-from maglev_ros.model import sampled
 from maglev_ros.model.physics import (
     equilibrium,
     gap_acceleration,

@@ -22,6 +22,7 @@ Examples (after colcon build and sourcing install/setup.bash):
   ros2 launch maglev_ros testbed.launch.py params_file:=my_params.yaml record:=runs/a.mcap
 Note: ``maglev run`` validates every parameter before starting nodes and merges the files into
 one; here each node validates its own parameters at start-up and exits with status 2 on bad input.
+
 """
 
 import os

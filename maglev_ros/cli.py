@@ -18,7 +18,7 @@ from maglev_ros.params import ConfigError
 COMMANDS = {
     'analyze': (
         'maglev_ros.commands.analyze',
-        'critical speeds, the study\'s tables, figures, log analysis',
+        "critical speeds, the study's tables, figures, log analysis",
     ),
     'run': ('maglev_ros.commands.run', 'run the testbed graph (every node its own process)'),
     'replay': ('maglev_ros.commands.replay', 'publish a recorded MCAP log on its topics'),

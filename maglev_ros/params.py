@@ -16,7 +16,7 @@ are user-facing and converted to m/s before any computation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 import os
 from pathlib import Path
@@ -90,6 +90,7 @@ class Param:
         Allowed values of a string parameter.
     group : str
         ``physics``, ``controller``, ``loop``, ``plant``, ``scenario``, ``sensor``, ``monitor``.
+
     """
 
     name: str
@@ -753,6 +754,7 @@ def validate_value(key: str, value: Any) -> Any:
     ConfigError
         Unknown key, wrong type, not finite, or out of range; the message names key, value and
         the allowed range.
+
     """
     p = SCHEMA.get(key)
     if p is None:
@@ -833,6 +835,7 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
     ------
     ConfigError
         Missing file, YAML syntax error, wrong layout, unknown key or invalid value.
+
     """
     path = Path(path)
     try:
@@ -871,7 +874,7 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
             try:
                 merged[str(key)] = validate_value(str(key), value)
             except ConfigError as exc:
-                raise ConfigError(f"{path}: {exc}") from None
+                raise ConfigError(f'{path}: {exc}') from None
     return merged
 
 
@@ -935,6 +938,7 @@ def load_config(
     -------
     dict
         Validated parameters, every schema key present.
+
     """
     values = defaults()
     values.update(

@@ -89,6 +89,7 @@ class RunPlan:
         MCAP output of the recorder.
     use_sim_time : bool
         True in lockstep.
+
     """
 
     config: dict[str, Any]
@@ -142,6 +143,7 @@ def plan(
     ------
     ConfigError
         Any bad file, key or value (one line naming key, value and the allowed range).
+
     """
     overrides = list(sets)
     if duration is not None:
@@ -261,7 +263,7 @@ def _view_args(view: str | None) -> list[str]:
         return ['-p', 'sink:=rrd', '-p', f'rrd_path:={out.resolve()}']
     raise ConfigError(
         f"invalid value for '--view': {view!r}; allowed: spawn, connect, a rerun+http:// URL "
-        "or a path ending in .rrd"
+        'or a path ending in .rrd'
     )
 
 
@@ -331,6 +333,7 @@ class Runner:
         Show progress on stderr.
     stream : text stream
         Where progress and reports go (stderr).
+
     """
 
     def __init__(self, plan_: RunPlan, progress: bool = True, stream=None):
@@ -432,14 +435,14 @@ class Runner:
         pids = ', '.join(f'{n} {p.pid}' for n, p in self.procs.items())
         layout = self.plan.config.get('process_layout', 'per_node')
         self.say(
-            f"started {len(self.procs)} node processes ({pids}); layout {layout}; domain "
+            f'started {len(self.procs)} node processes ({pids}); layout {layout}; domain '
             f"{env.get('ROS_DOMAIN_ID', '0')}, transport {env['FASTDDS_BUILTIN_TRANSPORTS']}, "
             f"{self.plan.config['clock_mode']} at {self.plan.config['control_rate']:g} Hz"
         )
 
     def stop_all(self, names: Iterable[str] | None = None) -> None:
         """SIGINT to each process group, then SIGTERM, then SIGKILL after the grace periods."""
-        names = [n for n in (names if names is not None else list(self.procs)[::-1])]
+        names = list(names if names is not None else list(self.procs)[::-1])
         alive = {n: self.procs[n] for n in names if self.procs[n].poll() is None}
         for sig, grace in (
             (signal.SIGINT, STOP_GRACE[0]),
@@ -501,7 +504,7 @@ class Runner:
                     ):
                         self.failures.append(
                             f"node '{name}' (pid {proc.pid}) died during the run: "
-                            f"{describe_status(proc.returncode)}"
+                            f'{describe_status(proc.returncode)}'
                         )
                         self.say(self.failures[-1] + '; waiting for the plant to notice')
                         failed_at = time.monotonic() if failed_at is None else failed_at
@@ -544,7 +547,7 @@ class Runner:
                 n: {'pid': p.pid, 'returncode': p.returncode} for n, p in self.procs.items()
             },
             'process_layout': self.plan.config.get('process_layout', 'per_node'),
-            'processes': {p: nodes for p, nodes in self.plan.processes},
+            'processes': dict(self.plan.processes),
             'process_policies': self.policies,
             'params_file': str(self.plan.params_file),
             'record': str(self.plan.record) if self.plan.record else None,
@@ -600,7 +603,7 @@ def _realtime_lines(rt: dict[str, Any]) -> list[str]:
     out += [pad + r for r in rt['reasons'][1:]]
     out += [
         pad + ran,
-        pad + 'the stability verdict below is that loop\'s, not the designed one\'s',
+        pad + "the stability verdict below is that loop's, not the designed one's",
     ]
     return out
 
@@ -635,9 +638,9 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"  max gap deviation  {_mm(s.get('max_gap_deviation'))}")
         g, f = s.get('envelope_growth'), s.get('final_growth_rate')
         if isinstance(f, float) and math.isfinite(f):
-            lines.append(f"  growth rate        {f:+.4f} 1/s (gap oscillation, last 3 s)")
+            lines.append(f'  growth rate        {f:+.4f} 1/s (gap oscillation, last 3 s)')
         if isinstance(g, float) and math.isfinite(g):
-            lines.append(f"  envelope growth    {g:+.4f} 1/s (second half of the run)")
+            lines.append(f'  envelope growth    {g:+.4f} 1/s (second half of the run)')
         if s.get('final_speed_kmh') is not None:
             lines.append(f"  final speed        {s['final_speed_kmh']:.1f} km/h")
         hits = {k: v for k, v in s.get('limits', {}).items() if v}

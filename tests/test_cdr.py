@@ -269,13 +269,13 @@ def test_reader_foreign_layouts_are_read_by_name():
 @pytest.mark.parametrize(
     'other',
     [
-        dict(name=('speed', 'wind_speed', 'lift'), frame_id='x'),
-        dict(name=('speed', 'wind_speed', 'lift'), velocity=(0.0, 0.0, 0.0)),
-        dict(name=('speed', 'wind_speed', 'lift'), effort=(1.0,)),
-        dict(name=('speed', 'wind_speed')),
-        dict(name=('speed', 'wind_speed', 'lift', 'x')),
-        dict(name=('wind_speed', 'speed', 'lift')),
-        dict(name=('speed', 'wind_speeD', 'lift')),
+        {'name': ('speed', 'wind_speed', 'lift'), 'frame_id': 'x'},
+        {'name': ('speed', 'wind_speed', 'lift'), 'velocity': (0.0, 0.0, 0.0)},
+        {'name': ('speed', 'wind_speed', 'lift'), 'effort': (1.0,)},
+        {'name': ('speed', 'wind_speed')},
+        {'name': ('speed', 'wind_speed', 'lift', 'x')},
+        {'name': ('wind_speed', 'speed', 'lift')},
+        {'name': ('speed', 'wind_speeD', 'lift')},
     ],
 )
 def test_layout_rejects_every_other_layout(other):
@@ -420,7 +420,7 @@ def test_every_truncation_raises_cdr_error():
 def test_malformed_bytes_raise_cdr_error(patch, match):
     data = bytearray(cdr.encode_joint_state(5, ('gap', 'gap_rate'), (1.0, 2.0)))
     off, new = patch
-    data[off : off + len(new)] = new
+    data[off:off + len(new)] = new
     with pytest.raises(cdr.CdrError, match=match):
         cdr.decode_joint_state(bytes(data))
     assert issubclass(cdr.CdrError, ValueError)

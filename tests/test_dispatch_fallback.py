@@ -308,7 +308,7 @@ def test_both_loops_dispatch_messages_and_timers(node, executor, monkeypatch, ki
         pub_a.publish(String(data='x'))
         pub_b.publish(String(data='y'))
         loop.spin_once(0.01)
-    kinds = {k: m for k, m in node.got}
+    kinds = dict(node.got)
     assert set(kinds) == {'a', 'b'} and node.ticks, (node.got, node.ticks)
     # the raw subscription gets CDR bytes, the other a message: the same in both loops
     assert isinstance(kinds['a'], bytes) and kinds['b'].data == 'y'
@@ -400,4 +400,4 @@ def test_forced_fallback_gives_the_same_run(ros_env, tmp_path, layout):
             f'{key} differs: first at step {int(np.argmax(a != b))}, max |diff| '
             f'{np.nanmax(np.abs(a - b)):.3g}'
         )
-    assert set(procs) == ({n for n in runner.CORE_NODES} if layout == 'per_node' else {'loop'})
+    assert set(procs) == (set(runner.CORE_NODES) if layout == 'per_node' else {'loop'})

@@ -40,7 +40,7 @@ ROS_PACKAGES = (
 
 # Runs in the child: a meta-path finder placed first refuses every ROS package (ImportError, as on
 # a machine without ROS) and records the attempt, so even a guarded ``try: import rclpy`` shows.
-IMPORT_WITHOUT_ROS = r'''
+IMPORT_WITHOUT_ROS = r"""
 import importlib, json, sys
 
 blocked, attempts = tuple(sys.argv[2].split(',')), []
@@ -61,7 +61,7 @@ except Exception as exc:
     error = f'{type(exc).__name__}: {exc}'
 loaded = sorted(m for m in sys.modules if m.split('.')[0] in blocked)
 print(json.dumps({'error': error, 'attempts': attempts, 'loaded': loaded}))
-'''
+"""
 
 
 def _modules() -> list[str]:

@@ -72,7 +72,7 @@ def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, substeps=
 
 def growth_rate(z, skip=2.0):
     """Fitted growth rate (1/s) of the oscillation: log of half peak-to-trough amplitudes vs time."""
-    x = z[int(skip * RATE) :]
+    x = z[int(skip * RATE):]
     peaks = np.flatnonzero((x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])) + 1
     troughs = np.flatnonzero((x[1:-1] < x[:-2]) & (x[1:-1] <= x[2:])) + 1
     m = min(len(peaks), len(troughs))

@@ -178,9 +178,9 @@ def test_read_back_with_mcap_and_mcap_ros2(mcap_file, msgs):
         assert reader.get_header().profile == 'ros2'
         summary = reader.get_summary()
         assert summary.statistics.message_count == len(msgs)
-        assert {s.name: s.encoding for s in summary.schemas.values()} == {
-            t: 'ros2msg' for t in TYPES.values()
-        }
+        assert {s.name: s.encoding for s in summary.schemas.values()} == dict.fromkeys(
+            TYPES.values(), 'ros2msg'
+        )
         for ch in summary.channels.values():
             assert ch.message_encoding == 'cdr'
             assert summary.schemas[ch.schema_id].name == TYPES[ch.topic]

@@ -304,14 +304,14 @@ def test_eigenvalue_trends_with_speed():
 
 def _random_params(n, seed=1):
     rng = np.random.default_rng(seed)
-    return dict(
-        kp=rng.uniform(1.5e4, 3e4, n),
-        kd=rng.uniform(300, 800, n),
-        ka=rng.uniform(30, 80, n),
-        lift_coefficient=rng.choice([-1, 1], n) * rng.uniform(0.01, 0.06, n),
-        mass=rng.uniform(1.5e4, 3e4, n),
-        wind_speed=rng.uniform(0, 20, n),
-    )
+    return {
+        'kp': rng.uniform(1.5e4, 3e4, n),
+        'kd': rng.uniform(300, 800, n),
+        'ka': rng.uniform(30, 80, n),
+        'lift_coefficient': rng.choice([-1, 1], n) * rng.uniform(0.01, 0.06, n),
+        'mass': rng.uniform(1.5e4, 3e4, n),
+        'wind_speed': rng.uniform(0, 20, n),
+    }
 
 
 def test_vectorised_equals_scalar():

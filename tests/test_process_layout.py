@@ -130,7 +130,7 @@ def test_bad_realtime_setting_exits_2_before_any_process(ros_env, tmp_path, sett
 
 def summary_lines(stdout: str) -> list[str]:
     lines = stdout.splitlines()
-    return lines[lines.index('maglev run summary') :]
+    return lines[lines.index('maglev run summary'):]
 
 
 def test_realtime_composed_summary(ros_env, tmp_path):

@@ -255,7 +255,7 @@ def test_verdict_both_reasons_and_no_commands():
 
 # --- apply_policy in a child process -----------------------------------------------------------
 
-CHILD_APPLY = textwrap.dedent('''
+CHILD_APPLY = textwrap.dedent("""
     import json, os, threading
     from maglev_ros.testbed import realtime
     stop = threading.Event()
@@ -282,7 +282,7 @@ CHILD_APPLY = textwrap.dedent('''
     out['dropped'] = kernel()
     stop.set()
     print(json.dumps(out))
-''')
+""")
 
 
 def run_child(code: str) -> dict:
@@ -310,14 +310,14 @@ def test_apply_policy_as_root_reads_back_from_the_kernel():
     assert out['dropped']['sched'] == [out['OTHER']] and out['dropped']['prio'] == [0]
 
 
-CHILD_READ_LOCKED = textwrap.dedent('''
+CHILD_READ_LOCKED = textwrap.dedent("""
     import json, os
     from maglev_ros.testbed import realtime
     applied = realtime.apply_policy(realtime.ProcessPolicy(lock_memory=True))
     vmlck = [int(ln.split()[1]) for ln in open('/proc/self/status') if ln.startswith('VmLck')]
     print(json.dumps({'applied': applied.memory_locked, 'vmlck_kb': vmlck[0],
                       'read': realtime.read_policy(os.getpid()).memory_locked}))
-''')
+""")
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason='mlockall beyond the memlock limit needs root')
@@ -327,7 +327,7 @@ def test_read_policy_reports_locked_memory():
     assert out['read'] is True  # ... and read_policy should say so
 
 
-CHILD_REFUSED = textwrap.dedent('''
+CHILD_REFUSED = textwrap.dedent("""
     import json, os, resource, sys
     from maglev_ros.testbed import realtime
     lock = sys.argv[1] == 'lock'
@@ -354,7 +354,7 @@ CHILD_REFUSED = textwrap.dedent('''
     applied = realtime.apply_policy(pol)   # must not raise
     print(json.dumps({'applied': applied.as_dict(), 'sched': os.sched_getscheduler(0),
                       'OTHER': os.SCHED_OTHER, 'uid': os.getuid()}))
-''')
+""")
 
 
 @pytest.mark.parametrize(

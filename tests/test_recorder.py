@@ -99,7 +99,7 @@ def check_recording(path: Path, count: int) -> None:
         assert counts == {t: count for t in TOPICS}, 'a topic is missing or messages were dropped'
         last_log = 0
         last_stamp = {t: -1 for t in TOPICS}
-        per_topic = {t: 0 for t in TOPICS}
+        per_topic = dict.fromkeys(TOPICS, 0)
         for schema, channel, message, msg in reader.iter_decoded_messages(log_time_order=False):
             t = channel.topic
             assert schema.name == TOPICS[t]

@@ -129,7 +129,7 @@ def log(tmp_path_factory) -> Path:
                     log_time,
                     stamp,
                 )
-                mar = {n: 0.0 for n in MONITOR_MARGIN_FIELDS}
+                mar = dict.fromkeys(MONITOR_MARGIN_FIELDS, 0.0)
                 mar.update(speed_margin_fraction=0.1 - 0.02 * i)
                 w.write(
                     T.MONITOR_MARGINS, _js(stamp, list(mar), list(mar.values())), log_time, stamp

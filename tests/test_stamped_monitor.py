@@ -77,7 +77,7 @@ def _deliver(
 def test_stamp_driven_reports_equal_offline_in_any_arrival_order(ramp, aero_offset, sensor_offset):
     log, offline = ramp
     live, _ = _deliver(log, aero_offset, sensor_offset)
-    assert [lv for lv in (r.critical.level for r in offline)].count(WARN) > 0
+    assert [r.critical.level for r in offline].count(WARN) > 0
     assert {r.critical.level for r in offline} == {OK, WARN, ERROR}
     # the last sample's update is not due yet online (it waits for the next sample past the edge)
     assert len(live) == len(offline) or len(live) == len(offline) - 1
@@ -203,7 +203,7 @@ def test_time_going_back_restarts_the_estimates(ramp, aero_lead):
     both, feed = _feed_passes([log, other], n, aero_lead)
     alone, _ = _feed_passes([other], n, aero_lead)
     assert feed.resets == 1
-    second = both[len(both) - len(alone) :]
+    second = both[len(both) - len(alone):]
     assert [ns for ns, _ in second] == [ns for ns, _ in alone]
     margins = [[r.margins['speed_margin'] for _, r in reps[1:]] for reps in (second, alone)]
     real = [

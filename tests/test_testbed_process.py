@@ -103,7 +103,7 @@ def test_realtime_mode_reports_delay_and_jitter(env, tmp_path):
     )
     assert run.rc == 0, run.stderr[-2000:]
     rt = run.summary['realtime']
-    print('realtime 1 kHz:', json.dumps({k: v for k, v in rt.items()}, default=float))
+    print('realtime 1 kHz:', json.dumps(dict(rt.items()), default=float))
     print(run.stdout)
     assert rt['ticks'] > 0 and rt['commands_applied'] > 0
     for key in (

@@ -115,6 +115,7 @@ def table_rows(kind: str, ka_values: Sequence[float] = (50.0, 60.0)) -> list[dic
     -------
     list of dict
         ``ka``, ``cl`` (signed), ``closed_kmh``, ``scan_kmh``, ``scan_kind``, ``study_kmh``.
+
     """
     rows = []
     base = ph.MaglevParams()
@@ -218,14 +219,14 @@ def format_tables() -> str:
         lines.append('')
     lines.append(
         f"max |closed form - study|: A {worst['A']:.3f} km/h, B {worst['B']:.3f} km/h; "
-        f"max |eigenvalue scan - closed form| {scan_worst:.5f} km/h"
+        f'max |eigenvalue scan - closed form| {scan_worst:.5f} km/h'
     )
     p = ph.MaglevParams(lift_coefficient=0.03)
     printed = printed_vb_formula(p)
     lines.append(
         f"Eq. 22 misprint: the study's printed v_B formula (extra 1/delta0^2) gives "
         f"{_f(_kmh(printed), '.0f')} km/h at C_L = +0.03, not its own Table 3 value 1868.4 km/h; "
-        f"the corrected formula gives {_kmh(float(ph.critical_speed_B(p)[0])):.2f} km/h."
+        f'the corrected formula gives {_kmh(float(ph.critical_speed_B(p)[0])):.2f} km/h.'
     )
     lines.append('')
     lines.append(
@@ -278,6 +279,7 @@ def critical_report(
     -------
     dict
         JSON-ready (no NaN): see the module docstring and docs/analysis.md for the keys.
+
     """
     p = ph.MaglevParams.from_mapping(values)
     rate = float(values['control_rate'])
@@ -373,7 +375,7 @@ def format_critical(r: dict[str, Any]) -> str:
         lines += [
             f"at rest: I0 = {op['current_A']:.3f} A, V0 = {op['voltage_V']:.2f} V, L0 = "
             f"{op['inductance_H']:.3f} H",
-            f"  continuous eigenvalues (1/s): {eig}",
+            f'  continuous eigenvalues (1/s): {eig}',
         ]
     else:
         lines.append(f"at rest: no equilibrium (weight + lift = {op['load_N']:.1f} N <= 0)")
@@ -408,10 +410,10 @@ def _build_parser() -> argparse.ArgumentParser:
     sub.add_parser(
         'tables',
         help="the study's Tables 2 and 3 reproduced, and the sampled-loop table "
-        "(docs/model.md section 7)",
+        '(docs/model.md section 7)',
         description="Print the study's Tables 2 and 3 (closed form, eigenvalue scan, study, "
-        "differences) and the sampled-data table of docs/model.md "
-        "section 7.",
+        'differences) and the sampled-data table of docs/model.md '
+        'section 7.',
     )
     crit = sub.add_parser(
         'critical',

@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs='?',
         const='',
         metavar='URL',
-        help='connect to a running viewer (default: rerun\'s local address)',
+        help="connect to a running viewer (default: rerun's local address)",
     )
     p.add_argument(
         '--topics', nargs='+', metavar='TOPIC', help='only these topics (log conversion)'

@@ -171,6 +171,7 @@ def encode_joint_state(
     ------
     CdrError
         A stamp out of range, a string containing NUL, a value that is not a number.
+
     """
     return bytes(_write_joint_state(stamp_ns, name, position, velocity, effort, frame_id).buf)
 
@@ -212,7 +213,7 @@ class _Reader:
             )
         self.pos = stop
         try:
-            return self.buf[start : stop - 1].decode('utf-8')
+            return self.buf[start:stop - 1].decode('utf-8')
         except UnicodeDecodeError as exc:
             raise CdrError(f'string at byte {start - 4} is not UTF-8: {exc}') from None
 
@@ -246,6 +247,7 @@ def decode_joint_state(buf: bytes) -> JointStateData:
     CdrError
         Not CDR, truncated, a count or string length past the end, a string not NUL-terminated
         or not UTF-8.
+
     """
     r = _Reader(bytes(buf))
     sec, nanosec = r.take('iI', 8, 4)
@@ -284,6 +286,7 @@ class JointStateLayout:
     The ``position`` values, ``len(name)`` of them, start at :attr:`position_offset`; the stamp
     (``sec`` int32, ``nanosec`` uint32) at byte 4. :meth:`encode` packs both into the
     precomputed template; :meth:`matches` compares every other byte of a message with it.
+
     """
 
     def __init__(
@@ -308,8 +311,8 @@ class JointStateLayout:
         # position values, as this module writes them (zero padding; for the testbed's messages
         # the tail is the two zero counts)
         self._tail_off = self._pos_off + 8 * n
-        self._head = template[12 : self._pos_off]
-        self._tail = template[self._tail_off :]
+        self._head = template[12:self._pos_off]
+        self._tail = template[self._tail_off:]
         # full check for writers that leave padding non-zero: the runs of bytes outside padding,
         # stamp and values
         runs, pos = [], 0
@@ -363,6 +366,7 @@ class JointStateLayout:
         ------
         CdrError
             A wrong number of values, a value that is not a number, a stamp out of range.
+
         """
         t = self._template
         try:
@@ -430,6 +434,7 @@ class JointStateReader:
     lengths are checked once per new layout, and every later message is compared with its layout
     byte for byte outside stamp, values and padding (two ``bytes.startswith`` when the padding is
     zero, as rmw_fastrtps and this module write it).
+
     """
 
     def __init__(self, fields: Sequence[str] | None = None, max_layouts: int = 8) -> None:
@@ -469,6 +474,7 @@ class JointStateReader:
         ------
         CdrError
             Malformed bytes, or a message without one of ``fields``.
+
         """
         for lay, pick in self._known:
             if lay.matches(buf):
@@ -514,6 +520,7 @@ def decode_clock(buf: bytes) -> int:
     ------
     CdrError
         Not CDR or shorter than the 12 bytes of the message.
+
     """
     if len(buf) < 12 or buf[0] != 0 or buf[1] not in (0, 1):
         raise CdrError(f'not a serialized rosgraph_msgs/Clock ({len(buf)} bytes)')

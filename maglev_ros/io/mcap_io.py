@@ -168,7 +168,7 @@ def _split_type_name(type_name: str) -> tuple[str, str, str]:
 
 
 def message_definition(type_name: str, search: Sequence[Path] | None = None) -> str:
-    """
+    r"""
     Full ``ros2msg`` schema text of ``type_name`` with every dependency (rosbag2 layout).
 
     Parameters
@@ -182,12 +182,13 @@ def message_definition(type_name: str, search: Sequence[Path] | None = None) -> 
     -------
     str
         The main ``.msg`` text, then for every dependency (depth first, each once, in sorted
-        order per type) ``\\n`` + 80 ``=`` + ``\\nMSG: pkg/Type\\n`` + its text.
+        order per type) ``\n`` + 80 ``=`` + ``\nMSG: pkg/Type\n`` + its text.
 
     Raises
     ------
     McapError
         A definition (the type or a dependency) is not found.
+
     """
     search = list(search) if search is not None else msg_search_paths()
     seen: set[str] = set()
@@ -442,6 +443,7 @@ class McapRecordingWriter:
     -----
     Times are integer nanoseconds. ``finish()`` may be called more than once and is called by
     ``__exit__``; after it, ``write`` raises :class:`McapError`.
+
     """
 
     def __init__(
@@ -709,7 +711,7 @@ class RecordedMessage(NamedTuple):
     """One message of a log: topic, ROS type, receive time (ns), header stamp (ns), CDR bytes."""
 
     topic: str
-    type: str
+    type: str  # noqa: A003 (a public field name, the ROS type as in rosbag2)
     log_time: int
     publish_time: int
     data: bytes
@@ -764,6 +766,7 @@ class McapRecordingReader:
     McapError
         The source is not an MCAP file (or cannot be opened). With ``strict=True`` also on any
         damage, after the readable messages before it were yielded.
+
     """
 
     def __init__(self, source: str | os.PathLike | bytes | IO[bytes], *, strict: bool = False):

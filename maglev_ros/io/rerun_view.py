@@ -99,6 +99,7 @@ class RerunView:
     ------
     RerunMissing
         rerun-sdk is not installed.
+
     """
 
     def __init__(

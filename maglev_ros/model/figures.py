@@ -131,6 +131,7 @@ def write_figures(out: str | os.PathLike) -> list[Path]:
     ------
     ConfigError
         ``out`` exists and is not a directory, or cannot be created.
+
     """
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -79,6 +79,7 @@ class MaglevParams:
     wind_speed : m/s, steady head wind U
     lift_coefficient : C_L (> 0 down, < 0 up)
     kp, kd, ka : controller gains on gap, gap rate and gap acceleration
+
     """
 
     mass: ArrayLike = 2.1e4
@@ -160,6 +161,7 @@ def lift_force(p: MaglevParams, speed: ArrayLike) -> np.ndarray:
     p : MaglevParams
     speed : float or array, m/s
         Vehicle speed ``v``.
+
     """
     return p.lift_gain * np.square(p.wind_speed + np.asarray(speed, dtype=float))
 
@@ -188,6 +190,7 @@ def equilibrium(
     -------
     Equilibrium
         ``I0 = (2*delta0/N)*sqrt((m*g + F_lift)/(mu0*A))``, ``V0 = R*I0``.
+
     """
     f_lift = lift_force(p, speed) if lift is None else np.asarray(lift, dtype=float)
     load = np.asarray(p.weight + f_lift, dtype=float)
@@ -222,6 +225,7 @@ def state_space(p: MaglevParams, current: ArrayLike) -> tuple[np.ndarray, np.nda
     A : ndarray (..., 3, 3)
     B : ndarray (..., 3)
     K : ndarray (..., 3)
+
     """
     lin = linearize(p, current)
     shape = np.broadcast_shapes(
@@ -284,6 +288,7 @@ def closed_loop_eigenvalues(
     speed : float or array, m/s
     current : float or array, A, optional
         Operating current instead of the one implied by the speed (e.g. a measured current).
+
     """
     i0 = equilibrium(p, speed).current if current is None else np.asarray(current, dtype=float)
     a1, a2, a3 = np.broadcast_arrays(*characteristic_coefficients(p, i0))
@@ -319,6 +324,7 @@ def split_eigenvalues(eig: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, n
         Largest real part among eigenvalues with a non-zero imaginary part (-inf if none).
     static : ndarray
         Largest real part among real eigenvalues (-inf if none).
+
     """
     complex_mask = np.abs(eig.imag) > tol * np.maximum(1.0, np.abs(eig))
     osc = np.where(complex_mask, eig.real, -np.inf).max(axis=-1)
@@ -337,6 +343,7 @@ def routh_hurwitz_margins(
     dict
         ``a1``, ``a2``, ``a3`` and ``hopf_margin = a1*a2 - a3`` (1/s^3; zero at critical
         state A) and ``static_margin = a3`` (zero at critical state B).
+
     """
     i0 = equilibrium(p, speed).current if current is None else np.asarray(current, dtype=float)
     a1, a2, a3 = characteristic_coefficients(p, i0)
@@ -390,6 +397,7 @@ def speed_for_load(p: MaglevParams, load: ArrayLike) -> tuple[np.ndarray, np.nda
     speed : ndarray, m/s
         NaN where not reached (use ``reached``; never report the NaN to a user).
     reached : ndarray of bool
+
     """
     with np.errstate(divide='ignore', invalid='ignore'):
         radicand = (np.asarray(load, dtype=float) - p.weight) / p.lift_gain
@@ -507,6 +515,7 @@ def scan_first_instability(
     Instability
         ``Instability('A'|'B', speed)``, ``Instability('hold', speed)`` when the lift exceeds the
         weight before any loss of stability, or ``Instability(None, None)``.
+
     """
     from scipy.optimize import brentq
 
@@ -573,6 +582,7 @@ def dynamics(t: float, x: ArrayLike, u: ArrayLike, p: MaglevParams) -> np.ndarra
     -------
     ndarray (3,)
         ``[dZ/dt, Z'', dI/dt]`` with ``L(Z)*dI/dt = V - R*I + L(Z)*I*dZ/dt/Z``.
+
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -666,6 +676,7 @@ def plant_start(
         ``V0`` of the equilibrium for that lift (0 when there is none).
     exists : bool
         Whether an equilibrium exists (lift below the weight); if not, ``I = V0 = 0``.
+
     """
     eq = equilibrium(p, lift=lift)
     exists = bool(eq.exists)
@@ -699,6 +710,7 @@ def rk4_step(
     state : tuple
         ``(Z, dZ/dt, I)`` after the step.
     flags : StepFlags
+
     """
     c = _PlantConstants.of(p)
     sat = abs(voltage) > limits.voltage_limit

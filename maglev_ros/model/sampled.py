@@ -60,6 +60,7 @@ def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray,
         ``expm(A*T)``.
     gamma : ndarray (..., n)
         ``integral_0^T expm(A*s) ds B``, from the block exponential ``expm([[A, B], [0, 0]]*T)``.
+
     """
     n = a.shape[-1]
     block = np.zeros(a.shape[:-2] + (n + 1, n + 1))
@@ -81,6 +82,7 @@ def closed_loop_matrix(
     Returns
     -------
     ndarray (..., 3 + d, 3 + d)
+
     """
     if control_rate <= 0 or not math.isfinite(control_rate):
         raise ValueError(f'control_rate must be a positive number of Hz, got {control_rate!r}')
@@ -202,6 +204,7 @@ def sampled_critical_speeds(
         Upper end of the scan (also limited by where lift exceeds weight).
     points : int
         Coarse-grid size.
+
     """
     return critical_speeds_from_abscissa(
         p, sampled_abscissa(p, control_rate, delay_steps), max_speed, points

@@ -56,6 +56,7 @@ class MonitorConfig:
     realtime : bool
         ``clock_mode = realtime``: a command acts at the earliest in the step after its sample
         (see :attr:`designed_delay_steps`).
+
     """
 
     params: MaglevParams = field(default_factory=MaglevParams)

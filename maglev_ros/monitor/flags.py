@@ -81,6 +81,7 @@ class FlagLogic:
             Data-driven real part above which WARN is asked.
         persistence : int
             Consecutive updates needed to raise or lower a level (at least 1).
+
         """
         self.warn_margin, self.warn_real_part = warn_margin, warn_real_part
         self.persistence = max(1, int(persistence))

@@ -29,14 +29,15 @@ class InputHealth:
     topics : iterable of str
         Required input names.
     stale_timeout : float, s
+
     """
 
     def __init__(self, topics, stale_timeout: float = 0.5):
         self.stale_timeout = stale_timeout
-        self.last = {t: None for t in topics}
-        self.received = {t: 0 for t in topics}
-        self.invalid = {t: 0 for t in topics}
-        self._invalid_since_report = {t: 0 for t in topics}
+        self.last = dict.fromkeys(topics)
+        self.received = dict.fromkeys(topics, 0)
+        self.invalid = dict.fromkeys(topics, 0)
+        self._invalid_since_report = dict.fromkeys(topics, 0)
 
     def seen(self, topic: str, now: float, valid: bool = True) -> None:
         """Record a message (``now``: s of the node clock); invalid ones are counted, not aged."""

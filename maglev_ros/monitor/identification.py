@@ -62,7 +62,7 @@ _INVALID = DataEstimate(
 
 def _lagged(x: np.ndarray, lags, n0: int) -> list[np.ndarray]:
     n = len(x)
-    return [x[n0 - j : n - j] for j in lags]
+    return [x[n0 - j:n - j] for j in lags]
 
 
 def identify_armax(
@@ -101,6 +101,7 @@ def identify_armax(
         ``A`` coefficients (without the leading 1).
     fit : float
         ``1 - var(residual)/var(y)`` of the differenced, normalised output.
+
     """
     dy = np.diff(np.asarray(y, dtype=float))
     du = np.diff(np.asarray(u, dtype=float))
@@ -170,6 +171,7 @@ class DataDrivenEstimator:
     warmup : float, s
         Data dropped at the start (the start-up transient of a run and of the filter: in a live
         realistic-sensor run the first windows read +0.01..+0.06 1/s against a true -0.07).
+
     """
 
     def __init__(
@@ -219,7 +221,7 @@ class DataDrivenEstimator:
         if arr.size == 0:
             return
         if self._skip > 0:  # start-up: run the filters, keep nothing
-            head, arr = arr[: self._skip], arr[self._skip :]
+            head, arr = arr[:self._skip], arr[self._skip:]
             self._skip -= len(head)
             self._filter(head[:, 0], head[:, 1])
             if arr.size == 0:

@@ -179,6 +179,7 @@ class ModelBasedEstimator:
     Parameters
     ----------
     config : MonitorConfig
+
     """
 
     def __init__(self, config: MonitorConfig):

@@ -109,6 +109,7 @@ class Monitor:
     config : MonitorConfig
     health : InputHealth, optional
         Input counts to carry on (a restart of the estimates keeps them); default: new ones.
+
     """
 
     def __init__(self, config: MonitorConfig, health: InputHealth | None = None):
@@ -240,6 +241,7 @@ class Monitor:
         ------
         ValueError
             ``config`` differs in a field that only a new monitor can take.
+
         """
         _check_runtime_change(self.config, config)
         self.config = config
@@ -406,6 +408,7 @@ class StampedMonitor:
     starts a fresh :class:`Monitor`: estimates from before the jump do not carry over. Measurements
     that arrive after such a jump but before the first aero state after it are paired with the
     aero state of their stamp from before the jump, if any (the same values when a log is looped).
+
     """
 
     def __init__(
@@ -595,6 +598,7 @@ def run_offline(
     Returns
     -------
     list of MonitorReport
+
     """
     t = np.asarray(t, dtype=float)
     mon = Monitor(config)

@@ -62,6 +62,7 @@ class CriticalSpeedPredictor:
     min_spread : float
     min_points : int
     confidence : float
+
     """
 
     def __init__(

@@ -103,6 +103,7 @@ def qos_for_topic(topic: str) -> QoSProfile:
     ------
     KeyError
         Not a testbed topic.
+
     """
     return TOPIC_QOS[topic]
 

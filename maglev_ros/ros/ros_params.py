@@ -131,6 +131,7 @@ def declare(
     ------
     ConfigError
         A value given on the command line or in the params file is invalid.
+
     """
     keys = list(keys)
     for k in keys:

@@ -64,11 +64,12 @@ def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     ------
     ConfigError
         Missing/unreadable file, bad row, non-monotonic time; the message names the file and line.
+
     """
     if not str(path):
         raise ConfigError(
             "invalid value for 'speed_csv': ''; allowed: a CSV file of time_s,speed_kmh rows "
-            "(required by speed_profile=csv)"
+            '(required by speed_profile=csv)'
         )
     resolved = params.resolve_config_path(path)
     try:
@@ -97,13 +98,13 @@ def load_speed_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             ) from None
         seen_row = True
         if not (math.isfinite(t) and math.isfinite(v)):
-            raise ConfigError(f"{where}: time and speed must be finite, got {t!r}, {v!r}")
+            raise ConfigError(f'{where}: time and speed must be finite, got {t!r}, {v!r}')
         if v < 0.0:
-            raise ConfigError(f"{where}: speed must be >= 0 km/h, got {v:g}")
+            raise ConfigError(f'{where}: speed must be >= 0 km/h, got {v:g}')
         if times and t <= times[-1]:
             raise ConfigError(
                 f"{where}: time {t:g} s is not after the previous row's {times[-1]:g} s "
-                "(times must increase strictly)"
+                '(times must increase strictly)'
             )
         times.append(t)
         speeds.append(kmh_to_ms(v))
@@ -135,6 +136,7 @@ class SpeedProfile:
         Time each level of the steps profile is held.
     times, speeds : tuple of float
         Breakpoints of the csv profile (s, m/s).
+
     """
 
     kind: str
@@ -247,6 +249,7 @@ class DrydenGust:
     autocorrelation ``exp(-|lag|*V/L_u)``. ``V`` is the airspeed passed to :meth:`sample` (the
     time constant follows the vehicle's speed); at ``V = 0`` the gust is frozen (``a = 1``). The
     first sample is drawn from the stationary distribution ``N(0, sigma_u^2)``.
+
     """
 
     def __init__(
@@ -329,6 +332,7 @@ class AeroModel:
     airspeed ``U + v(t_k)``, so the gust sequence is a function of the seed and the steps only:
     asking for step ``k`` far ahead advances the filter through every intermediate step, and the
     values do not depend on how (in which increments) the steps were requested.
+
     """
 
     def __init__(
@@ -385,6 +389,7 @@ class AeroModel:
         ------
         ValueError
             ``k`` negative or older than the cache (steps are consumed in order).
+
         """
         k = int(k)
         hit = self._cache.get(k)

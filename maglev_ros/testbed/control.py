@@ -105,6 +105,7 @@ class RateEstimator:
     times the difference quotient, the accelerometer noise through the integrator (bounded by
     ``alpha``): a low crossover favours the accelerometer. At the first sample (and after
     :meth:`reset`) the estimate is 0 and the history is primed.
+
     """
 
     def __init__(self, cutoff_hz: float):
@@ -206,6 +207,7 @@ class GapController:
     prediction_steps : int
         Latency compensation (``latency_compensation``, realistic mode): the measurement is ``P``
         steps old; predict it to now from the accelerometer (see :meth:`feedback`). 0: off.
+
     """
 
     def __init__(
@@ -373,6 +375,7 @@ class GapController:
         ValueError
             A non-finite input, or ``dt <= 0``; the node should then count it and use
             :meth:`hold_safe`.
+
         """
         for key in ('gap', 'gap_acceleration', 'gap_rate'):
             if key in measurement and not math.isfinite(float(measurement[key])):
@@ -426,6 +429,7 @@ class GapController:
         instead of ``sqrt(kc/m) ~ 44 1/s`` with the current held -- so it drifts slowly from
         where it was, which is the most time a supervisor (or the returning loop) can get.
         The estimator is re-primed when measurements resume, and the integral is frozen.
+
         """
         self._bias_source = 'hold'
         self.estimator.reset()
@@ -487,6 +491,7 @@ def estimator_closed_loop_matrix(
     Returns
     -------
     ndarray (..., n, n)
+
     """
     if not (control_rate > 0 and math.isfinite(control_rate)):
         raise ValueError(f'control_rate must be a positive number of Hz, got {control_rate!r}')
@@ -634,6 +639,7 @@ class LoopModel:
         Latency compensation (``latency_compensation``), 0: off.
     delay_fraction : float
         Fractional extra command delay in [0, 1) steps (see :meth:`with_delay`).
+
     """
 
     control_rate: float = 1000.0

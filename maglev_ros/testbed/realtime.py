@@ -85,6 +85,7 @@ def parse_cpus(text: str, available: Iterable[int] | None = None) -> tuple[int, 
     ------
     ValueError
         Not a CPU list, or a CPU this process may not use.
+
     """
     avail = sorted(os.sched_getaffinity(0) if available is None else available)
     text = str(text).strip()
@@ -122,6 +123,7 @@ class ProcessPolicy:
         Niceness to add (observers); 0 leaves it alone.
     lock_memory : bool
         ``mlockall`` current and future pages.
+
     """
 
     priority: int = 0

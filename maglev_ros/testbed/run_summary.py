@@ -69,6 +69,7 @@ def fit_oscillation(
         ``sigma`` (1/s, real part), ``omega`` (rad/s), ``frequency_hz``, ``residual`` (relative rms
         of the recursion), ``samples``. ``sigma``/``omega`` are NaN if there is no oscillating
         pair.
+
     """
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -168,6 +169,7 @@ def verdict(
         ``final_growth_rate``
         (1/s, last 3 s), ``max_gap_deviation`` (m), ``final_gap`` (m), and the Prony
         ``sigma``/``omega`` over the second half.
+
     """
     t = np.asarray(t, dtype=float)
     z = np.asarray(gap, dtype=float) - nominal_gap
@@ -189,7 +191,7 @@ def verdict(
         if limits.get(key, 0):
             reasons.append(f'{key} hit')
     if out['max_gap_deviation'] > GAP_BAND:
-        reasons.append(f"gap left nominal +- {GAP_BAND * 1e3:g} mm")
+        reasons.append(f'gap left nominal +- {GAP_BAND * 1e3:g} mm')
     if math.isfinite(final):
         growth = final
     elif not math.isfinite(growth):  # too short for an envelope: the Prony rate of the second half
@@ -248,6 +250,7 @@ def realtime_verdict(
     :data:`REALTIME_LATE_LIMIT` ran on a command older than designed. A run that was not held
     ran another loop than the one designed (a longer and varying delay, so a lower critical
     speed): its stability verdict says nothing about the designed loop.
+
     """
     d = np.asarray(delay_steps)
     d = d[d >= 0]

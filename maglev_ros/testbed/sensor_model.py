@@ -71,6 +71,7 @@ class SensorModel:
     the next one is allowed and the skipped steps are taken as sampled with the current values
     (their noise is drawn, so the noise stream stays aligned with the step index); an older step
     raises ``ValueError``.
+
     """
 
     def __init__(
@@ -169,6 +170,7 @@ class SensorModel:
         -------
         dict
             ``{name: value}`` in the order of :attr:`fields`.
+
         """
         step = int(step)
         if self.mode == 'ideal':

@@ -63,7 +63,7 @@ def main() -> int:
     ):
         rclpy.spin_once(node, timeout_sec=0.05)
     time.sleep(0.3)  # let discovery settle
-    sent = {t: 0 for t in pubs}
+    sent = dict.fromkeys(pubs, 0)
     period = 1.0 / rate
     t0 = time.monotonic()
     for k in range(count):

@@ -118,6 +118,7 @@ def loop_config(
     Returns
     -------
     dict
+
     """
     values = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
     values.update(
@@ -143,6 +144,7 @@ def simulate(p: MaglevParams, duration: float, profile: SpeedProfile, **options:
     Returns
     -------
     SimLog
+
     """
     return run_lockstep(loop_config(p, duration, **options), profile)
 
@@ -167,6 +169,7 @@ def run_lockstep(config: Mapping[str, Any], profile: SpeedProfile | None = None)
     Returns
     -------
     SimLog
+
     """
     cfg = params.defaults()
     cfg.update(config)

@@ -15,7 +15,6 @@ arrive within the timeout -> the last known lift is used and a WARN status says 
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 

@@ -52,8 +52,6 @@ from maglev_ros.model import physics, sampled
 from maglev_ros.ros import qos, ros_params
 from maglev_ros.testbed import control, realtime, run_summary
 import numpy as np
-from rclpy.clock import Clock as RclClock
-from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -503,7 +501,7 @@ class PlantNode(Node):
         mean = float(d.mean()) if d.size else float(self.delay)
         worst = float(d.max()) if d.size else float(self.delay)
         misses = float(np.count_nonzero(self.rt_missed[lo:k]))
-        late = self.rt_lateness[-self.timing_steps :] if self.mode == 'realtime' else ()
+        late = self.rt_lateness[-self.timing_steps:] if self.mode == 'realtime' else ()
         lateness = max(0.0, max(late)) if len(late) else 0.0
         self.pub_timing.publish(
             self.timing_out.encode(self.stamps[k], (mean, worst, misses, lateness))
