@@ -28,7 +28,7 @@ _held: dict[int, int] = {}  # domain id -> fd of its lock, kept open until exit
 
 
 def claim_domain_id() -> int:
-    """A domain id no other test or benchmark process of this machine holds (until exit)."""
+    """Claim a domain id no other test or benchmark process of this machine holds (until exit)."""
     _LOCK_DIR.mkdir(exist_ok=True)
     start = (os.getpid() * 37 + 101) % _DOMAINS  # spread the start; the lock decides
     for i in range(_DOMAINS):
@@ -48,8 +48,10 @@ def claim_domain_id() -> int:
 
 def ros_env(domain: int | None = None) -> dict[str, str]:
     """
-    Environment of a child ROS process: SHM only (whatever the caller's environment says),
-    the given or a freshly claimed domain id, unbuffered output, one BLAS thread.
+    Environment of a child ROS process.
+
+    SHM only (whatever the caller's environment says), the given or a freshly claimed domain id,
+    unbuffered output, one BLAS thread.
     """
     env = dict(os.environ)
     env['FASTDDS_BUILTIN_TRANSPORTS'] = 'SHM'

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """
-Realtime 1 kHz with the default graph (monitor + recorder): does the loop hold real time?
+Realtime 1 kHz with the default graph (monitor + recorder): whether the loop holds real time.
 
 Each variant is one ``maglev run --mode realtime`` of ``--duration`` s (default 60) at 300 km/h,
 C_L = -0.03, with the recorder and the monitor (the default graph), every process over SHM with a

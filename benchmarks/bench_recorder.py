@@ -85,7 +85,7 @@ def bench_ours(n: int, data: bytes) -> float:
 
 
 def bench_node(count: int, rate: float, env: dict, executor: str = 'events') -> dict:
-    """Recorder process + publisher process; returns counts, rate, CPU."""
+    """Run the recorder process and a publisher process; return counts, rate, CPU."""
     import psutil
 
     helpers = REPO / 'tests' / 'helpers'

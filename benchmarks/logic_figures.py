@@ -1,7 +1,8 @@
 """
-Print the figures quoted in docs/logic.md (gust statistics, estimator lag, v_A,eff of the loop
-that runs, estimator noise, hold-safe roots). Run: .venv/bin/python benchmarks/logic_figures.py
-(about 15 s).
+Print the figures quoted in docs/logic.md.
+
+Gust statistics, estimator lag, v_A,eff of the loop that runs, estimator noise, hold-safe roots.
+Run: .venv/bin/python benchmarks/logic_figures.py (about 15 s).
 """
 
 import math

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """
-Run every ``benchmarks/bench_*.py`` in turn (``make bench``); each prints its figures and
-updates its own section of ``docs/benchmarks.md``.
+Run every ``benchmarks/bench_*.py`` in turn (``make bench``).
+
+Each prints its figures and updates its own section of ``docs/benchmarks.md``.
 
 Every benchmark runs with ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` and one BLAS thread (the one
 exception, ``bench_transport.py``'s UDPv4 runs, happens inside a loopback-only network

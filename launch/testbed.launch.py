@@ -1,11 +1,11 @@
-"""
+r"""
 ros2 launch maglev_ros testbed.launch.py -- the testbed graph, equivalent to ``maglev run``.
 
 Same nodes (NODES below; a test checks they match maglev_ros.runner.CORE_NODES), same parameter
 file, every node its own process, ``use_sim_time`` in lockstep. When the plant finishes the run
 (or stops it because a peer went stale) the whole launch shuts down.
 
-Arguments:
+Launch arguments:
   params_file:=FILE   ROS parameter file (default: the package's msg_config/params.yaml)
   scenario:=FILE      a second parameter file applied after params_file (e.g. the shipped
                       msg_config/scenario_ramp_A.yaml); optional
@@ -17,12 +17,11 @@ Arguments:
                       (composed_loop); per_node: one process per loop node (swap one for hardware)
 
 Examples (after colcon build and sourcing install/setup.bash):
-  ros2 launch maglev_ros testbed.launch.py scenario:=$(ros2 pkg prefix
-  maglev_ros)/share/maglev_ros/msg_config/scenario_ramp_A.yaml
+  ros2 launch maglev_ros testbed.launch.py \
+      scenario:=$(ros2 pkg prefix maglev_ros)/share/maglev_ros/msg_config/scenario_ramp_A.yaml
   ros2 launch maglev_ros testbed.launch.py params_file:=my_params.yaml record:=runs/a.mcap
 Note: ``maglev run`` validates every parameter before starting nodes and merges the files into
 one; here each node validates its own parameters at start-up and exits with status 2 on bad input.
-
 """
 
 import os

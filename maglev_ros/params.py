@@ -720,7 +720,7 @@ def names(group: str | None = None) -> list[str]:
 
 
 def defaults(keys: Iterable[str] | None = None) -> dict[str, Any]:
-    """Default values (of ``keys``, or of every parameter)."""
+    """Return the default values (of ``keys``, or of every parameter)."""
     keys = SCHEMA.keys() if keys is None else keys
     return {k: SCHEMA[k].default for k in keys}
 
@@ -902,7 +902,7 @@ def config_dir() -> Path:
 
 
 def resolve_config_path(name: str | os.PathLike) -> Path:
-    """A path as given, or else a file of that name in :func:`config_dir`."""
+    """Return a path as given, or else a file of that name in :func:`config_dir`."""
     path = Path(name)
     if path.exists() or path.is_absolute() or len(path.parts) > 1:
         return path

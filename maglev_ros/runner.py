@@ -68,7 +68,7 @@ NODES_DIR = Path(__file__).resolve().parent / 'ros' / 'nodes'
 
 
 def node_available(name: str) -> bool:
-    """Whether ``maglev_ros/ros/nodes/<name>_node.py`` exists (optional nodes land from other work)."""
+    """Whether ``maglev_ros/ros/nodes/<name>_node.py`` exists (optional nodes land separately)."""
     return (NODES_DIR / f'{name}_node.py').is_file()
 
 
@@ -303,7 +303,7 @@ def node_names(with_recorder: bool = False, with_monitor: bool = False) -> list[
 
 
 def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
-    """Environment of the node processes: SHM transport unless the user chose one; the domain id."""
+    """Node processes' environment: SHM transport unless the user chose one; the domain id."""
     env = dict(os.environ if base is None else base)
     env.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
     # One BLAS thread per node: OpenBLAS's workers spin while they wait for work, and in a loop
@@ -397,7 +397,7 @@ class Runner:
                     self.stream.write(line + '\n')
 
     def _read_policies(self) -> None:
-        """What each process runs with, read from the kernel once the run has started."""
+        """Read what each process runs with from the kernel, once the run has started."""
         from maglev_ros.testbed.realtime import read_policy
 
         for name, proc in self.procs.items():

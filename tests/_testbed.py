@@ -29,7 +29,7 @@ def private_env() -> dict[str, str]:
 
 
 class Run:
-    """Result of one `maglev run`: exit status, the summary JSON, the plant's per-step log, stderr."""
+    """Result of one `maglev run`: exit status, the summary JSON, the plant's step log, stderr."""
 
     def __init__(self, rc: int, summary: dict, log: dict | None, stdout: str, stderr: str):
         self.rc, self.summary, self.log, self.stdout, self.stderr = (

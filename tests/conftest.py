@@ -33,7 +33,7 @@ _held: dict[int, int] = {}  # domain id -> fd of its lock
 
 
 def claim_domain_id() -> int:
-    """A domain id no other process of this machine's test runs holds (held until released or exit)."""
+    """Claim a domain id no other test process of this machine holds (until release or exit)."""
     _LOCK_DIR.mkdir(exist_ok=True)
     start = next(_start)
     for i in range(_DOMAINS):
@@ -58,7 +58,7 @@ def release_domain_id(domain: int) -> None:
 
 
 def next_domain_id() -> int:
-    """A private domain id held for the rest of this process (module-scoped fixtures)."""
+    """Return a private domain id held for the rest of this process (module-scoped fixtures)."""
     return claim_domain_id()
 
 
@@ -78,6 +78,6 @@ def ros_env():
 
 @pytest.fixture
 def maglev_cmd() -> list[str]:
-    """The installed ``maglev`` console script (same venv as the tests)."""
+    """Return the installed ``maglev`` console script (same venv as the tests)."""
     exe = BIN / 'maglev'
     return [str(exe)] if exe.exists() else [sys.executable, '-m', 'maglev_ros.cli']

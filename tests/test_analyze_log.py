@@ -101,8 +101,10 @@ def test_truncated_log_gives_the_readable_part(maglev_cmd, tmp_path):
 @pytest.mark.parametrize('bag', ['ramp_A.mcap', 'ramp_B.mcap'])
 def test_offline_monitor_reproduces_the_live_flags_of_the_sample_bags(bag):
     """
-    The monitor node and ``analyze log`` run the same stamp-driven updates: on the shipped
-    recordings every live ``critical_speed`` status (stamp, level, message) is reproduced offline.
+    The monitor node and ``analyze log`` run the same stamp-driven updates.
+
+    On the shipped recordings every live ``critical_speed`` status (stamp, level, message) is
+    reproduced offline.
     """
     from maglev_ros import params
     from maglev_ros.commands import analyze_log

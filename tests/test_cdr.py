@@ -1,5 +1,5 @@
 """
-Unit tests of maglev_ros.io.cdr against rclpy's serializer and rosbags (no ROS graph; ~1 s wall time).
+Unit tests of maglev_ros.io.cdr against rclpy's serializer and rosbags (no ROS graph; ~1 s).
 
 Every byte string this module writes must be what rclpy (rmw_fastrtps) would read, what
 rosbags reads and writes (an independent CDR implementation), and, for the testbed's layouts,
@@ -107,7 +107,7 @@ def assert_rclpy_equal(m, stamp_ns, name, position, velocity=(), effort=(), fram
 @pytest.mark.parametrize('topic', sorted(LAYOUTS))
 @pytest.mark.parametrize('stamp', STAMPS)
 def test_layout_encode_is_the_wire_format(topic, stamp):
-    """Layout bytes == rosbags' serializer (zero padding, what the recorder receives), and rclpy reads them."""
+    """Layout bytes == rosbags' serializer (zero padding, as recorded); rclpy reads them."""
     names = LAYOUTS[topic]
     lay = cdr.JointStateLayout(names)
     vals = values_for(len(names), seed=stamp % 7)
@@ -124,7 +124,7 @@ def test_layout_encode_is_the_wire_format(topic, stamp):
 
 @pytest.mark.parametrize('topic', sorted(LAYOUTS))
 def test_layout_reads_what_rclpy_writes(topic):
-    """rclpy's serialize_message leaves padding uninitialised and adds slack: still the fast path."""
+    """Padding left uninitialised by rclpy's serialize_message, and slack: still the fast path."""
     names = LAYOUTS[topic]
     lay = cdr.JointStateLayout(names)
     reader = cdr.JointStateReader()
@@ -149,7 +149,7 @@ def test_layout_reads_what_rclpy_writes(topic):
 @pytest.mark.parametrize('topic', sorted(LAYOUTS))
 def test_layout_match_is_exactly_the_same_message_structure(topic):
     """
-    Any single byte changed: matches() iff rosbags still reads the same frame id, names and lengths.
+    Any single byte changed: matches() iff rosbags still reads the same frame id, names, lengths.
 
     So padding (and the encapsulation options) may hold anything, everything else is checked.
     """

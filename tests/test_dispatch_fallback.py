@@ -73,7 +73,7 @@ class Logger:
 
 @pytest.fixture(scope='module')
 def context():
-    """An rclpy context of its own, SHM only, on a domain no other test run holds."""
+    """Give an rclpy context of its own, SHM only, on a domain no other test run holds."""
     domain = claim_domain_id()
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
@@ -90,8 +90,10 @@ def context():
 @pytest.fixture
 def node(context, monkeypatch):
     """
-    A real node as the testbed builds them: use_sim_time (TimeSource with a /clock
-    subscription), a raw subscription, a lazy one, a timer; its logger recorded.
+    Build a real node as the testbed builds them.
+
+    use_sim_time (TimeSource with a /clock subscription), a raw subscription, a lazy one, a timer;
+    its logger recorded.
     """
     monkeypatch.delenv(DISPATCH_ENV, raising=False)
     n = Node(
@@ -139,7 +141,7 @@ def test_check_passes_on_installed_rclpy(node, executor):
 
 
 def _rclpy_stand_in(**replace):
-    """The rcl binding with attributes replaced (None: deleted)."""
+    """Return the rcl binding with attributes replaced (None: deleted)."""
     real = _common._rclpy
     attrs = {k: getattr(real, k) for k in dir(real) if not k.startswith('__')}
     attrs.update(replace)
@@ -186,7 +188,7 @@ def test_waitset_missing_falls_back_with_one_warn(node, executor, monkeypatch, r
 
 # Fakes of what LeanLoop reads: every item present by default; one left out per case.
 def _obj(name: str, attrs: dict, omit: str):
-    """An instance of a class ``name`` with ``attrs`` as class attributes, less ``omit``."""
+    """Return an instance of a class ``name`` with ``attrs`` as class attributes, less ``omit``."""
     return type(name, (), {k: v for k, v in attrs.items() if f'{name}.{k}' != omit})()
 
 

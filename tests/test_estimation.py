@@ -123,8 +123,10 @@ def test_critical_speeds_cached_equal_sampled_analysis():
 
 def test_model_based_settled_constant_speed_matches_sampled_within_1e3():
     """
-    Settled constant-speed run (ideal sensors, no gusts, 20 um start offset): eigenvalues of the
-    model at the filtered measured operating point equal the sampled analysis within 1e-3 relative.
+    Settled constant-speed run: eigenvalues at the measured operating point.
+
+    Ideal sensors, no gusts, 20 um start offset: eigenvalues of the model at the filtered measured
+    operating point equal the sampled analysis within 1e-3 relative.
     """
     v = 300 / KMH
     log = simulate(P_A, 60.0, constant_profile(v), gust_intensity=0.0, initial_gap_offset=2e-5)
@@ -146,8 +148,10 @@ def test_model_based_settled_constant_speed_matches_sampled_within_1e3():
 
 def test_model_based_current_filter_lag_along_ramp(ramp_a):
     """
-    Along the 10 km/h/s ramp with gusts (tau = 50 ms): measured median |dRe| ~1e-3 1/s,
-    p90 ~2.6e-3 (the lag alone, without gusts: 2.8e-4 1/s; 2.8e-3 at tau = 0.5 s, 1.1e-2 at 2 s).
+    Along the 10 km/h/s ramp with gusts (tau = 50 ms): the estimate's lag.
+
+    Measured median |dRe| ~1e-3 1/s, p90 ~2.6e-3 (the lag alone, without gusts: 2.8e-4 1/s; 2.8e-3
+    at tau = 0.5 s, 1.1e-2 at 2 s).
     """
     log, reports = ramp_a
     errs = np.abs(
@@ -163,9 +167,10 @@ def test_model_based_current_filter_lag_along_ramp(ramp_a):
 
 def test_model_based_realistic_sensors_constant_speed():
     """
-    Realistic sensors (noise, quantisation, latency): operating point within 1e-3 relative of
-    the analytic one; the eigenvalues are those of the sampled model (it does not know the
-    estimator and latency -- the data-driven estimate does).
+    Realistic sensors (noise, quantisation, latency): model-based estimate.
+
+    Operating point within 1e-3 relative of the analytic one; the eigenvalues are those of the
+    sampled model (it does not know the estimator and latency -- the data-driven estimate does).
     """
     v = 300 / KMH
     log = simulate(
@@ -296,10 +301,12 @@ def test_flags_along_ramp_b(ramp_b):
 
 def test_realistic_sensors_warn_before_the_loop_goes_unstable():
     """
-    Realistic sensors (noise, quantisation, 1-step latency, the controller's estimated gap
-    rate): the loop's true v_A drops to 548.1 km/h (control.LoopModel), which the monitor's
-    sampled model (668.7 km/h) does not know; the data-driven trend must raise WARN before the
-    loop's critical speed (measured: at 0.879 of it, 482 km/h, seed 3).
+    Realistic sensors: the data-driven trend raises WARN before the loop's critical speed.
+
+    Realistic sensors (noise, quantisation, 1-step latency, the controller's estimated gap rate):
+    the loop's true v_A drops to 548.1 km/h (control.LoopModel), which the monitor's sampled model
+    (668.7 km/h) does not know; the data-driven trend must raise WARN before the loop's critical
+    speed (measured: at 0.879 of it, 482 km/h, seed 3).
     """
     from scipy.optimize import brentq
 
@@ -414,6 +421,8 @@ def test_monitor_inputs_nan_inf_missing_and_stale():
 
 def test_input_status_is_a_read_and_the_report_clears_the_invalid_count():
     """
+    InputHealth.status reads only; only the monitor's report clears the count.
+
     InputHealth.status reads only (the node's watchdog may ask any time); the monitor's update
     reports once (InputHealth.report), and only that clears the invalid-since-report count.
     """
@@ -437,6 +446,8 @@ def test_input_status_is_a_read_and_the_report_clears_the_invalid_count():
 
 def test_extra_status_reads_do_not_change_the_monitor_reports():
     """
+    Asking for the inputs status between updates does not change the reports.
+
     Two monitors fed the same messages (invalid ones among them), one also asked for its inputs
     status between updates (as the node's watchdog does): the same reports.
     """
@@ -483,8 +494,9 @@ def test_reconfigure_takes_the_thresholds_and_keeps_the_estimates():
 
 def test_monitor_model_loop_uses_the_full_loop():
     """
-    monitor_model=loop: the model-based estimate uses control.LoopModel (sensor latency and
-    gap-rate estimator of the realistic loop): v_A 548.1 km/h instead of 668.7.
+    monitor_model=loop: the model-based estimate uses control.LoopModel.
+
+    Sensor latency and gap-rate estimator of the realistic loop: v_A 548.1 km/h instead of 668.7.
     """
     from maglev_ros import params
     from maglev_ros.model.physics import equilibrium

@@ -1,4 +1,4 @@
-"""Unit tests of maglev_ros.testbed.aero: speed profiles, Dryden gusts, lift (no ROS; ~3 s wall time)."""
+"""Unit tests of maglev_ros.testbed.aero: speed profiles, Dryden gusts, lift (no ROS; ~3 s)."""
 
 from __future__ import annotations
 
@@ -176,8 +176,10 @@ def _run(gust, airspeed, n):
 )
 def test_dryden_variance_and_correlation_time(sigma, length, airspeed, dt):
     """
-    Over >= 2000 correlation times: variance within 6 % of sigma^2, lag-1 correlation within
-    0.005 of exp(-V*dt/L), and the correlation time (lag where rho = 1/e) within 8 % of L/V.
+    Dryden gust statistics over >= 2000 correlation times.
+
+    Variance within 6 % of sigma^2, lag-1 correlation within 0.005 of exp(-V*dt/L), and the
+    correlation time (lag where rho = 1/e) within 8 % of L/V.
     """
     tau = length / airspeed
     n = int(2500 * tau / dt)

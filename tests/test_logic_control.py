@@ -1,7 +1,9 @@
 """
-Unit tests of maglev_ros.testbed.control: the law, the bias, the estimator, the loop model, and the
-pure-Python closed loop (physics.rk4_step + SensorModel + GapController, 1 kHz) against the
-sampled-data analysis. No ROS. Wall time ~10 s (about 270 s of simulated 1 kHz loop).
+Unit tests of maglev_ros.testbed.control.
+
+The law, the bias, the estimator, the loop model, and the pure-Python closed loop (physics.rk4_step
++ SensorModel + GapController, 1 kHz) against the sampled-data analysis. No ROS. Wall time ~10 s
+(about 270 s of simulated 1 kHz loop).
 """
 
 from __future__ import annotations
@@ -49,8 +51,10 @@ CLEAN_REALISTIC = {
 
 def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, substeps=1):
     """
-    Simulate the nonlinear plant (RK4, starting in the lift's equilibrium + offset) with the sensor
-    and controller classes at 1 kHz; returns z(t_k) (m), the last V0 and the controller.
+    Simulate the nonlinear plant with the sensor and controller classes at 1 kHz.
+
+    RK4, starting in the lift's equilibrium + offset. Return z(t_k) (m), the last V0 and the
+    controller.
     """
     p = MaglevParams.from_mapping(cfg)
     ctl = GapController.from_config(cfg)
@@ -71,7 +75,7 @@ def closed_loop(cfg, speed_kmh, seconds, offset=1e-5, lift_known=True, substeps=
 
 
 def growth_rate(z, skip=2.0):
-    """Fitted growth rate (1/s) of the oscillation: log of half peak-to-trough amplitudes vs time."""
+    """Fit the oscillation's growth rate (1/s): log of half peak-to-trough amplitudes vs time."""
     x = z[int(skip * RATE):]
     peaks = np.flatnonzero((x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])) + 1
     troughs = np.flatnonzero((x[1:-1] < x[:-2]) & (x[1:-1] <= x[2:])) + 1
@@ -222,6 +226,8 @@ def _fit_sinusoid(y, w, t):
 )
 def test_estimator_tracks_a_sinusoid_with_bounded_lag(freq, cutoff, max_lag):
     """
+    Gap-rate estimator phase lag bounds; the class agrees with the frequency response.
+
     Bounds (rad): 1e-6 at the suspension mode (~1 Hz), 3e-5 at 10 Hz, 0.08 at the 200 Hz crossover;
     the class agrees with estimator_frequency_response to 1e-6 in gain and phase.
     """
@@ -351,9 +357,11 @@ def test_without_feedforward_the_gap_is_not_held():
 
 def test_integral_mode_converges_to_the_nominal_gap():
     """
-    Controller starts with the weight-only bias at 300 km/h (plant in the lift's equilibrium):
-    with integral_gain = 200 V/(m s) the slowest loop root is -0.093 1/s, so within 60 s the gap
-    error falls below 2e-6 m and the integral supplies the lift's bias within 1 %.
+    The integral bias supplies the lift's bias within 60 s.
+
+    Controller starts with the weight-only bias at 300 km/h (plant in the lift's equilibrium): with
+    integral_gain = 200 V/(m s) the slowest loop root is -0.093 1/s, so within 60 s the gap error
+    falls below 2e-6 m and the integral supplies the lift's bias within 1 %.
     """
     cfg = {'bias_mode': 'integral', 'integral_gain': 200.0}
     z, bias, ctl = closed_loop(cfg, 300.0, 60.0, offset=0.0)
@@ -368,8 +376,9 @@ def test_integral_mode_converges_to_the_nominal_gap():
 @pytest.mark.parametrize('factor', [0.97, 1.03])
 def test_ideal_loop_reproduces_the_sampled_bracket_around_v_A(factor):
     """
-    Ideal sensing, 1 kHz, d = 0, C_L = -0.03: decays at 0.97*668.66 km/h, grows at 1.03*; the
-    fitted growth rate equals the sampled-data pair's real part (s-plane) within 0.001 1/s.
+    Ideal sensing, 1 kHz, d = 0, C_L = -0.03: decays at 0.97*668.66 km/h, grows at 1.03*.
+
+    The fitted growth rate equals the sampled-data pair's real part (s-plane) within 0.001 1/s.
     """
     speed = factor * V_A_1KHZ
     z, _, _ = closed_loop({}, speed, 20.0)
@@ -384,9 +393,11 @@ def test_ideal_loop_reproduces_the_sampled_bracket_around_v_A(factor):
 @pytest.mark.parametrize('compensation, v_a_kmh', [(False, 548.14), (True, 668.75)])
 def test_realistic_loop_with_latency_matches_the_loop_model(factor, compensation, v_a_kmh):
     """
-    Realistic sensor without noise (latency 1 ms = 1 step, estimated gap rate): the loop's
-    critical speed is the LoopModel's (548.14 km/h; 668.75 with latency compensation), and the
-    fitted growth rate equals its pair's real part within 0.001 1/s on both sides.
+    Realistic sensor without noise: the loop's critical speed is the LoopModel's.
+
+    Latency 1 ms = 1 step, estimated gap rate: the critical speed is the LoopModel's (548.14 km/h;
+    668.75 with latency compensation), and the fitted growth rate equals its pair's real part
+    within 0.001 1/s on both sides.
     """
     cfg = dict(CLEAN_REALISTIC, latency_compensation=compensation)
     loop = LoopModel.from_config(cfg)
@@ -402,7 +413,7 @@ def test_realistic_loop_with_latency_matches_the_loop_model(factor, compensation
 
 
 def test_integral_loop_matches_the_loop_model():
-    """Integral bias (gain 2000) at 250 km/h: pair real part from the LoopModel within 0.002 1/s."""
+    """Integral bias (gain 2000) at 250 km/h: pair real part from the LoopModel within 2e-3 1/s."""
     cfg = {'bias_mode': 'integral', 'integral_gain': 2000.0}
     loop = LoopModel.from_config(cfg)
     z, _, _ = closed_loop(cfg, 250.0, 25.0, offset=2e-5)
@@ -442,8 +453,9 @@ def test_fractional_delay_is_continuous_and_monotonic():
 @pytest.mark.parametrize('factor', [0.97, 1.03])
 def test_fractional_delay_matches_a_plant_switching_mid_step(factor):
     """
-    Half a step of delay: over [t_k, t_k + T/2) the plant gets the previous command, then the new
-    one (two RK4 pieces). The fitted growth rate equals the LoopModel's within 0.001 1/s.
+    Half a step of delay: the fitted growth rate equals the LoopModel's within 0.001 1/s.
+
+    Over [t_k, t_k + T/2) the plant gets the previous command, then the new one (two RK4 pieces).
     """
     loop = LoopModel(delay_fraction=0.5)
     speed = factor * loop.critical_speeds(P, points=201).A.speed_kmh

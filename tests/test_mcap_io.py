@@ -1,5 +1,5 @@
 """
-Unit tests of maglev_ros.io.mcap_io, read back with independent readers (mcap + mcap_ros2, rosbags).
+Unit tests of maglev_ros.io.mcap_io, read back with independent readers (mcap_ros2, rosbags).
 
 No ROS processes; rclpy is used only to serialize the test messages. Wall time: about 3 s.
 """
@@ -39,7 +39,7 @@ def cdr(obj, type_name: str) -> bytes:
 
 
 def make_messages(n: int) -> list[tuple[str, tuple, int, int, bytes]]:
-    """(topic, expected fields, log_time, stamp, cdr) for n steps: state, clock and diagnostics each."""
+    """Make (topic, fields, log_time, stamp, cdr) for n steps: state, clock, diagnostics each."""
     out = []
     for k in range(n):
         stamp = int(round(k * 1e9 / RATE))
@@ -105,7 +105,7 @@ def mcap_file(tmp_path_factory, msgs) -> Path:
 
 
 def assert_same(expected: tuple, got) -> None:
-    """Field-by-field comparison of a decoded message (mcap_ros2, rosbags or rclpy) with its source."""
+    """Compare a decoded message (mcap_ros2, rosbags or rclpy) field by field with its source."""
     kind, sec, nsec = expected[:3]
     stamp = got.clock if kind == 'clock' else got.header.stamp
     assert (stamp.sec, stamp.nanosec) == (sec, nsec)
@@ -121,7 +121,10 @@ def assert_same(expected: tuple, got) -> None:
 
 
 def test_module_is_rclpy_free():
-    code = 'import sys, maglev_ros.io.mcap_io, maglev_ros.io.rerun_view; assert "rclpy" not in sys.modules'
+    code = (
+        'import sys, maglev_ros.io.mcap_io, maglev_ros.io.rerun_view; '
+        'assert "rclpy" not in sys.modules'
+    )
     subprocess.run([sys.executable, '-c', code], check=True)
 
 

@@ -43,8 +43,10 @@ S = 1_000_000_000  # ns per s
 
 def _config(model: str, control_delay_steps: int = 0, **extra) -> MonitorConfig:
     """
-    ``sampled``: rate and delay only (MonitorConfig's default); ``loop``: monitor_model=loop,
-    the default of the parameter table (control.LoopModel of the config).
+    Return a monitor config of the given model.
+
+    ``sampled``: rate and delay only (MonitorConfig's default); ``loop``: monitor_model=loop, the
+    default of the parameter table (control.LoopModel of the config).
     """
     values = params.defaults()
     values.update(
@@ -233,8 +235,10 @@ def test_realtime_config_starts_at_the_designed_delay(log_520, model):
 
 def _timing_series(t_end: float) -> tuple[np.ndarray, np.ndarray]:
     """
-    A timing message every 0.1 s of stamps (as the plant): the delay wanders 1.0..1.3 steps,
-    and one period of 2.6 (a stall), so that the window mean changes from update to update.
+    Return a timing message every 0.1 s of stamps (as the plant).
+
+    The delay wanders 1.0..1.3 steps, and one period of 2.6 (a stall), so that the window mean
+    changes from update to update.
     """
     ns = np.arange(1, int(round(t_end * 10)) + 1, dtype=np.int64) * (S // 10)
     d = 1.0 + 0.05 * (np.arange(len(ns)) % 7)
@@ -246,8 +250,10 @@ def _deliver_stamped(
     feed: StampedMonitor, log, timing, upto: float | None = None, timing_lag_steps: int = 0
 ):
     """
-    Per step: aero state, command, measurement; timing message stamped at step k delivered
-    ``timing_lag_steps`` after it (negative: before that step's aero state and measurement).
+    Deliver, per step, aero state, command, measurement, and the timing messages.
+
+    The timing message stamped at step k is delivered ``timing_lag_steps`` after it (negative:
+    before that step's aero state and measurement).
     """
     stamps = np.round(log.t * S).astype(np.int64)
     n = len(stamps) if upto is None else int(np.searchsorted(log.t, upto, side='right'))

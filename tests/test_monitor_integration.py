@@ -124,10 +124,12 @@ def test_ramp_through_b_warn_then_error(maglev_cmd, ros_env, tmp_path):
 
 def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_env, tmp_path):
     """
-    Realistic sensors (noise, 1 ms latency, estimated gap rate): the loop's v_A drops to
-    548 km/h (controller loop model). The monitor is given only the sampled model
-    (monitor_model=sampled, 668.7 km/h), as for hardware whose extra lags are not known: the
-    data-driven estimate must raise WARN before the recorded gap shows the instability.
+    Realistic sensors, sampled monitor model: WARN before the gap shows the instability.
+
+    Realistic sensors (noise, 1 ms latency, estimated gap rate): the loop's v_A drops to 548 km/h
+    (controller loop model). The monitor is given only the sampled model (monitor_model=sampled,
+    668.7 km/h), as for hardware whose extra lags are not known: the data-driven estimate must
+    raise WARN before the recorded gap shows the instability.
     """
     from maglev_ros import params
     from maglev_ros.testbed import control
@@ -178,9 +180,10 @@ def test_realistic_sensors_warn_before_the_recorded_instability(maglev_cmd, ros_
 
 def test_model_based_eigenvalues_settled_constant_speed(maglev_cmd, ros_env, tmp_path):
     """
-    Constant 300 km/h from equilibrium, no gusts, ideal sensors: the monitor's model-based
-    eigenvalues (published on /maglev/monitor/eigenvalues) equal the sampled analysis of the core
-    within 1e-3 relative, and its margin is the sampled one.
+    Constant 300 km/h from equilibrium, no gusts, ideal sensors: the sampled eigenvalues.
+
+    The monitor's model-based eigenvalues (published on /maglev/monitor/eigenvalues) equal the
+    sampled analysis of the core within 1e-3 relative, and its margin is the sampled one.
     """
     from maglev_ros.io import mcap_io
     from maglev_ros.io import topics as T
@@ -280,8 +283,10 @@ def _statuses(got, name_part):
 
 def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
     """
-    NaN on every 100th measurement, then the sensor topic stops: the inputs status goes to
-    ERROR, counts them, and the monitor keeps running (critical_speed still published).
+    Invalid and then missing measurements: inputs ERROR, the monitor keeps running.
+
+    NaN on every 100th measurement, then the sensor topic stops: the inputs status goes to ERROR,
+    counts them, and the monitor keeps running (critical_speed still published).
     """
     got = _feeder(
         ros_env,
@@ -309,8 +314,10 @@ def test_bad_inputs_nan_and_missing_topic_flagged_no_crash(ros_env, tmp_path):
 
 def test_foreign_and_malformed_layouts(ros_env, tmp_path):
     """
-    Measurements in another channel order are read by name; every 100th lacks its current
-    channel: counted as malformed and invalid, the estimates go on (the monitor reads CDR itself).
+    Measurements in another channel order are read by name; malformed ones are counted.
+
+    Every 100th lacks its current channel: counted as malformed and invalid, the estimates go on
+    (the monitor reads CDR itself).
     """
     got = _feeder(
         ros_env,

@@ -1,6 +1,7 @@
 """
-Physics core against docs/model.md: the study's tables, derived values, sampled loop, trends,
-nonlinear plant.
+Physics core against docs/model.md.
+
+The study's tables, derived values, sampled loop, trends, nonlinear plant.
 
 Pure unit tests (no ROS). Reference numbers are copied from docs/model.md here on purpose (not
 imported from the code under test). Wall time: about 3 s on an idle core.

@@ -222,7 +222,7 @@ else:
 
 def unprivileged_prefix() -> tuple[list[str], int | None, str]:
     """
-    A command prefix under which SCHED_FIFO is refused, its uid, how; skip if there is none.
+    Find a command prefix under which SCHED_FIFO is refused, its uid, how; skip if there is none.
 
     Root: uid 65534 through setpriv if it can run this interpreter (it cannot when the
     interpreter lives under a private /root), else uid 0 without any capability. Every variant

@@ -97,7 +97,7 @@ RT = {
 
 @pytest.fixture
 def four_cpus(monkeypatch):
-    """This process may use CPUs 0-3 (policy_for reads os.sched_getaffinity)."""
+    """Let this process use CPUs 0-3 (policy_for reads os.sched_getaffinity)."""
     monkeypatch.setattr(realtime.os, 'sched_getaffinity', lambda pid: {0, 1, 2, 3})
 
 

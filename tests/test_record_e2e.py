@@ -1,7 +1,9 @@
 """
-End to end: ``maglev run --record`` (real node processes over SHM, lockstep 1 kHz), then the
-MCAP read back with the independent readers (mcap + mcap_ros2, rosbags) and the recorded plant,
-sensor, controller and aero values checked against each other and the run's summary.
+End to end: ``maglev run --record``, then the MCAP read back and checked.
+
+``maglev run --record`` (real node processes over SHM, lockstep 1 kHz), then the MCAP read back
+with the independent readers (mcap + mcap_ros2, rosbags) and the recorded plant, sensor, controller
+and aero values checked against each other and the run's summary.
 
 Wall time: about 15 s (a 2 s simulated run without the monitor, plus start-up and shutdown).
 """

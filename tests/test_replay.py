@@ -1,6 +1,8 @@
 """
-maglev replay into a subscriber process over SHM: same bytes, same order, recorded spacing;
---clock; damaged input (clear error, readable part still played); --recover.
+maglev replay into a subscriber process over SHM.
+
+Same bytes, same order, recorded spacing; --clock; damaged input (clear error, readable part still
+played); --recover.
 
 Timing is checked only where it cannot depend on machine load: playback never runs ahead of
 the recorded schedule (sleep-based), and the upper bound is generous. Wall time: about 15 s.

@@ -1,6 +1,8 @@
 """
-Replay a recorded run into a fresh monitor process and compare its critical-speed flags with
-the live run's (both in ``bags/ramp_A.mcap``: the live monitor's ``/diagnostics`` are recorded).
+Replay a recorded run into a fresh monitor process and compare with the live run.
+
+Compare its critical-speed flags with the live run's (both in ``bags/ramp_A.mcap``: the live
+monitor's ``/diagnostics`` are recorded).
 
 Only the inputs of the monitor are replayed (``/clock``, sensor, controller, aero), at RATE
 times the recorded pace (the live lockstep run went at about half real time, so 2x is about
@@ -50,7 +52,7 @@ def diagnostics_of(items) -> list:
 
 
 def critical_statuses(arrays) -> dict[int, tuple[int, str]]:
-    """stamp (ns) -> (level, message) of the ``critical_speed`` status."""
+    """Map stamp (ns) -> (level, message) of the ``critical_speed`` status."""
     return {
         d.header.stamp.sec * 10**9 + d.header.stamp.nanosec: (int(s.level), s.message)
         for d in arrays

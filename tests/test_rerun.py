@@ -1,7 +1,9 @@
 """
-rerun view: an MCAP log converted to .rrd (``maglev view LOG --rrd OUT``) and the live bridge
-(``maglev view --rrd OUT``), read back with rerun's own reader (``rerun.chunk.RrdReader``):
-entities, sample counts, the ``sim_time`` timeline from the stamps. Missing rerun -> install hint.
+rerun view: an MCAP log converted to .rrd and the live bridge, read back with rerun.
+
+An MCAP log converted to .rrd (``maglev view LOG --rrd OUT``) and the live bridge (``maglev view
+--rrd OUT``), read back with rerun's own reader (``rerun.chunk.RrdReader``): entities, sample
+counts, the ``sim_time`` timeline from the stamps. Missing rerun -> install hint.
 
 Wall time: about 5 s.
 """

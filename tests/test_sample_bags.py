@@ -1,10 +1,12 @@
 """
-The shipped recordings are reproducible: re-running their scenario through the real graph
-(every node its own process, lockstep, SHM, with the monitor and the recorder) gives the same
-messages on every loop topic and on the monitor's outputs as ``bags/``: same stamps, same
-channels, the values equal to 1e-9 relative on the loop topics and 1e-6 on the monitor's (the
-bags were made on another machine, whose libm and BLAS kernels may round the last bits
-differently; on the machine that made them every message is byte-identical, which is printed).
+The shipped recordings are reproducible.
+
+Re-running their scenario through the real graph (every node its own process, lockstep, SHM, with
+the monitor and the recorder) gives the same messages on every loop topic and on the monitor's
+outputs as ``bags/``: same stamps, same channels, the values equal to 1e-9 relative on the loop
+topics and 1e-6 on the monitor's (the bags were made on another machine, whose libm and BLAS
+kernels may round the last bits differently; on the machine that made them every message is
+byte-identical, which is printed).
 
 Only a prefix of each scenario is re-run (the run is causal, so the first seconds must match
 the bag's first seconds). ``/diagnostics`` is not compared: the plant's and controller's status

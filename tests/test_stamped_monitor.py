@@ -1,7 +1,9 @@
 """
-The monitor driven by message stamps (:class:`maglev_ros.monitor.monitor.StampedMonitor`, what
-the monitor node runs) against :func:`maglev_ros.monitor.monitor.run_offline` (what ``maglev
-analyze log`` runs), on a synthetic ramp through v_A,eff. No ROS. Wall time ~15 s.
+The monitor driven by message stamps against the offline run, on a synthetic ramp.
+
+The monitor driven by message stamps (:class:`maglev_ros.monitor.monitor.StampedMonitor`, what the
+monitor node runs) against :func:`maglev_ros.monitor.monitor.run_offline` (what ``maglev analyze
+log`` runs), on a synthetic ramp through v_A,eff. No ROS. Wall time ~15 s.
 
 The messages of each step are delivered in several orders a live graph or a replay can produce
 (aero first, sensor first, aero lagging 15 steps, aero 2-3 steps ahead): the reports must be
@@ -46,8 +48,9 @@ def _deliver(
     log, aero_offset: float, sensor_offset: float, seed: int = 0, aero_stretch: float = 0.0
 ):
     """
-    Feed every step's aero state and measurement at 'arrival times' k + offset (+ jitter < 0.4
-    step); the aero state of step k at k * (1 + aero_stretch) + offset (a growing lag).
+    Feed every step's aero state and measurement at 'arrival times' k + offset.
+
+    Jitter < 0.4 step; the aero state of step k at k * (1 + aero_stretch) + offset (a growing lag).
     """
     rng = np.random.default_rng(seed)
     n = len(log.t)
@@ -104,9 +107,10 @@ def test_updates_are_on_the_monitor_rate_grid_of_the_stamps(ramp):
 
 def test_silent_aero_topic_does_not_stall_the_monitor(ramp):
     """
-    No aero state ever: a measurement waits for its aero state until the newest one is
-    pairing_wait (10 s) of stamps ahead, then updates come, 10 s late (no speed: no model
-    estimate; inputs ERROR).
+    No aero state ever: updates come 10 s late.
+
+    A measurement waits for its aero state until the newest one is pairing_wait (10 s) of stamps
+    ahead, then updates come, 10 s late (no speed: no model estimate; inputs ERROR).
     """
     log, _ = ramp
     feed = StampedMonitor(CONFIG)
@@ -129,9 +133,10 @@ def test_silent_aero_topic_does_not_stall_the_monitor(ramp):
 
 def test_a_lagging_aero_topic_is_waited_for(ramp):
     """
-    The aero topic falling behind the sensor topic to 2.1 s (2,100 messages) at the end (a
-    loaded monitor taking one topic late, a resent sample holding a topic back): nothing is
-    released without its aero state; the same reports as offline.
+    The aero topic falling behind the sensor topic to 2.1 s: the same reports as offline.
+
+    2,100 messages behind at the end (a loaded monitor taking one topic late, a resent sample
+    holding a topic back): nothing is released without its aero state; the same reports as offline.
     """
     log, offline = ramp
     live, feed = _deliver(log, 0.0, 0.5, aero_stretch=0.15)
@@ -143,7 +148,7 @@ def test_a_lagging_aero_topic_is_waited_for(ramp):
 
 
 def test_stamps_going_back_start_a_fresh_monitor(ramp):
-    """A replay restarted with --loop: time jumps back to 0; the monitor forgets and starts over."""
+    """A replay restarted with --loop: time jumps back to 0; the monitor forgets, starts over."""
     log, _ = ramp
     feed = StampedMonitor(CONFIG)
     first, second = [], []
@@ -164,8 +169,9 @@ def test_stamps_going_back_start_a_fresh_monitor(ramp):
 
 def _feed_passes(logs, n, aero_lead):
     """
-    Every log in turn over the same n stamps (as ``replay --loop``), the aero state of each
-    step arriving ``aero_lead`` steps before the measurement.
+    Feed every log in turn over the same n stamps (as ``replay --loop``).
+
+    The aero state of each step arrives ``aero_lead`` steps before the measurement.
     """
     stamps = np.round(logs[0].t[:n] * 1e9).astype(np.int64)
     events = sorted(
@@ -190,12 +196,13 @@ def _feed_passes(logs, n, aero_lead):
 @pytest.mark.parametrize('aero_lead', [2.6, -2.6], ids=['aero ahead', 'aero behind'])
 def test_time_going_back_restarts_the_estimates(ramp, aero_lead):
     """
-    As ``replay --loop`` delivers it: the stamps go back to 0 after 12 s. The second pass
-    (another run: other gusts) reports what a fresh monitor reports for it alone: exactly with
-    the aero state ahead; with it behind, the 2-3 measurements that arrive before the first aero
-    state after the jump are paired with the first pass's aero state of their stamp (the pairing
-    cannot tell that it is old), which leaves the speed margins exact after the first update and
-    the identified real part within 1e-3 1/s.
+    As ``replay --loop`` delivers it: the stamps go back to 0 after 12 s.
+
+    The second pass (another run: other gusts) reports what a fresh monitor reports for it alone:
+    exactly with the aero state ahead; with it behind, the 2-3 measurements that arrive before the
+    first aero state after the jump are paired with the first pass's aero state of their stamp (the
+    pairing cannot tell that it is old), which leaves the speed margins exact after the first
+    update and the identified real part within 1e-3 1/s.
     """
     log, _ = ramp
     other = simulate(P_A, 12.0, ramp_profile(0.85 * V_A_EFF, 10 / 3.6, t0=1.0), seed=12)

@@ -1,6 +1,8 @@
 """
-Integration: the real node graph (4 processes, SHM, lockstep 1 kHz, ideal sensors, steady wind)
-brackets the sampled-data critical speeds of docs/model.md section 7.
+Integration: the real node graph brackets the critical speeds of docs/model.md section 7.
+
+The real node graph (4 processes, SHM, lockstep 1 kHz, ideal sensors, steady wind) brackets the
+sampled-data critical speeds of docs/model.md section 7.
 
 A: C_L = -0.03, ka = 50, v_A,eff = 668.66 km/h (d = 0) and 548.14 km/h (control_delay_steps = 1);
 a constant-speed run at 0.97 v decays and at 1.03 v grows. The growth rate of the gap oscillation

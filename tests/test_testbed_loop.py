@@ -120,7 +120,7 @@ def ramp_A(env, tmp_path_factory):
 
 
 def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
-    """The shipped ramp through v_A: the real part fitted in sliding 3 s windows crosses zero at v_A,eff."""
+    """Shipped ramp through v_A: the real part (sliding 3 s windows) crosses zero at v_A,eff."""
     assert ramp_A.rc == 0, ramp_A.stderr[-2000:]
     t, z, v = ramp_A.log['t'], ramp_A.z(), ramp_A.log['speed'] * 3.6
     centres, sigmas = [], []

@@ -1,5 +1,5 @@
 """
-Integration: process handling of `maglev run` -- a killed node, realtime mode, bad input, launch file.
+Integration: process handling of `maglev run`: a killed node, realtime mode, bad input, launch.
 
 * Killing the controller (SIGKILL) mid-run: the runner reports the dead node at once, the plant
   reports the missing command on /diagnostics and stderr and stops, `maglev run` exits with status

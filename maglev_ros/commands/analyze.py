@@ -185,7 +185,7 @@ def _f(x: float | None, fmt: str = '9.2f') -> str:
 
 
 def format_tables() -> str:
-    """The whole ``maglev analyze tables`` text."""
+    """Return the whole ``maglev analyze tables`` text."""
     lines: list[str] = []
     head = (
         f"{'ka':>4} {'C_L':>6} {'closed form':>12} {'eig. scan':>10} {'kind':>4} {'study':>8} "
@@ -348,7 +348,10 @@ def _ins_text(ins: dict[str, Any]) -> str:
         return 'stable over the whole scan'
     if kind == 'hold':
         return f'none before the lift exceeds the weight at {v:.2f} km/h (magnet cannot be held)'
-    return f"type {kind} ({'Hopf, oscillatory' if kind == 'A' else 'static, divergent'}) at {v:.2f} km/h"
+    return (
+        f"type {kind} ({'Hopf, oscillatory' if kind == 'A' else 'static, divergent'}) "
+        f'at {v:.2f} km/h'
+    )
 
 
 def format_critical(r: dict[str, Any]) -> str:

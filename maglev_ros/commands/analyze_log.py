@@ -84,7 +84,7 @@ def _log_parameters(metadata: dict) -> dict:
 
 
 def read_mcap(path: str) -> tuple[dict, dict, list, str]:
-    """Arrays aligned on the sensor stamps, the log's parameters, live-monitor flags, read report."""
+    """Arrays on the sensor stamps, the log's parameters, live-monitor flags, read report."""
     from diagnostic_msgs.msg import DiagnosticArray
     from maglev_ros.io import mcap_io
     from rclpy.serialization import deserialize_message

@@ -71,7 +71,7 @@ def _message_class(type_name: str):
 
 
 def _publisher_qos(topic: str, meta: dict[str, str]):
-    """The testbed's named profile for a testbed topic; else adapted to the recorded offers."""
+    """Return the testbed's profile of a testbed topic, else one adapted to the recorded offers."""
     from maglev_ros.ros import qos as named
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -167,7 +167,7 @@ def play(
     wait_subscribers: float = 0.0,
     start_delay: float = 0.0,
 ) -> int:
-    """Publish ``messages`` (serialized) with their recorded spacing; returns how many were sent."""
+    """Publish ``messages`` (serialized) with their recorded spacing; return how many were sent."""
     import rclpy
 
     meta_by_topic = {topic: meta for topic, _sid, _enc, meta in channels.values()}

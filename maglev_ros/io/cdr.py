@@ -325,11 +325,14 @@ class JointStateLayout:
         self._runs = tuple(runs)
 
     def __repr__(self) -> str:
-        return f'JointStateLayout({list(self._names)!r}, frame_id={self._frame_id!r}, {self._size} bytes)'
+        return (
+            f'JointStateLayout({list(self._names)!r}, frame_id={self._frame_id!r}, '
+            f'{self._size} bytes)'
+        )
 
     @property
     def names(self) -> tuple[str, ...]:
-        """The ``name`` list (the same tuple object on every call)."""
+        """Return the ``name`` list (the same tuple object on every call)."""
         return self._names
 
     @property
@@ -349,7 +352,7 @@ class JointStateLayout:
 
     def encode(self, stamp_ns: int, position: Sequence[float]) -> bytes:
         """
-        The message's bytes for ``stamp_ns`` and ``position`` (``velocity``/``effort`` zeros).
+        Return the bytes for ``stamp_ns`` and ``position`` (``velocity``/``effort`` zeros).
 
         Parameters
         ----------

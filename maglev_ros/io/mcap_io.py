@@ -212,7 +212,7 @@ def stamp_reader(
     type_name: str, search: Sequence[Path] | None = None
 ) -> Callable[[bytes], int | None] | None:
     """
-    A function reading the stamp (integer ns) from a CDR message of ``type_name``, or None.
+    Return a function reading the stamp (integer ns) from a CDR message of ``type_name``, or None.
 
     Types whose first field is ``std_msgs/Header`` (``header.stamp``) or
     ``builtin_interfaces/Time``
@@ -274,7 +274,7 @@ DEFAULT_QOS = QosSpec()
 
 
 def qos_profiles_yaml(profiles: Iterable[QosSpec]) -> str:
-    """``offered_qos_profiles`` text: a YAML sequence laid out as yaml-cpp dumps rosbag2's v9 QoS."""
+    """Return ``offered_qos_profiles`` text: a YAML sequence as yaml-cpp dumps rosbag2's v9 QoS."""
     lines: list[str] = []
     for p in profiles:
         lines.append(f'- history: {p.history}')
@@ -528,7 +528,7 @@ class McapRecordingWriter:
 
     @property
     def bytes_written(self) -> int:
-        """Serialized message payload written so far, bytes."""
+        """Return the serialized message payload written so far, bytes."""
         return self._bytes
 
     @property
@@ -541,7 +541,7 @@ class McapRecordingWriter:
 
     @property
     def topics(self) -> dict[str, str]:
-        """Registered topics and their types."""
+        """Return the registered topics and their types."""
         return {t: info[0] for t, info in self._topic_info.items()}
 
     # -- writing
@@ -644,7 +644,7 @@ class McapRecordingWriter:
 
     def flush_if_older(self, now_ns: int) -> bool:
         """
-        Close the open chunk if its first message is ``chunk_duration`` or more older than ``now_ns``.
+        Close the open chunk if its first message is ``chunk_duration`` or more before ``now_ns``.
 
         Call it from a periodic timer so that a quiet topic does not keep data in memory.
         """
@@ -679,7 +679,11 @@ class McapRecordingWriter:
         )
 
     def finish(self) -> None:
-        """Close the last chunk, write the final ``rosbag2`` metadata, summary and footer. Idempotent."""
+        """
+        Close the last chunk, write the final ``rosbag2`` metadata, summary and footer.
+
+        Idempotent.
+        """
         if self._finished:
             return
         self.flush()

@@ -159,6 +159,7 @@ def lift_force(p: MaglevParams, speed: ArrayLike) -> np.ndarray:
     Parameters
     ----------
     p : MaglevParams
+        Physics and gains.
     speed : float or array, m/s
         Vehicle speed ``v``.
 
@@ -176,11 +177,12 @@ def equilibrium(
     p: MaglevParams, speed: ArrayLike = 0.0, lift: ArrayLike | None = None
 ) -> Equilibrium:
     """
-    Current and voltage that hold the nominal gap against weight plus lift.
+    Return the current and voltage that hold the nominal gap against weight plus lift.
 
     Parameters
     ----------
     p : MaglevParams
+        Physics and gains.
     speed : float or array, m/s
         Vehicle speed (ignored when ``lift`` is given).
     lift : float or array, N, optional
@@ -205,7 +207,7 @@ def equilibrium(
 
 
 def linearize(p: MaglevParams, current: ArrayLike) -> LinearModel:
-    """Linearisation coefficients ``L0, ki = L0*I0/delta0, kc = L0*I0^2/delta0^2`` at current ``I0``."""
+    """Linearisation coefficients ``L0, ki = L0*I0/delta0, kc = L0*I0^2/delta0^2`` at ``I0``."""
     current = np.asarray(current, dtype=float)
     l0 = inductance(p)
     ki = l0 * current / p.nominal_gap
@@ -285,7 +287,9 @@ def closed_loop_eigenvalues(
     Parameters
     ----------
     p : MaglevParams
+        Physics and gains.
     speed : float or array, m/s
+        Vehicle speed ``v``.
     current : float or array, A, optional
         Operating current instead of the one implied by the speed (e.g. a measured current).
 
@@ -501,6 +505,7 @@ def scan_first_instability(
     p : MaglevParams
         A scalar parameter set.
     max_speed : float, m/s
+        Upper end of the scan.
     points : int
         Grid size of the coarse scan.
     abscissa : callable, optional
@@ -566,7 +571,7 @@ def gap_acceleration(p: MaglevParams, gap: float, current: float, lift: float) -
 
 def dynamics(t: float, x: ArrayLike, u: ArrayLike, p: MaglevParams) -> np.ndarray:
     """
-    Checked public form of the nonlinear plant ``dx/dt = f(t, x, u)``.
+    Evaluate the nonlinear plant ``dx/dt = f(t, x, u)`` (the checked public form).
 
     Parameters
     ----------
@@ -577,6 +582,7 @@ def dynamics(t: float, x: ArrayLike, u: ArrayLike, p: MaglevParams) -> np.ndarra
     u : array (2,)
         ``[V (V), F_lift (N)]``.
     p : MaglevParams
+        Physics and gains.
 
     Returns
     -------
@@ -606,8 +612,10 @@ class _PlantConstants(NamedTuple):
 
     def gap_acceleration(self, gap: float, current: float, lift: float) -> float:
         """
-        ``Z''`` (m/s^2) in plain floats, the same operations as the integrator's right-hand side
-        (the plant publishes it with each state).
+        ``Z''`` (m/s^2) in plain floats.
+
+        The same operations as the integrator's right-hand side (the plant publishes it with each
+        state).
         """
         return (
             self.gravity
@@ -664,9 +672,11 @@ def plant_start(
     Parameters
     ----------
     p : MaglevParams
+        Physics and gains.
     lift : float, N
         Lift of the first step (positive down).
     gap_offset : float, m
+        Start offset from the nominal gap ``delta0``.
 
     Returns
     -------

@@ -51,8 +51,11 @@ def discretize(a: np.ndarray, b: np.ndarray, period: float) -> tuple[np.ndarray,
     Parameters
     ----------
     a : ndarray (..., n, n)
+        System matrix ``A``.
     b : ndarray (..., n)
+        Input vector ``B``.
     period : float, s
+        Sampling period (the hold time).
 
     Returns
     -------
@@ -107,7 +110,9 @@ def sampled_eigenvalues(
     p: MaglevParams, speed=0.0, control_rate: float = 1000.0, delay_steps: int = 0, *, current=None
 ) -> np.ndarray:
     """
-    Eigenvalues (multipliers ``mu``) of the sampled loop, shape ``(..., 3 + d)``, by descending modulus.
+    Eigenvalues (multipliers ``mu``) of the sampled loop, by descending modulus.
+
+    Shape ``(..., 3 + d)``.
 
     NaN where no equilibrium exists.
     """
@@ -165,7 +170,7 @@ def sampled_first_instability(
     max_speed: float = 10000 / 3.6,
     points: int = 1001,
 ) -> Instability:
-    """First loss of stability of the sampled loop as speed grows (see ``scan_first_instability``)."""
+    """First loss of stability of the sampled loop as speed grows (``scan_first_instability``)."""
     return scan_first_instability(
         p, max_speed, points, abscissa=sampled_abscissa(p, control_rate, delay_steps)
     )
@@ -199,7 +204,9 @@ def sampled_critical_speeds(
     p : MaglevParams
         A scalar parameter set.
     control_rate : float, Hz
+        Sampling rate of the loop.
     delay_steps : int
+        Extra samples of command delay (``control_delay_steps``).
     max_speed : float, m/s
         Upper end of the scan (also limited by where lift exceeds weight).
     points : int

@@ -76,8 +76,10 @@ class MonitorConfig:
     @property
     def designed_delay_steps(self) -> int:
         """
-        The loop's delay before one is measured: ``control_delay_steps`` (+1 in realtime,
-        where a command acts at the earliest in the step after its sample).
+        Return the loop's delay before one is measured.
+
+        ``control_delay_steps`` (+1 in realtime, where a command acts at the earliest in the step
+        after its sample).
         """
         return self.control_delay_steps + (1 if self.realtime else 0)
 

@@ -177,8 +177,10 @@ def critical_message(
     loop_delay_steps: float | None = None,
 ) -> str:
     """
-    Human one-liner, e.g. ``approaching critical speed A: 38 km/h (5.2 %) to go (loop delay
-    1.00 steps)``; the delay (measured, sample to command acting) is that of the modelled loop.
+    Human one-liner for the flag.
+
+    E.g. ``approaching critical speed A: 38 km/h (5.2 %) to go (loop delay 1.00 steps)``; the delay
+    (measured, sample to command acting) is that of the modelled loop.
     """
     data_driven = bool(reasons) and all('identified' in r for r in reasons)
     if model is not None and model.nearest_kind is not None:

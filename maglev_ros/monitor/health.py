@@ -90,12 +90,12 @@ class InputHealth:
         return Status(INPUTS_STATUS, level, message, values)
 
     def mark_reported(self) -> None:
-        """The status has been reported: invalid messages from now on count for the next one."""
+        """Mark the status reported: invalid messages from now on count for the next one."""
         for t in self._invalid_since_report:
             self._invalid_since_report[t] = 0
 
     def report(self, now: float) -> Status:
-        """The status for a report at ``now``, then :meth:`mark_reported` (once per update)."""
+        """Return the report status at ``now``, then :meth:`mark_reported` (once per update)."""
         status = self.status(now)
         self.mark_reported()
         return status

@@ -86,6 +86,7 @@ def identify_armax(
     y, u : ndarray
         Output and input, uniformly sampled at ``fs``.
     fs : float, Hz
+        Sampling rate.
     na, nb, nc : int
         Orders (``nb`` coefficients ``b0..b_{nb-1}``, direct feed-through included).
     iterations : int

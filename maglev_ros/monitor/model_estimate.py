@@ -136,7 +136,7 @@ class ModelEstimate(NamedTuple):
     continuous_speed_margin_fraction: float
 
     def pair(self) -> complex:
-        """Sampled-loop pair (Im > 0), NaN if none."""
+        """Sampled-loop pair with Im > 0, NaN if none."""
         return pair_of(self.sampled_eigenvalues)
 
     def real_root(self) -> float:
@@ -145,14 +145,14 @@ class ModelEstimate(NamedTuple):
 
 
 def pair_of(eig: np.ndarray) -> complex:
-    """The oscillatory eigenvalue with Im > 0 of largest real part (NaN if none)."""
+    """Return the oscillatory eigenvalue with Im > 0 of largest real part (NaN if none)."""
     eig = np.asarray(eig, dtype=complex)
     c = eig[(eig.imag > 1e-9) & np.isfinite(eig)]
     return complex(c[np.argmax(c.real)]) if c.size else complex(math.nan, math.nan)
 
 
 def real_root_of(eig: np.ndarray) -> float:
-    """The largest real eigenvalue (NaN if none)."""
+    """Return the largest real eigenvalue (NaN if none)."""
     eig = np.asarray(eig, dtype=complex)
     r = eig[(np.abs(eig.imag) <= 1e-9) & np.isfinite(eig)]
     return float(r.real.max()) if r.size else math.nan

@@ -1,6 +1,7 @@
 """
-The monitor: the estimators, the prediction, the flags and the input health behind one
-interface (no rclpy import).
+The monitor behind one interface (no rclpy import).
+
+The estimators, the prediction, the flags and the input health.
 
 * :class:`Monitor` -- feed messages (``on_measurement / on_command / on_aero``, or chunks with
   :meth:`Monitor.feed_arrays`) and call :meth:`Monitor.update` at the monitor rate;
@@ -166,7 +167,7 @@ class Monitor:
             self.data.add(gap, lift, speed, speed + wind)
 
     def on_command(self, now: float, voltage: float) -> None:
-        """Controller command (V) at node time ``now`` (health only: no estimate needs it)."""
+        """Take the controller's command (V) at ``now`` (health only: no estimate needs it)."""
         ok = math.isfinite(voltage)
         self.health.seen(COMMAND, now, ok)
         if ok:
@@ -224,11 +225,11 @@ class Monitor:
         self.data.add_arrays(gap[both], lift[both], speed[both], speed[both] + wind_speed[both])
 
     def set_loop_delay(self, delay_steps: float) -> None:
-        """The measured sample-to-command delay of the loop, steps (``/maglev/plant/timing``)."""
+        """Take the loop's measured sample-to-command delay, steps (``/maglev/plant/timing``)."""
         self.model.set_loop_delay(delay_steps)
 
     def on_invalid(self, topic: str, now: float) -> None:
-        """A message of input ``topic`` that could not be read: counted as invalid input."""
+        """Count a message of input ``topic`` that could not be read as invalid input."""
         self.health.seen(topic, now, valid=False)
 
     def reconfigure(self, config: MonitorConfig) -> None:
@@ -484,12 +485,12 @@ class StampedMonitor:
         return self._release()
 
     def on_command(self, now: float, voltage: float) -> None:
-        """Controller command (health only)."""
+        """Take a controller command (health only)."""
         self.monitor.on_command(now, voltage)
 
     def on_timing(self, stamp_ns: int, delay_steps: float) -> None:
         """
-        The plant's measured command delay over the period ending at ``stamp_ns`` (steps).
+        Take the plant's measured command delay over the period ending at ``stamp_ns`` (steps).
 
         An update at stamp ``s`` models the loop with the mean delay of the timing messages
         stamped in ``[s - DELAY_WINDOW, s)`` (:func:`loop_delay_at`); the one stamped ``s``
@@ -502,13 +503,14 @@ class StampedMonitor:
                 self._timing.popleft()
 
     def on_invalid(self, topic: str, now: float) -> None:
-        """A message that could not be read (wrong layout): an invalid input of ``topic``."""
+        """Count a message that could not be read (wrong layout) as invalid input of ``topic``."""
         self.monitor.on_invalid(topic, now)
 
     def input_status(self, now: float) -> Status:
         """
-        The inputs status at ``now`` without an update (reads only: the next report is the same
-        whether or not this was asked).
+        Return the inputs status at ``now`` without an update.
+
+        Reads only: the next report is the same whether or not this was asked.
         """
         return self.monitor.health.status(now)
 

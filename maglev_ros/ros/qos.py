@@ -115,4 +115,7 @@ def recorder_qos(topic: str) -> QoSProfile:
 
 def describe(profile: QoSProfile) -> str:
     """Short text such as ``RELIABLE/VOLATILE/KEEP_LAST(5000)`` for docs and diagnostics."""
-    return f'{profile.reliability.name}/{profile.durability.name}/{profile.history.name}({profile.depth})'
+    return (
+        f'{profile.reliability.name}/{profile.durability.name}/'
+        f'{profile.history.name}({profile.depth})'
+    )

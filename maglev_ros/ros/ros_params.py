@@ -54,7 +54,7 @@ READ_ONLY = frozenset(
         'bias_mode',
     }
 )
-"""Parameters that cannot change mid-run: the loop's timing, the model, the random streams, files."""
+"""Parameters that cannot change mid-run: the loop's timing, the model, random streams, files."""
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -65,7 +65,7 @@ _TYPES = {
 
 
 def descriptor(name: str) -> ParameterDescriptor:
-    """``ParameterDescriptor`` of one schema parameter (description with unit, range, read-only)."""
+    """``ParameterDescriptor`` of a schema parameter (description with unit, range, read-only)."""
     p = params.SCHEMA[name]
     unit = f' [{p.unit}]' if p.unit else ''
     extra = f' ({p.allowed()})' if p.choices else ''
@@ -122,6 +122,7 @@ def declare(
     Parameters
     ----------
     node : rclpy.node.Node
+        The node to declare the parameters on.
     keys : iterable of str
         Schema names.
     on_change : callable, optional
@@ -165,7 +166,7 @@ def declare(
 
 
 def read(node: Any, keys: Iterable[str]) -> dict[str, Any]:
-    """Current values of ``keys`` on ``node``, validated against the schema (``ConfigError`` if bad)."""
+    """Return the current values of ``keys`` on ``node``, validated (``ConfigError`` if bad)."""
     out = {}
     for k in keys:
         value = node.get_parameter(k).value

@@ -31,7 +31,7 @@ __all__ = ['SpeedProfile', 'DrydenGust', 'AeroModel', 'AeroState', 'load_speed_c
 
 
 def full_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """Schema defaults overlaid with ``cfg`` (so that partial mappings work in tests and nodes)."""
+    """Overlay ``cfg`` on the schema defaults (so that partial mappings work in tests, nodes)."""
     merged = params.defaults()
     merged.update(cfg)
     return merged
@@ -186,7 +186,7 @@ class SpeedProfile:
         return cls('steps', start=start, end=end, start_time=t0, step=step, hold=hold)
 
     def speed(self, t: float) -> float:
-        """Vehicle speed (m/s) at time ``t`` (s)."""
+        """Vehicle speed in m/s at time ``t`` (s)."""
         if self.kind == 'constant':
             return self.start
         if self.kind == 'csv':
@@ -277,7 +277,7 @@ class DrydenGust:
 
     @property
     def value(self) -> float:
-        """The gust that the next :meth:`sample` returns (m/s)."""
+        """Return the gust that the next :meth:`sample` returns (m/s)."""
         return self._value
 
     def coefficient(self, airspeed: float) -> float:

@@ -138,7 +138,11 @@ class RateEstimator:
         return self._acc_prev
 
     def update(self, z: float, acceleration: float, dt: float) -> float:
-        """Feed the gap deviation ``z`` (m) and acceleration (m/s^2) of a new sample ``dt`` after the last."""
+        """
+        Feed a new sample: gap deviation ``z`` (m) and acceleration (m/s^2).
+
+        The sample comes ``dt`` after the last.
+        """
         if self._z_prev is None:
             self._z_prev, self._acc_prev, self._v = z, acceleration, 0.0
             return 0.0
@@ -156,7 +160,9 @@ def estimator_frequency_response(
     freq_hz, control_rate: float, cutoff_hz: float, velocity: str = 'complementary'
 ) -> np.ndarray:
     """
-    Steady-state ratio ``dz_hat/dz`` of a gap-rate estimator for ``z = exp(j*w*t)`` sampled at ``control_rate``.
+    Steady-state ratio ``dz_hat/dz`` of a gap-rate estimator for ``z = exp(j*w*t)``.
+
+    Sampled at ``control_rate``.
 
     ``abs`` is the gain error, ``-angle`` the phase lag (rad). ``velocity``: ``complementary``
     (:class:`RateEstimator`), ``difference`` (backward difference), ``lowpass`` (backward
@@ -282,9 +288,11 @@ class GapController:
     @property
     def bias_source(self) -> str:
         """
-        Where the last ``V0`` came from: ``lift`` (this step's), ``last_lift`` (lift missing, the
-        last known used), ``weight_only`` (no lift known yet: ``I0`` for the weight alone),
-        ``no_equilibrium`` (lift >= weight: ``V0 = 0``), ``integral``, or ``hold``.
+        Where the last ``V0`` came from.
+
+        ``lift`` (this step's), ``last_lift`` (lift missing, the last known used), ``weight_only``
+        (no lift known yet: ``I0`` for the weight alone), ``no_equilibrium`` (lift >= weight: ``V0
+        = 0``), ``integral``, or ``hold``.
         """
         return self._bias_source
 
@@ -471,15 +479,19 @@ def estimator_closed_loop_matrix(
     Parameters
     ----------
     p : MaglevParams
+        Physics and gains.
     current : float or array, A
         Operating current ``I0`` (broadcasts: one matrix per entry).
     control_rate : float, Hz
+        Sampling rate of the loop.
     delay_steps, latency_steps : int
+        Extra samples of command delay, and of sensor latency.
     velocity : str
         One of :data:`VELOCITY_SOURCES`.
     cutoff_hz : float
         Estimator crossover (``complementary``) or low-pass corner (``lowpass``).
     integral_gain : float, V/(m s)
+        Gain of the bias integral (0: no integral).
     prediction_steps : int
         Latency compensation of :meth:`GapController.feedback` (0: off).
     delay_fraction : float in [0, 1)
@@ -654,8 +666,9 @@ class LoopModel:
     @classmethod
     def with_delay(cls, delay: float, control_rate: float = 1000.0, **kwargs: Any) -> 'LoopModel':
         """
-        Loop whose command acts ``delay`` seconds after its sample (whole plus fractional steps),
-        e.g. a realtime loop's measured sample-to-command delay.
+        Loop whose command acts ``delay`` seconds after its sample (whole plus fractional steps).
+
+        E.g. a realtime loop's measured sample-to-command delay.
         """
         steps = delay * control_rate
         whole = int(math.floor(steps + 1e-9))
@@ -669,8 +682,10 @@ class LoopModel:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'LoopModel':
         """
-        The loop a config runs: ideal sensor -> measured rate, no latency; realistic -> the
-        estimator and ``round(sensor_latency*control_rate)`` steps (predicted away when
+        Return the loop a config runs.
+
+        Ideal sensor -> measured rate, no latency; realistic -> the estimator and
+        ``round(sensor_latency*control_rate)`` steps (predicted away when
         ``latency_compensation``); integral only for ``bias_mode = integral``.
         """
         c = params.defaults()
@@ -711,18 +726,18 @@ class LoopModel:
         return np.where(np.broadcast_to(ok, mu.shape[:-1])[..., None], mu, np.nan)
 
     def s_plane(self, p: MaglevParams, speed=0.0, *, current=None) -> np.ndarray:
-        """s-plane equivalents ``ln(mu)*rate`` (1/s) of :meth:`multipliers` (zeros give ``-inf``)."""
+        """s-plane equivalents ``ln(mu)*rate`` (1/s) of :meth:`multipliers` (zeros: ``-inf``)."""
         return s_plane(self.multipliers(p, speed, current=current), self.control_rate)
 
     def suspension_pair(self, p: MaglevParams, speed=0.0, *, current=None) -> np.ndarray:
-        """s-plane equivalent (1/s) of the oscillatory multiplier with Im > 0 of largest modulus."""
+        """s-plane equivalent (1/s) of the oscillatory multiplier (Im > 0) of largest modulus."""
         mu = self.multipliers(p, speed, current=current)
         mu = np.where(mu.imag > 1e-12, mu, 0.0)
         pick = np.take_along_axis(mu, np.argmax(np.abs(mu), axis=-1)[..., None], axis=-1)[..., 0]
         return s_plane(pick, self.control_rate)
 
     def abscissa(self, p: MaglevParams):
-        """``abscissa(speeds) -> (oscillatory, static)`` log-moduli, for the speed scans."""
+        """Return ``speeds -> (oscillatory, static)`` log-moduli, for the speed scans."""
 
         def f(speeds):
             return split_multipliers(self.multipliers(p, speeds))
@@ -733,7 +748,7 @@ class LoopModel:
         self, p: MaglevParams, max_speed: float = 10000 / 3.6, points: int = 1001
     ) -> SampledCriticalSpeeds:
         """
-        Speeds (m/s) at which this loop's oscillatory (A) and static (B) multipliers reach modulus 1.
+        Speeds (m/s) where this loop's oscillatory (A) and static (B) multipliers reach modulus 1.
 
         Same procedure as :func:`sampled.sampled_critical_speeds` (grid, then Brent to 1e-7 m/s).
         """

@@ -138,7 +138,7 @@ class ProcessPolicy:
 
 def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     """
-    The policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
+    Return the policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
 
     Real-time settings apply in ``clock_mode = realtime`` only: in lockstep no wall clock is
     involved, results do not depend on scheduling, and a FIFO process would only take the

@@ -33,13 +33,13 @@ __all__ = [
 ]
 
 GROWTH_TOLERANCE = 2e-3
-"""1/s: an envelope growth rate above this is called growing (the bracket runs see +-0.009 ... 0.25)."""
+"""1/s: an envelope growth rate above this is growing (the bracket runs see +-0.009 ... 0.25)."""
 
 FINAL_WINDOW = 3.0
 """s: the growth rate at the end of a run is fitted over its last 3 s (about three periods)."""
 
 GAP_BAND = 0.004
-"""m: a gap deviation larger than this (40 % of the nominal gap) is a runaway, whatever the fit says."""
+"""m: a gap deviation larger than this (40 % of the nominal gap) is a runaway, whatever the fit."""
 
 
 def fit_oscillation(

@@ -96,21 +96,26 @@ def loop_config(
     **settings: Any,
 ) -> dict[str, Any]:
     """
-    The full, validated parameter mapping of a run (what ``maglev run`` would give the nodes).
+    Return the full, validated parameter mapping of a run (what ``maglev run`` gives the nodes).
 
     Parameters
     ----------
     p : MaglevParams
         Physics and gains.
     duration : float, s
+        Length of the run.
     control_rate : float, Hz
+        Sampling rate of the loop.
     delay_steps : int
         ``control_delay_steps`` (docs/model.md section 7).
     gust_intensity, gust_length_scale : float
         Dryden gust (rms m/s, length scale m); 0 intensity: ``gusts = false``.
     seed : int
+        Seed of the random streams.
     initial_gap_offset : float, m
+        Start offset from the nominal gap.
     sensor_mode : {'ideal', 'realistic'}
+        Sensor model.
     **settings
         Any other parameter of :data:`maglev_ros.params.SCHEMA` (e.g. ``sensor_latency``,
         ``gap_noise_std``, ``plant_substeps``); the rest take the shipped defaults.
@@ -151,7 +156,7 @@ def simulate(p: MaglevParams, duration: float, profile: SpeedProfile, **options:
 
 def run_lockstep(config: Mapping[str, Any], profile: SpeedProfile | None = None) -> SimLog:
     """
-    The loop of the lockstep graph for ``config``, in one process.
+    Run the loop of the lockstep graph for ``config``, in one process.
 
     Per step ``k``, in the graph's order: the aero state of ``t_k``; the plant's state at
     ``t_k`` (at ``k = 0`` its start state for the lift of ``t_0``) with its gap acceleration;

@@ -1,4 +1,4 @@
-"""Helpers shared by the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
+"""Helpers of the testbed nodes (rclpy): main() skeleton, stamped JointState, diagnostics."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ OK, WARN, ERROR, STALE = (
 
 
 def joint_state(names: Sequence[str], frame_id: str = '') -> JointState:
-    """A preallocated JointState with ``name`` set (publishers only change stamp and position)."""
+    """Return a preallocated JointState with ``name`` set (publishers set stamp and position)."""
     msg = JointState()
     msg.name = list(names)
     msg.position = [0.0] * len(names)
@@ -137,7 +137,7 @@ class LeanLoop:
 
     @property
     def service_due(self) -> bool:
-        """True when :meth:`serve` is due (``service_period`` has passed since the last one)."""
+        """Tell whether :meth:`serve` is due (``service_period`` has passed since the last one)."""
         return time.monotonic() >= self._next_service
 
     def _entity_counts(self) -> tuple:
@@ -213,7 +213,7 @@ class LeanLoop:
                     clock.handle.set_ros_time_override(t._time_handle)
 
     def serve(self) -> None:
-        """Serve services (parameters) and anything else of the regular executor, without waiting."""
+        """Serve services (parameters) and all else of the regular executor, without waiting."""
         self._next_service = time.monotonic() + self.service_period
         self.executor.spin_once(timeout_sec=0)
 
@@ -297,7 +297,7 @@ class ExecutorLoop:
 
     @property
     def service_due(self) -> bool:
-        """True when :meth:`serve` is due (``service_period`` has passed since the last one)."""
+        """Tell whether :meth:`serve` is due (``service_period`` has passed since the last one)."""
         return time.monotonic() >= self._next_service
 
     def serve(self) -> None:
@@ -307,8 +307,10 @@ class ExecutorLoop:
 
     def spin_once(self, timeout_sec: float = 0.1, service: bool = True) -> None:
         """
-        Wait up to ``timeout_sec`` and run one ready callback (before it, with ``service`` and
-        :attr:`service_due`, :meth:`serve`, as LeanLoop does: the executor has only one queue).
+        Wait up to ``timeout_sec`` and run one ready callback.
+
+        Before it, with ``service`` and :attr:`service_due`, :meth:`serve`, as LeanLoop does: the
+        executor has only one queue.
         """
         if service and self.service_due:
             self.serve()
@@ -337,7 +339,7 @@ _WAITSET_METHODS = (
 
 def lean_loop_missing(nodes) -> list[str]:
     """
-    What of the rclpy internals :class:`LeanLoop` relies on is missing here; ``[]``: none.
+    List what of the rclpy internals :class:`LeanLoop` relies on is missing here; ``[]``: none.
 
     Checked on the nodes as built (every subscription and timer they have, their TimeSource and
     its clocks) and on the ``rcl`` binding (a WaitSet is built and destroyed). Presence is checked
@@ -413,7 +415,7 @@ def lean_loop_missing(nodes) -> list[str]:
 
 def make_dispatch_loop(nodes, executor, service_period: float = 0.25):
     """
-    The dispatch loop of this process's node(s): :class:`LeanLoop`, or :class:`ExecutorLoop`.
+    Return the dispatch loop of this process's nodes: :class:`LeanLoop` or :class:`ExecutorLoop`.
 
     ``nodes``: one node or a list (``process_layout = composed``); ``executor``: the process's
     regular ``SingleThreadedExecutor`` (LeanLoop serves services with it; the fallback adds every
@@ -557,7 +559,8 @@ def run_main(
             if closing is not None:
                 status = max(status, int(closing() or 0))
     finally:
-        realtime.drop_priority()  # the middleware's teardown waits on threads a FIFO one can starve
+        # the middleware's teardown waits on threads a FIFO one can starve
+        realtime.drop_priority()
         for node in nodes[::-1]:
             flush_publishers(node)
         for node in nodes[::-1]:

@@ -29,7 +29,7 @@ NODE_CLASSES = (ControllerNode, SensorNode, AeroNode, PlantNode)
 
 
 def build() -> list:
-    """The four loop nodes (``ConfigError`` from any of them: one line, exit status 2)."""
+    """Create the four loop nodes (``ConfigError`` from any of them: one line, exit status 2)."""
     return [cls() for cls in NODE_CLASSES]
 
 

@@ -145,7 +145,7 @@ class MonitorNode(Node):
         )
 
     def _wait_for_recorder(self, timeout: float = 10.0) -> None:
-        """Block until the recorder's subscriptions to the outputs are matched (or ``timeout`` s)."""
+        """Block until the recorder's subscriptions to the outputs match (or ``timeout`` s)."""
         pubs = (
             (T.DIAGNOSTICS, self.pub_diag),
             (T.MONITOR_EIGENVALUES, self.pub_eig),

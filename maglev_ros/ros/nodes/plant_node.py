@@ -270,7 +270,7 @@ class PlantNode(Node):
                 self.next_step()
 
     def release_monitor_hold(self) -> None:
-        """The monitor has not caught up within handshake_timeout: stop waiting for it (WARN)."""
+        """Stop waiting for the monitor: it has not caught up within handshake_timeout (WARN)."""
         lag = (self.stamps[self.k] - self.monitor_ns) * 1e-9
         msg = (
             f'monitor {lag:.1f} s of stamps behind and not catching up within {self.timeout:g} s: '
@@ -355,7 +355,7 @@ class PlantNode(Node):
         self.log_row(self.k, gap, rate, current, self.v_applied, lift, speed)
 
     def advance(self, voltage: float) -> None:
-        """Integrate ``[t_k, t_{k+1})`` with ``voltage`` and the lift of ``t_k`` held; ``k += 1``."""
+        """Integrate ``[t_k, t_{k+1})``, ``voltage`` and the lift of ``t_k`` held; ``k += 1``."""
         lift = self.lift[self.k][2]
         self.state, flags = physics.rk4_step(
             self.p, self.limits, self.state, voltage, lift, self.dt, self.substeps
@@ -439,9 +439,10 @@ class PlantNode(Node):
 
     def on_tick(self, now: float, target: int) -> None:
         """
-        Tick ``j = target``: integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``,
-        publish state ``j``, choose the voltage for ``[t_j, t_{j+1})`` from the commands received
-        by now.
+        Tick ``j = target``.
+
+        Integrate ``[t_{j-1}, t_j)`` with the voltage chosen at ``t_{j-1}``, publish state ``j``,
+        choose the voltage for ``[t_j, t_{j+1})`` from the commands received by now.
         """
         self.rt_tick_wall.append(now)
         if self.done:
@@ -493,7 +494,7 @@ class PlantNode(Node):
         return v
 
     def publish_timing(self) -> None:
-        """The loop as it ran over the last ``timing_steps`` steps (``topics.PLANT_TIMING_FIELDS``)."""
+        """Publish how the loop ran in the last ``timing_steps`` steps (PLANT_TIMING_FIELDS)."""
         k = self.k
         lo = max(0, k - self.timing_steps)
         d = self.delay_steps[lo:k]
@@ -517,7 +518,10 @@ class PlantNode(Node):
         present = set(self.get_node_names())
         gone = [n for n in ('aero', 'sensor', 'controller') if n not in present]
         if gone:
-            return f"{what}; node(s) {', '.join(gone)} gone from the graph (stale for > {self.timeout:g} s)"
+            return (
+                f"{what}; node(s) {', '.join(gone)} gone from the graph "
+                f'(stale for > {self.timeout:g} s)'
+            )
         return f'{what} within {self.timeout:g} s ({peer} or an upstream node is stale)'
 
     def wait_for_peers(self, executor) -> bool:
@@ -545,13 +549,18 @@ class PlantNode(Node):
                 wait_matched(self, self.pub_state, T.PLANT_STATE, self.cfg['wait_for_nodes'])
                 return True
         missing = [w for w in wanted if w not in set(self.get_node_names())]
-        self.aborted = f"peers not up within {max(30.0, 10 * self.timeout):g} s: {', '.join(missing) or 'topics unmatched'}"
+        self.aborted = (
+            f'peers not up within {max(30.0, 10 * self.timeout):g} s: '
+            f"{', '.join(missing) or 'topics unmatched'}"
+        )
         return False
 
     def spin(self, executor, nodes=None) -> int:
         """
-        The plant's own loop; ``nodes``: every node of this process (``process_layout = composed``),
-        dispatched by the same loop (LeanLoop, or the standard executor: make_dispatch_loop).
+        Run the plant's own loop.
+
+        ``nodes``: every node of this process (``process_layout = composed``), dispatched by the
+        same loop (LeanLoop, or the standard executor: make_dispatch_loop).
         """
         loop = make_dispatch_loop(nodes if nodes is not None else self, executor)
         if not self.wait_for_peers(loop):

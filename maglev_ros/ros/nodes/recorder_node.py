@@ -59,7 +59,7 @@ def _duration_pair(duration) -> tuple[int, int]:
 
 
 def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
-    """rclpy QoS profile -> :class:`mcap_io.QosSpec` (the form rosbag2 records)."""
+    """Convert an rclpy QoS profile to :class:`mcap_io.QosSpec` (the form rosbag2 records)."""
 
     def name(policy) -> str:
         return policy.name.lower() if hasattr(policy, 'name') else 'unknown'
@@ -79,9 +79,11 @@ def qos_spec(profile: QoSProfile) -> mcap_io.QosSpec:
 
 def subscription_qos(topic: str) -> QoSProfile:
     """
-    QoS the recorder subscribes with: :func:`maglev_ros.ros.qos.recorder_qos` (the publisher's
-    reliability and durability), with a history at least ``LOCKSTEP_DEPTH`` deep so that a
-    short stall of the recorder (start-up, discovery, a chunk write) drops nothing.
+    Return the QoS the recorder subscribes with.
+
+    :func:`maglev_ros.ros.qos.recorder_qos` (the publisher's reliability and durability), with a
+    history at least ``LOCKSTEP_DEPTH`` deep so that a short stall of the recorder (start-up,
+    discovery, a chunk write) drops nothing.
     """
     base = named_qos.recorder_qos(topic)
     return QoSProfile(
@@ -334,6 +336,8 @@ def _has_events_executor() -> bool:
 
 def make_executor(kind: str):
     """
+    Make the executor: ``events`` or ``single``.
+
     ``events``: rclpy's EventsExecutor (C++ event queue, several times cheaper per message);
     ``single``: the SingleThreadedExecutor. Falls back to ``single`` where events is missing.
     """
