@@ -26,6 +26,8 @@
   <!-- Not in rosdep on every platform: installed from PyPI by requirements.txt. -->
   <!-- mcap, mcap-ros2-support, rerun-sdk -->
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>
