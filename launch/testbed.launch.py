@@ -77,8 +77,8 @@ def generate_launch_description():
         DeclareLaunchArgument(
             'process_layout', default_value='composed', description='per_node or composed'
         ),
-        # as maglev run: the project's Fast DDS profile (50 ms heartbeats) and one BLAS thread per
-        # node
+        # as maglev run: the project's Fast DDS profile
+        # (50 ms heartbeats) and one BLAS thread per node
         SetEnvironmentVariable(
             'FASTRTPS_DEFAULT_PROFILES_FILE',
             os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')

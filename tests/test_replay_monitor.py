@@ -148,8 +148,8 @@ def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(
             if s.name.endswith('inputs') and d.status[0].name.endswith('critical_speed')
         ][-1].values
     }
-    # the last update (at 18.9 s) is over the measurements stamped up to it: were they all
-    # received?
+    # the last update (at 18.9 s) is over the measurements
+    # stamped up to it: were they all received?
     n_sensor = sum(1 for ns in sensor_stamps if ns <= max(live))
     print(
         f'\nrate {rate}: {len(replayed)} of {len(live)} updates replayed, sensor received '

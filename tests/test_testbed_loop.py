@@ -129,8 +129,8 @@ def test_ramp_A_scenario_crosses_sampled_critical_speed(ramp_A):
         centres.append(v[int((t0 + 1.5) * RATE)])
         sigmas.append(fit['sigma'])
     centres, sigmas = np.asarray(centres), np.asarray(sigmas)
-    # sigma(v) is smooth and nearly linear over 565..705 km/h: a quadratic through the windows, its
-    # root
+    # sigma(v) is smooth and nearly linear over 565..705
+    # km/h: a quadratic through the windows, its root
     coef = np.polyfit(centres, sigmas, 2)
     assert (
         np.polyval(np.polyder(coef), centres).min() > 0

@@ -311,8 +311,8 @@ def closed_loop_eigenvalues(
 def _sort_eigenvalues(eig: np.ndarray) -> np.ndarray:
     """Order a cubic's roots as ``[pair (+Im), pair (-Im), real]`` or descending real part."""
     key = np.where(np.abs(eig.imag) > 1e-12 * np.maximum(1.0, np.abs(eig)), -eig.imag, 0.0)
-    # complex roots first by imaginary part (positive first), then real roots by descending real
-    # part
+    # complex roots first by imaginary part (positive
+    # first), then real roots by descending real part
     is_real = key == 0.0
     order = np.lexsort((-eig.real, key, is_real), axis=-1)
     return np.take_along_axis(eig, order, axis=-1)

@@ -536,8 +536,8 @@ class StampedMonitor:
         self._last_ns = stamp_ns
         out = []
         if self._next_tick_ns is not None and stamp_ns > self._next_tick_ns:
-            # the update due before this sample (after a gap in the data: one, not one per
-            # missed period)
+            # the update due before this sample (after a gap
+            # in the data: one, not one per missed period)
             out.append(self._update(now, self._next_tick_ns))
             self._next_tick_ns = -(-stamp_ns // self.period_ns) * self.period_ns
         self.monitor.on_measurement(now, gap, current, acc, aero)

@@ -96,8 +96,8 @@ def fit_oscillation(
     }
     if x.size < 8 or not np.all(np.isfinite(x)):
         return nan
-    # x_{n+2} = c0 x_{n+1} + c1 x_n + c2  (the constant absorbs a small offset of the operating
-    # point)
+    # x_{n+2} = c0 x_{n+1} + c1 x_n + c2  (the constant
+    # absorbs a small offset of the operating point)
     a = np.column_stack([x[1:-1], x[:-2], np.ones(x.size - 2)])
     b = x[2:]
     coef, *_ = np.linalg.lstsq(a, b, rcond=None)

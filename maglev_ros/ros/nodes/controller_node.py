@@ -39,8 +39,8 @@ KEYS = tuple(params.PHYSICS_KEYS) + (
     'velocity_filter_cutoff',
     'stale_timeout',
     'wait_for_nodes',
-    # latency compensation predicts the L-step-old sample away: it needs the sensor's mode and
-    # latency
+    # latency compensation predicts the L-step-old sample
+    # away: it needs the sensor's mode and latency
     'sensor_mode',
     'sensor_latency',
     'latency_compensation',

@@ -85,8 +85,8 @@ class MonitorNode(Node):
         self.values = ros_params.declare(self, KEYS, on_change=self._on_change)
         self.config = MonitorConfig.from_mapping(self.values)
         if not self.config.estimate_lift_coefficient:
-            # the sampled critical speeds depend on the parameters only: compute them before
-            # spinning
+            # the sampled critical speeds depend on the
+            # parameters only: compute them before spinning
             critical_speeds_cached(
                 MaglevParams.from_mapping(self.values),
                 self.config.control_rate,
