@@ -66,6 +66,7 @@ KEYS = tuple(params.PHYSICS_KEYS) + (
 EXIT_STALE = 3
 CHAIN = (T.CLOCK, T.AERO_STATE, T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLER_COMMAND)
 PROGRESS_PERIOD = 0.5  # s wall
+REALTIME_SERVICE_PERIOD = 2.0  # s wall between turns of the regular executor in realtime
 DIAG_PERIOD = 1.0      # s wall
 LIMIT_NAMES = ('rail_contact', 'gap_stop', 'voltage_saturated', 'current_clamped', 'lift_exceeds_weight')
 
@@ -457,7 +458,10 @@ class PlantNode(Node):
     def spin(self, executor, nodes=None) -> int:
         """The plant's own loop; ``nodes``: every node of this process (``process_layout = composed``),
         dispatched by the same loop (LeanLoop, or the standard executor: make_dispatch_loop)."""
-        loop = make_dispatch_loop(nodes if nodes is not None else self, executor)
+        # realtime: the regular executor's turn (parameter services; 0.3-1.6 ms with four nodes)
+        # is longer than the slack after a tick, so each one could cost a deadline: every 2 s
+        loop = make_dispatch_loop(nodes if nodes is not None else self, executor,
+                                  service_period=REALTIME_SERVICE_PERIOD if self.mode == 'realtime' else 0.25)
         if not self.wait_for_peers(loop):
             return self.abort(loop)
         self.started_wall = time.perf_counter()
