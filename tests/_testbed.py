@@ -80,3 +80,17 @@ def run_graph(
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     log = dict(np.load(log_path)) if log_path.exists() else None
     return Run(proc.returncode, summary, log, proc.stdout, proc.stderr)
+
+
+# A short lockstep run that exercises every random source and the whole loop (ramp, gusts,
+# realistic sensors), compared bit for bit between layouts and dispatch loops.
+LOG_KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
+SCENARIO = [
+    'speed_profile=ramp',
+    'ramp_start_kmh=400',
+    'ramp_end_kmh=450',
+    'ramp_rate_kmh_s=50',
+    'gusts=true',
+    'sensor_mode=realistic',
+    'seed=7',
+]

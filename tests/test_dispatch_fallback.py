@@ -27,7 +27,7 @@ import re
 import subprocess
 import types
 
-from _testbed import MAGLEV, run_graph
+from _testbed import LOG_KEYS, MAGLEV, run_graph, SCENARIO
 from conftest import claim_domain_id, release_domain_id
 from maglev_ros import runner
 from maglev_ros.params import ConfigError
@@ -333,16 +333,6 @@ def test_bad_dispatch_env_exits_2_before_any_process(ros_env, tmp_path):
 
 # --- (2) real processes: the same run, only slower -----------------------------------------------
 
-LOG_KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
-SCENARIO = [
-    'speed_profile=ramp',
-    'ramp_start_kmh=400',
-    'ramp_end_kmh=450',
-    'ramp_rate_kmh_s=50',
-    'gusts=true',
-    'sensor_mode=realistic',
-    'seed=7',
-]
 WARN_LINE = re.compile(
     r'^\[WARN\] \[[^\]]*\] \[(\w+)\]: dispatch \(process (\d+): ([\w, ]+)\): '
     + re.escape(f'{DISPATCH_ENV}=executor; {FALLBACK}')

@@ -34,21 +34,11 @@ import subprocess
 import sys
 import tempfile
 
-from _testbed import MAGLEV, run_graph
+from _testbed import LOG_KEYS, MAGLEV, run_graph, SCENARIO
 from maglev_ros import runner
 import numpy as np
 import pytest
 
-LOG_KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
-SCENARIO = [
-    'speed_profile=ramp',
-    'ramp_start_kmh=400',
-    'ramp_end_kmh=450',
-    'ramp_rate_kmh_s=50',
-    'gusts=true',
-    'sensor_mode=realistic',
-    'seed=7',
-]
 SHM = 'FASTDDS_BUILTIN_TRANSPORTS'
 
 

@@ -23,6 +23,7 @@ from typing import Mapping, NamedTuple
 from maglev_ros.model import physics, sampled
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.monitor.config import MonitorConfig
+from maglev_ros.params import PHYSICS_KEYS
 import numpy as np
 from scipy import signal
 
@@ -35,22 +36,8 @@ __all__ = [
     'real_root_of',
 ]
 
-_P_FIELDS = (
-    'mass',
-    'gravity',
-    'turns',
-    'pole_area',
-    'resistance',
-    'nominal_gap',
-    'vacuum_permeability',
-    'air_density',
-    'reference_area',
-    'wind_speed',
-    'lift_coefficient',
-    'kp',
-    'kd',
-    'ka',
-)
+# the scalar fields of MaglevParams: the schema's physics keys without the loop's rate and delay
+_P_FIELDS = tuple(k for k in PHYSICS_KEYS if k not in ('control_rate', 'control_delay_steps'))
 
 
 @lru_cache(maxsize=256)
