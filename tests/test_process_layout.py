@@ -166,13 +166,8 @@ def test_realtime_composed_summary(ros_env, tmp_path):
     if os.geteuid() == 0:
         cpu = max(os.sched_getaffinity(0))
         assert pol['scheduler'] == 'fifo' and pol['priority'] == 10, pol
-        # every thread FIFO but the middleware's background ones
-        # (realtime.MIDDLEWARE_BACKGROUND_THREADS)
-        assert (
-            pol['threads'] > 1
-            and pol['threads_fifo'] + pol['background_threads'] == pol['threads']
-        ), pol
-        assert pol['threads_fifo'] >= 1 and 1 <= pol['background_threads'] <= 3, pol
+        # every thread FIFO, the middleware's too (its event thread holds locks the loop needs)
+        assert pol['threads'] > 1 and pol['threads_fifo'] == pol['threads'], pol
         assert pol['cpus'] == ([cpu] if len(os.sched_getaffinity(0)) >= 2 else pol['cpus'])
         assert pol['memory_locked'] is True and pol['warnings'] == [], pol
     # the printed summary: the real-time verdict first, agreeing with the JSON

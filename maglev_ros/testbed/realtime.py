@@ -51,16 +51,12 @@ OBSERVER_NODES = ('monitor', 'recorder', 'rerun_bridge')
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
-MIDDLEWARE_BACKGROUND_THREADS = ('dds.ev.', 'dds.asyn.', 'dds.shm.wdog')
-"""Fast DDS threads kept out of the loop's priority and off its CPUs (by name prefix).
-
-The event thread (``dds.ev.*``) sends heartbeats and *repairs*: every 3 s (the reliable
-writers' heartbeat period) it resends what an observer missed while it was busy, a burst of up
-to a whole history (5000 samples per topic). At SCHED_FIFO on the loop's CPU that burst held
-the loop's tick for 25-46 ms, at 2, 5, 8, 11, 14 s of a 15 s run (measured: the stalls came
-exactly every 3 s). With the normal scheduler on the other CPUs it runs beside the loop. The
-receive threads (``dds.shm.<port>``), which deliver the loop's own messages, keep the priority.
-"""
+# Every thread of a loop process gets the priority, the middleware's included: its event thread
+# (heartbeats, acknowledgements, repairs) holds locks the loop's publish needs. Demoted to the
+# normal scheduler on the other CPU it was starved there by a busy process, and the loop waited
+# for it: an 8 s SCHED_FIFO hog on the other CPU made the realtime loop run away (gap 15 mm);
+# with every thread at FIFO on the loop's CPU the same hog cost 0.69 % of the deadlines and the
+# run stayed stable (docs/testbed.md, "Real time").
 
 
 def parse_cpus(text: str, available: Iterable[int] | None = None) -> tuple[int, ...] | None:
@@ -173,7 +169,6 @@ class AppliedPolicy:
     priority: int = 0
     threads: int = 0
     threads_fifo: int = 0
-    background_threads: int = 0
     cpus: tuple[int, ...] = ()
     nice: int = 0
     memory_locked: bool = False
@@ -185,20 +180,11 @@ class AppliedPolicy:
             'priority': self.priority,
             'threads': self.threads,
             'threads_fifo': self.threads_fifo,
-            'background_threads': self.background_threads,
             'cpus': list(self.cpus),
             'nice': self.nice,
             'memory_locked': self.memory_locked,
             'warnings': list(self.warnings),
         }
-
-
-def _thread_name(tid: int, pid: int | None = None) -> str:
-    try:
-        with open(f"/proc/{pid or 'self'}/task/{tid}/comm") as f:
-            return f.read().strip()
-    except OSError:
-        return ''
 
 
 def _threads(pid: int | None = None) -> list[int]:
@@ -217,9 +203,6 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
     default), so calling this once after the node and its middleware are up covers the run.
     """
     warnings: list[str] = []
-    allowed = set(
-        os.sched_getaffinity(0)
-    )  # before pinning: the CPUs the loop leaves free are among these
     if policy.cpus is not None:
         for tid in _threads():
             try:
@@ -247,17 +230,6 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
                     'rtprio limit in /etc/security/limits.conf)'
                 )
                 break
-    if policy.priority:
-        # the middleware's background threads: normal scheduler, and the CPUs the loop leaves free
-        others = tuple(sorted(allowed - set(policy.cpus or ())))
-        for tid in _threads():
-            if _thread_name(tid).startswith(MIDDLEWARE_BACKGROUND_THREADS):
-                try:
-                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-                    if policy.cpus is not None and others:
-                        os.sched_setaffinity(tid, others)
-                except OSError:
-                    pass
     locked = False
     if policy.lock_memory:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -279,15 +251,13 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
     """Scheduler, priority and affinity of a process's threads as the kernel reports them."""
     target = pid or 0
     tids = _threads(pid)
-    fifo = background = 0
+    fifo = 0
     for tid in tids:
         try:
             if os.sched_getscheduler(tid) == os.SCHED_FIFO:
                 fifo += 1
         except OSError:  # a thread that ended meanwhile
             pass
-        if _thread_name(tid, pid).startswith(MIDDLEWARE_BACKGROUND_THREADS):
-            background += 1
     try:
         sched = os.sched_getscheduler(target)
         prio = os.sched_getparam(target).sched_priority
@@ -309,7 +279,6 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
         priority=prio,
         threads=len(tids),
         threads_fifo=fifo,
-        background_threads=background,
         cpus=cpus,
         nice=nice,
         memory_locked=locked,
