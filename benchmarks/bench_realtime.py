@@ -13,7 +13,9 @@ claimed private domain:
    show what the project profile (``msg_config/fastdds_profiles.xml``) is for;
 5. the monitor check: constant 600 km/h (past the realtime loop's v_A = 548.1 km/h), 15 s:
    the critical speed A the monitor publishes at the end against the loop's (from its measured
-   delay) and the lockstep model's 668.7 km/h, and the level it reaches.
+   delay) and the lockstep model's 668.7 km/h, and the level it reaches;
+6. ``composed`` with the observers starved: a SCHED_FIFO 60 busy loop on every CPU but the
+   loop's, for 8 s from 8 s on (observers must never delay the loop).
 
 Printed and written to the '## Realtime HIL' section of docs/benchmarks.md: deadline misses,
 end-to-end delay (state published -> its command applied) p50/p99, the latest tick, whether the
@@ -40,6 +42,18 @@ from _ros_env import ros_env
 
 SECTION = '## Realtime HIL'
 BUSY = 'while True: pass'
+# starves the observers: SCHED_FIFO 60 on every CPU the loop does not use, busy for HOG_S s
+HOG = (
+    'import os, sys, time\n'
+    'cpus = set(os.sched_getaffinity(0)) - {max(os.sched_getaffinity(0))}\n'
+    'os.sched_setaffinity(0, cpus or os.sched_getaffinity(0))\n'
+    'os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(60))\n'
+    'time.sleep(float(sys.argv[1]))\n'
+    'end = time.perf_counter() + float(sys.argv[2])\n'
+    'while time.perf_counter() < end:\n'
+    '    pass\n'
+)
+HOG_DELAY_S, HOG_S = 8.0, 8.0
 EMPTY_PROFILE = (
     '<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
     '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
@@ -133,7 +147,7 @@ def main(argv=None) -> int:
     ap.add_argument('--only', default='', help='comma-separated variant numbers (default: all)')
     ap.add_argument('--no-doc', action='store_true')
     args = ap.parse_args(argv)
-    only = {int(x) for x in args.only.split(',') if x.strip()} or {1, 2, 3, 4, 5}
+    only = {int(x) for x in args.only.split(',') if x.strip()} or {1, 2, 3, 4, 5, 6}
     env = ros_env()
     rows, t0 = [], time.monotonic()
     with tempfile.TemporaryDirectory() as tmp_:
@@ -145,6 +159,13 @@ def main(argv=None) -> int:
             (2, 'composed, one busy-loop process beside', ['speed_kmh=300'], env, True),
             (3, 'per_node, idle', ['speed_kmh=300', 'process_layout=per_node'], env, False),
             (
+                6,
+                f'composed, observers starved: SCHED_FIFO 60 busy loop on their CPU for {HOG_S:g} s',
+                ['speed_kmh=300'],
+                env,
+                'hog',
+            ),
+            (
                 4,
                 'composed, Fast DDS default writer settings (3 s heartbeats)',
                 ['speed_kmh=300'],
@@ -155,7 +176,13 @@ def main(argv=None) -> int:
         for number, label, sets, env_, busy in variants:
             if number not in only:
                 continue
-            hog = subprocess.Popen([sys.executable, '-c', BUSY]) if busy else None
+            hog = None
+            if busy == 'hog':
+                hog = subprocess.Popen(
+                    [sys.executable, '-c', HOG, str(HOG_DELAY_S), str(HOG_S)]
+                )
+            elif busy:
+                hog = subprocess.Popen([sys.executable, '-c', BUSY])
             try:
                 s = run(args.duration, sets, env_, tmp, f'v{number}')
             finally:
