@@ -160,7 +160,8 @@ def main(argv=None) -> int:
             (3, 'per_node, idle', ['speed_kmh=300', 'process_layout=per_node'], env, False),
             (
                 6,
-                f'composed, observers starved: SCHED_FIFO 60 busy loop on their CPU for {HOG_S:g} s',
+                'composed, observers starved: SCHED_FIFO 60 busy loop on their CPU for '
+                f'{HOG_S:g} s',
                 ['speed_kmh=300'],
                 env,
                 'hog',
