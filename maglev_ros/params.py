@@ -89,7 +89,8 @@ class Param:
     choices : tuple of str, optional
         Allowed values of a string parameter.
     group : str
-        ``physics``, ``controller``, ``loop``, ``plant``, ``scenario``, ``sensor``, ``monitor``.
+        ``physics``, ``controller``, ``loop``, ``realtime``, ``plant``, ``scenario``, ``sensor``,
+        ``monitor``, ``recorder``.
 
     """
 
@@ -687,6 +688,90 @@ _PARAMS: tuple[Param, ...] = (
         'unknown',
         choices=('sampled', 'loop'),
         group='monitor',
+    ),
+    # --- recorder (docs/recording.md); it records the run's 'seed' too ---------------------------
+    _p(
+        'output_path',
+        '',
+        '',
+        'recorder: MCAP file to write (parent folders are created); required',
+        group='recorder',
+    ),
+    _p(
+        'params_file',
+        '',
+        '',
+        "recorder: the run's parameter YAML, embedded in the maglev_run metadata record",
+        group='recorder',
+    ),
+    _p('scenario', '', '', 'recorder: scenario name or file of the run', group='recorder'),
+    _p(
+        'run_info',
+        '{}',
+        '',
+        'recorder: JSON object of extra strings for the maglev_run metadata record',
+        group='recorder',
+    ),
+    _p(
+        'compression',
+        'zstd',
+        '',
+        'recorder: chunk compression',
+        choices=('zstd', 'lz4', 'none'),
+        group='recorder',
+    ),
+    _p(
+        'chunk_duration',
+        0.5,
+        's',
+        'recorder: max time of data in one chunk (bounds the loss on SIGKILL)',
+        0.01,
+        1.0,
+        group='recorder',
+    ),
+    _p(
+        'discovery_period',
+        0.5,
+        's',
+        'recorder: time between looks for new /maglev/* topics',
+        0.05,
+        60.0,
+        group='recorder',
+    ),
+    _p(
+        'executor',
+        'events',
+        '',
+        'recorder: events (rclpy EventsExecutor, faster) or single (SingleThreadedExecutor)',
+        choices=('events', 'single'),
+        group='recorder',
+    ),
+    _p(
+        'drain_idle',
+        0.3,
+        's',
+        'recorder: on SIGINT/SIGTERM, keep recording until no message came for this long',
+        0.0,
+        10.0,
+        group='recorder',
+    ),
+    _p(
+        'drain_timeout',
+        3.0,
+        's',
+        'recorder: on SIGINT/SIGTERM, stop draining after this long in any case',
+        0.0,
+        60.0,
+        group='recorder',
+    ),
+    _p(
+        'report_period',
+        0.0,
+        's',
+        'recorder: time between progress lines (0: only the final one)',
+        0.0,
+        3600.0,
+        group='recorder',
     ),
 )
 

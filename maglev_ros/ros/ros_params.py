@@ -52,6 +52,16 @@ READ_ONLY = frozenset(
         'nominal_gap',
         'vacuum_permeability',
         'bias_mode',
+        # the recorder reads these once, when it opens the file (drain_* are read at the end)
+        'output_path',
+        'params_file',
+        'scenario',
+        'run_info',
+        'compression',
+        'chunk_duration',
+        'discovery_period',
+        'executor',
+        'report_period',
     }
 )
 """Parameters that cannot change mid-run: the loop's timing, the model, random streams, files."""

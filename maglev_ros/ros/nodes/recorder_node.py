@@ -8,10 +8,12 @@ publish time = the message's header stamp (``/clock``: its ``clock`` field), or 
 send time for types without a stamp. The offered QoS of the publishers goes into the channel
 metadata, as rosbag2 does.
 
-Parameters: ``output_path`` (required), ``params_file`` (the run's parameter YAML, embedded in
-the ``maglev_run`` metadata record), ``scenario``, ``seed``, ``run_info`` (JSON object of extra
+Parameters: the ``recorder`` group of :data:`maglev_ros.params.SCHEMA` and ``seed``:
+``output_path`` (required), ``params_file`` (the run's parameter YAML, embedded in the
+``maglev_run`` metadata record), ``scenario``, ``seed``, ``run_info`` (JSON object of extra
 strings for the metadata record), ``compression`` (zstd|lz4|none), ``chunk_duration`` (s),
-``discovery_period`` (s), ``report_period`` (s).
+``discovery_period`` (s), ``executor``, ``drain_idle`` / ``drain_timeout`` (s),
+``report_period`` (s). A bad value stops the node with the schema's one-line error (exit 2).
 
 SIGINT / SIGTERM / normal shutdown finish the file (summary, footer), after taking what DDS
 still delivers (until ``drain_idle`` s without a message, at most ``drain_timeout`` s; a second
@@ -29,11 +31,11 @@ import signal
 import sys
 import time
 
-from maglev_ros import __version__
+from maglev_ros import __version__, params
 from maglev_ros.io import mcap_io
 from maglev_ros.io import topics as T
 from maglev_ros.ros import qos as named_qos
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from maglev_ros.ros import ros_params
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
@@ -41,6 +43,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 DISCOVER_PREFIX = '/maglev/'
+PARAMETERS = (*params.names('recorder'), 'seed')
+"""Schema keys of the recorder: its own group and the run's seed (for the metadata record)."""
 
 
 def _message_class(type_name: str):
@@ -99,85 +103,10 @@ class RecorderNode(Node):
 
     def __init__(self):
         super().__init__('recorder')
-        self.declare_parameter(
-            'output_path',
-            '',
-            ParameterDescriptor(description='MCAP file to write (parent folders are created)'),
-        )
-        self.declare_parameter(
-            'params_file',
-            '',
-            ParameterDescriptor(
-                description="the run's parameter YAML, embedded in the maglev_run metadata record"
-            ),
-        )
-        self.declare_parameter(
-            'scenario', '', ParameterDescriptor(description='scenario name or file')
-        )
-        self.declare_parameter(
-            'seed', -1, ParameterDescriptor(description='random seed of the run (-1: none)')
-        )
-        self.declare_parameter(
-            'run_info',
-            '{}',
-            ParameterDescriptor(description='JSON object of extra metadata strings'),
-        )
-        self.declare_parameter(
-            'compression', 'zstd', ParameterDescriptor(description='zstd | lz4 | none')
-        )
-        self.declare_parameter(
-            'chunk_duration',
-            0.5,
-            ParameterDescriptor(
-                description='max seconds of data in one chunk (bounds the loss on SIGKILL)',
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)],
-            ),
-        )
-        self.declare_parameter(
-            'discovery_period',
-            0.5,
-            ParameterDescriptor(
-                description='s between looks for new /maglev/* topics',
-                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)],
-            ),
-        )
-        self.declare_parameter(
-            'executor',
-            'events',
-            ParameterDescriptor(
-                description='events (rclpy EventsExecutor, faster) | single '
-                            '(SingleThreadedExecutor)'
-            ),
-        )
-        self.declare_parameter(
-            'drain_idle',
-            0.3,
-            ParameterDescriptor(
-                description='on SIGINT/SIGTERM, keep recording until no message came for this '
-                            'many s',
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
-            ),
-        )
-        self.declare_parameter(
-            'drain_timeout',
-            3.0,
-            ParameterDescriptor(
-                description='on SIGINT/SIGTERM, stop draining after this many s in any case',
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)],
-            ),
-        )
-        self.declare_parameter(
-            'report_period',
-            0.0,
-            ParameterDescriptor(
-                description='s between progress lines (0: only the final one)',
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-            ),
-        )
-        gp = self.get_parameter
-        out = gp('output_path').value
+        settings = ros_params.declare(self, PARAMETERS)
+        out = settings['output_path']
         if not out:
-            raise ValueError(
+            raise params.ConfigError(
                 "parameter 'output_path' is required (e.g. -p output_path:=runs/run.mcap)"
             )
         self.output_path = Path(out)
@@ -185,12 +114,12 @@ class RecorderNode(Node):
         meta = {
             'package': 'maglev_ros',
             'package_version': __version__,
-            'scenario': gp('scenario').value,
-            'seed': str(gp('seed').value),
+            'scenario': settings['scenario'],
+            'seed': str(settings['seed']),
             'start_time_ns': str(time.time_ns()),
             'node': self.get_fully_qualified_name(),
         }
-        params_file = gp('params_file').value
+        params_file = settings['params_file']
         if params_file:
             meta['params_file'] = params_file
             try:
@@ -198,7 +127,7 @@ class RecorderNode(Node):
             except OSError as exc:
                 self.get_logger().warning(f'cannot read params_file {params_file}: {exc.strerror}')
         try:
-            extra = json.loads(gp('run_info').value or '{}')
+            extra = json.loads(settings['run_info'] or '{}')
             meta.update(
                 {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in extra.items()}
             )
@@ -206,11 +135,11 @@ class RecorderNode(Node):
             self.get_logger().warning('run_info is not a JSON object; ignored')
         self.writer = mcap_io.McapRecordingWriter(
             self.output_path,
-            compression=gp('compression').value,
-            chunk_duration=gp('chunk_duration').value,
+            compression=settings['compression'],
+            chunk_duration=settings['chunk_duration'],
             run_metadata=meta,
         )
-        self.executor_kind = gp('executor').value
+        self.executor_kind = settings['executor']
         self._with_info = self.executor_kind != 'events' or not _has_events_executor()
         self._subs: dict[str, object] = {}
         self._types: dict[str, str] = {}
@@ -223,13 +152,12 @@ class RecorderNode(Node):
             self._subscribe(topic, type_name)
         # wall-clock timers: with use_sim_time the node clock stands still until /clock runs
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(gp('discovery_period').value, self._discover, clock=steady)
+        self.create_timer(settings['discovery_period'], self._discover, clock=steady)
         self.create_timer(
-            min(0.1, gp('chunk_duration').value / 2), self._flush_stale, clock=steady
+            min(0.1, settings['chunk_duration'] / 2), self._flush_stale, clock=steady
         )
-        rp = gp('report_period').value
-        if rp > 0:
-            self.create_timer(rp, self._report, clock=steady)
+        if settings['report_period'] > 0:
+            self.create_timer(settings['report_period'], self._report, clock=steady)
         self.get_logger().info(f'recording {len(self._subs)} topics to {self.output_path}')
 
     # -- subscriptions
@@ -369,14 +297,13 @@ def main(args=None) -> int:
     node = None
     try:
         node = RecorderNode()
-        executor = make_executor(node.get_parameter('executor').value)
+        executor = make_executor(node.executor_kind)
         executor.add_node(node)
         while rclpy.ok() and not signals:
             executor.spin_once(timeout_sec=0.1)
-        idle, timeout = (
-            node.get_parameter('drain_idle').value,
-            node.get_parameter('drain_timeout').value,
-        )
+        # read now, not at start: drain_idle and drain_timeout may be changed during a run
+        drain = ros_params.read(node, ('drain_idle', 'drain_timeout'))
+        idle, timeout = drain['drain_idle'], drain['drain_timeout']
         end = time.monotonic() + timeout
         while (
             rclpy.ok()
