@@ -28,9 +28,8 @@ from maglev_ros.commands.analyze_log import plot  # noqa: E402
 from maglev_ros.model import sampled  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
 from maglev_ros.monitor.monitor import ERROR, MonitorConfig, run_offline, WARN  # noqa: E402
+from maglev_ros.params import KMH  # noqa: E402
 import numpy as np  # noqa: E402
-
-KMH = 3.6
 
 
 def analytic(p, v):

@@ -47,17 +47,18 @@ __all__ = [
     'dispatch_mode',
 ]
 
-KMH = 1.0 / 3.6  # m/s per km/h
+KMH = 3.6
+"""km/h per m/s: ``speed_ms * KMH`` is km/h (reports and messages give speeds in km/h)."""
 
 
 def kmh_to_ms(speed_kmh: float) -> float:
     """Convert km/h (user-facing) to m/s (internal)."""
-    return speed_kmh / 3.6
+    return speed_kmh / KMH
 
 
 def ms_to_kmh(speed_ms: float) -> float:
     """Convert m/s (internal) to km/h (user-facing)."""
-    return speed_ms * 3.6
+    return speed_ms * KMH
 
 
 class ConfigError(ValueError):

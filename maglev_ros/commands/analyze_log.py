@@ -26,12 +26,12 @@ from pathlib import Path
 import sys
 
 from maglev_ros import params
+from maglev_ros.diagnostic_levels import LEVEL_NAMES
 from maglev_ros.io import topics as T
 from maglev_ros.monitor.fields import CRITICAL_SPEED_STATUS
-from maglev_ros.monitor.monitor import LEVEL_NAMES, MonitorConfig, run_offline
+from maglev_ros.monitor.monitor import MonitorConfig, run_offline
+from maglev_ros.params import KMH
 import numpy as np
-
-KMH = 3.6
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,10 +14,7 @@ from typing import Any, Mapping
 
 from maglev_ros.model.physics import MaglevParams
 
-__all__ = ['MonitorConfig', 'RUNTIME_FIELDS', 'KMH']
-
-KMH = 3.6
-"""km/h per m/s (the reports and messages give speeds in km/h)."""
+__all__ = ['MonitorConfig', 'RUNTIME_FIELDS']
 
 RUNTIME_FIELDS = ('warn_margin', 'warn_real_part', 'persistence', 'stale_timeout')
 """Thresholds a running monitor can change (the flag logic's, the input health's); no estimate

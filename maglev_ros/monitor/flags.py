@@ -3,8 +3,9 @@
 
 :class:`FlagLogic` raises a level only after ``persistence`` consecutive updates ask for it and
 lowers it only after as many updates no longer do, with a hysteresis band;
-:func:`critical_message` is the status's human one-liner. :class:`Status` and the levels are
-shared with the input health (:mod:`maglev_ros.monitor.health`).
+:func:`critical_message` is the status's human one-liner. :class:`Status` is shared with the
+input health (:mod:`maglev_ros.monitor.health`); the levels are those of
+:mod:`maglev_ros.diagnostic_levels`.
 """
 
 from __future__ import annotations
@@ -12,15 +13,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from maglev_ros.monitor.config import KMH
+from maglev_ros.diagnostic_levels import ERROR, OK, WARN
 from maglev_ros.monitor.identification import DataEstimate
 from maglev_ros.monitor.model_estimate import ModelEstimate
 from maglev_ros.monitor.prediction import Prediction
+from maglev_ros.params import KMH
 
-__all__ = ['Status', 'FlagLogic', 'critical_message', 'OK', 'WARN', 'ERROR', 'LEVEL_NAMES']
-
-OK, WARN, ERROR = 0, 1, 2
-LEVEL_NAMES = ('OK', 'WARN', 'ERROR')
+__all__ = ['Status', 'FlagLogic', 'critical_message']
 
 
 class Status(NamedTuple):

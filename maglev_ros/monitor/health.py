@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 
+from maglev_ros.diagnostic_levels import ERROR, OK
 from maglev_ros.monitor.fields import INPUTS_STATUS
-from maglev_ros.monitor.flags import ERROR, OK, Status
+from maglev_ros.monitor.flags import Status
 
 __all__ = ['InputHealth', 'SENSOR', 'COMMAND', 'AERO']
 

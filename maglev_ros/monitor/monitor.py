@@ -12,8 +12,9 @@ The estimators, the prediction, the flags and the input health.
 
 The parts: :mod:`~maglev_ros.monitor.config`, :mod:`~maglev_ros.monitor.model_estimate` (1),
 :mod:`~maglev_ros.monitor.identification` (2), :mod:`~maglev_ros.monitor.prediction` (3),
-:mod:`~maglev_ros.monitor.flags` (4), :mod:`~maglev_ros.monitor.health`. Their public names
-are re-exported here, so that a user of the monitor needs one import.
+:mod:`~maglev_ros.monitor.flags` (4), :mod:`~maglev_ros.monitor.health`. Their public names,
+and the levels of :mod:`maglev_ros.diagnostic_levels`, are re-exported here, so that a user of
+the monitor needs one import.
 """
 
 from __future__ import annotations
@@ -22,22 +23,15 @@ from collections import deque
 import math
 from typing import NamedTuple
 
-from maglev_ros.monitor.config import KMH, MonitorConfig, RUNTIME_FIELDS
+from maglev_ros.diagnostic_levels import ERROR, LEVEL_NAMES, OK, WARN
+from maglev_ros.monitor.config import MonitorConfig, RUNTIME_FIELDS
 from maglev_ros.monitor.fields import (
     CRITICAL_SPEED_STATUS,
     KIND_CODES,
     MONITOR_EIGENVALUE_FIELDS,
     MONITOR_MARGIN_FIELDS,
 )
-from maglev_ros.monitor.flags import (
-    critical_message,
-    ERROR,
-    FlagLogic,
-    LEVEL_NAMES,
-    OK,
-    Status,
-    WARN,
-)
+from maglev_ros.monitor.flags import critical_message, FlagLogic, Status
 from maglev_ros.monitor.health import AERO, COMMAND, InputHealth, SENSOR
 from maglev_ros.monitor.identification import DataDrivenEstimator, DataEstimate, identify_armax
 from maglev_ros.monitor.model_estimate import (
@@ -49,6 +43,7 @@ from maglev_ros.monitor.model_estimate import (
     real_root_of,
 )
 from maglev_ros.monitor.prediction import CriticalSpeedPredictor, Prediction
+from maglev_ros.params import KMH
 import numpy as np
 
 __all__ = [

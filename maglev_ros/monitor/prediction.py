@@ -13,8 +13,8 @@ from collections import deque
 import math
 from typing import NamedTuple
 
-from maglev_ros.monitor.config import KMH
 from maglev_ros.monitor.identification import DataEstimate
+from maglev_ros.params import KMH
 import numpy as np
 
 __all__ = ['Prediction', 'CriticalSpeedPredictor']

@@ -8,6 +8,7 @@ import time
 from typing import Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from maglev_ros.diagnostic_levels import ERROR, OK, WARN
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
 from maglev_ros.params import ConfigError, DISPATCH_ENV, dispatch_mode
@@ -38,18 +39,15 @@ __all__ = [
     'stamp_ns',
     'diagnostic',
     'run_main',
-    'OK',
-    'WARN',
-    'ERROR',
-    'STALE',
+    'diagnostic_level',
 ]
 
-OK, WARN, ERROR, STALE = (
-    DiagnosticStatus.OK,
-    DiagnosticStatus.WARN,
-    DiagnosticStatus.ERROR,
-    DiagnosticStatus.STALE,
-)
+# the message's own constants (bytes on Jazzy), by maglev_ros.diagnostic_levels' int levels
+_LEVEL_BYTES = {
+    OK: DiagnosticStatus.OK,
+    WARN: DiagnosticStatus.WARN,
+    ERROR: DiagnosticStatus.ERROR,
+}
 
 
 def joint_state(names: Sequence[str], frame_id: str = '') -> JointState:
@@ -72,18 +70,25 @@ def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+def diagnostic_level(level: int) -> bytes:
+    """``DiagnosticStatus.level`` of a :mod:`maglev_ros.diagnostic_levels` level."""
+    return _LEVEL_BYTES[level]
+
+
 def diagnostic(
     stamp_ns_: int,
     name: str,
-    level: bytes,
+    level: int,
     message: str,
     values: dict,
     hardware_id: str = 'maglev',
 ) -> DiagnosticArray:
-    """One-status ``DiagnosticArray``."""
+    """One-status ``DiagnosticArray`` (``level``: OK, WARN or ERROR of diagnostic_levels)."""
     arr = DiagnosticArray()
     set_stamp(arr, stamp_ns_)
-    st = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id)
+    st = DiagnosticStatus(
+        level=diagnostic_level(level), name=name, message=message, hardware_id=hardware_id
+    )
     st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
     arr.status = [st]
     return arr

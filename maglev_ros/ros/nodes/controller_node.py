@@ -19,6 +19,7 @@ import sys
 import time
 
 from maglev_ros import params
+from maglev_ros.diagnostic_levels import ERROR, OK, WARN
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
 from maglev_ros.ros import qos, ros_params
@@ -28,7 +29,7 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic, ERROR, OK, run_main, wait_matched, WARN
+from ._common import diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',
@@ -146,7 +147,7 @@ class ControllerNode(Node):
         if self.ctrl.saturated:
             self.saturated += 1
 
-    def report(self, level: bytes, message: str) -> None:
+    def report(self, level: int, message: str) -> None:
         ns = self.last_stamp if self.last_stamp is not None else 0
         self.pub_diag.publish(
             diagnostic(

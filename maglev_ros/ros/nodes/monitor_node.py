@@ -40,7 +40,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import run_main, set_stamp
+from ._common import diagnostic_level, run_main, set_stamp
 
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
 _LOOP_KEYS = tuple(
@@ -70,11 +70,6 @@ _HEALTH_NAME = {
     T.AERO_STATE: AERO,
     T.CONTROLLER_COMMAND: COMMAND,
 }  # InputHealth's names
-_LEVEL = {
-    0: DiagnosticStatus.OK,
-    1: DiagnosticStatus.WARN,
-    2: DiagnosticStatus.ERROR,
-}  # bytes on Jazzy
 
 
 class MonitorNode(Node):
@@ -240,7 +235,10 @@ class MonitorNode(Node):
             for topic, n in self.malformed.items():
                 values[f'{topic} malformed'] = str(n)
         out = DiagnosticStatus(
-            level=_LEVEL[st.level], name=st.name, message=st.message, hardware_id='maglev'
+            level=diagnostic_level(st.level),
+            name=st.name,
+            message=st.message,
+            hardware_id='maglev',
         )
         out.values = [KeyValue(key=str(k), value=str(x)) for k, x in values.items()]
         return out

@@ -46,6 +46,7 @@ import sys
 import time
 
 from maglev_ros import params
+from maglev_ros.diagnostic_levels import ERROR, OK, WARN
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
 from maglev_ros.model import physics, sampled
@@ -56,7 +57,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic, ERROR, make_dispatch_loop, OK, run_main, wait_matched, WARN
+from ._common import diagnostic, make_dispatch_loop, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',
