@@ -244,3 +244,20 @@ def test_missing_rerun_gives_install_hint(tmp_path, log):
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert 'pip install rerun-sdk==0.41.0' in r.stderr and 'Traceback' not in r.stderr
+
+
+def test_spawn_gives_the_viewer_path_to_the_spawn_only(monkeypatch):
+    # the venv's viewer goes to rerun's spawn as executable_path; the process-wide PATH that every
+    # later child of this process inherits is left alone
+    import os
+
+    import rerun as rr
+    from maglev_ros.io import rerun_view
+
+    spawns = []
+    monkeypatch.setattr(rr, 'spawn', lambda **kwargs: spawns.append(kwargs))
+    monkeypatch.setenv('PATH', '/usr/bin:/bin')
+    venv_viewer = str(Path(sys.executable).parent / 'rerun')
+    with rerun_view.RerunView('spawn') as view:
+        assert spawns == [{'recording': view.rec, 'executable_path': venv_viewer}]
+    assert os.environ['PATH'] == '/usr/bin:/bin'

@@ -35,6 +35,7 @@ __all__ = [
     'entity_prefix',
     'convert_mcap',
     'require_rerun',
+    'viewer_executable',
     'INSTALL_HINT',
 ]
 
@@ -54,6 +55,18 @@ _EIG_SETS = {'model': 'model', 'data': 'data', 'continuous': 'model_continuous'}
 
 class RerunMissing(RuntimeError):
     """rerun-sdk cannot be imported."""
+
+
+def viewer_executable() -> str | None:
+    """
+    Return the ``rerun`` viewer installed with this interpreter's rerun-sdk, if there is one.
+
+    ``None`` lets rerun search ``PATH`` as usual (a viewer installed some other way).
+    """
+    import shutil
+    import sys
+
+    return shutil.which('rerun', path=str(Path(sys.executable).parent))
 
 
 class RerunSinkError(RuntimeError):
@@ -126,13 +139,9 @@ class RerunView:
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
                 self.rec.save(str(path))
             elif sink == 'spawn':
-                import os
-                import sys
-
-                venv_bin = str(Path(sys.executable).parent)  # the viewer of the pinned rerun-sdk
-                if venv_bin not in os.environ.get('PATH', '').split(os.pathsep):
-                    os.environ['PATH'] = venv_bin + os.pathsep + os.environ.get('PATH', '')
-                self.rec.spawn()
+                # the viewer of the pinned rerun-sdk (next to this interpreter), given to this
+                # spawn only: the process-wide PATH stays as it was (its children inherit it)
+                rr.spawn(recording=self.rec, executable_path=viewer_executable())
             elif sink == 'connect':
                 if url:
                     self.rec.connect_grpc(url)
