@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from maglev_ros.params import ConfigError
@@ -43,6 +44,11 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    # One BLAS thread, for this process and the node processes it starts: the commands work on
+    # small matrices, where OpenBLAS worker threads make the batched expm of `maglev analyze`
+    # ~30x slower on a shared 2-core machine (sampled figure 18.5 s vs 0.6 s). OpenBLAS reads it
+    # once, when numpy loads, so it is set here, before the command's module imports numpy.
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     module = importlib.import_module(COMMANDS[name][0])
     try:
         return int(module.main(rest) or 0)

@@ -31,18 +31,13 @@ import argparse
 import importlib
 import json
 import math
-import os
 import sys
 from typing import Any, Sequence
 
-# Small matrices only: OpenBLAS worker threads make batched expm ~30x slower on a shared 2-core
-# machine (measured: sampled figure 18.5 s vs 0.6 s). Must be set before numpy/scipy load.
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
-
-from maglev_ros.model import physics as ph  # noqa: E402
-from maglev_ros.model import sampled as sp  # noqa: E402
-from maglev_ros.params import ConfigError, load_config, PHYSICS_KEYS, SCHEMA  # noqa: E402
-import numpy as np  # noqa: E402
+from maglev_ros.model import physics as ph
+from maglev_ros.model import sampled as sp
+from maglev_ros.params import ConfigError, load_config, PHYSICS_KEYS, SCHEMA
+import numpy as np
 
 __all__ = [
     'main',
