@@ -1,11 +1,13 @@
 """
-Environment of the ROS processes a benchmark starts: SHM transport, a claimed private domain.
+Environment of the ROS processes a benchmark or a test starts: SHM transport, a private domain.
 
-A domain id is claimed with an flock on a file in the temp directory, the same lock files as
-``tests/conftest.py`` uses, and held until the benchmark process exits: concurrent benchmark and
-test runs on one machine never share a graph (a shared domain mixes their messages, and a
-benchmark would time the other run's traffic too). Picking the id from the pid, as before, let
-two runs meet on one id.
+The one copy: ``tests/conftest.py`` imports this module (it imports nothing from the tests, so
+a benchmark runs from a checkout without the test tree on its path).
+
+A domain id is claimed with an flock on a file in the temp directory and held until
+:func:`release_domain_id` or until the process exits: concurrent benchmark and test runs on one
+machine never share a graph (a shared domain mixes their messages, and a benchmark would time the
+other run's traffic too). Picking the id from the pid alone let two runs meet on one id.
 
 UDP is only ever used inside a network namespace that holds nothing but loopback
 (:func:`loopback_netns`): the processes there cannot reach, or be reached from, any network.
@@ -14,23 +16,27 @@ UDP is only ever used inside a network namespace that holds nothing but loopback
 from __future__ import annotations
 
 import fcntl
+import itertools
 import os
 from pathlib import Path
 import shutil
 import subprocess
 import tempfile
 
-__all__ = ['claim_domain_id', 'ros_env', 'loopback_netns', 'netns_available']
+__all__ = ['claim_domain_id', 'release_domain_id', 'ros_env', 'loopback_netns', 'netns_available']
 
-_DOMAINS = 200  # ids 1..200, as tests/conftest.py
+_DOMAINS = 200  # ids 1..200
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'maglev_ros_test_domains'
-_held: dict[int, int] = {}  # domain id -> fd of its lock, kept open until exit
+_held: dict[int, int] = {}  # domain id -> fd of its lock, kept open until released or exit
+_claims = itertools.count()
 
 
 def claim_domain_id() -> int:
-    """Claim a domain id no other test or benchmark process of this machine holds (until exit)."""
+    """Claim a domain id no other test or benchmark process of this machine holds."""
     _LOCK_DIR.mkdir(exist_ok=True)
-    start = (os.getpid() * 37 + 101) % _DOMAINS  # spread the start; the lock decides
+    # spread the start by pid and by claim, so that processes rarely try the same ids first;
+    # the lock decides
+    start = (os.getpid() * 37 + next(_claims)) % _DOMAINS
     for i in range(_DOMAINS):
         domain = 1 + (start + i) % _DOMAINS
         if domain in _held:
@@ -44,6 +50,13 @@ def claim_domain_id() -> int:
         _held[domain] = fd
         return domain
     raise RuntimeError(f'all {_DOMAINS} ROS domain ids are in use ({_LOCK_DIR})')
+
+
+def release_domain_id(domain: int) -> None:
+    """Give back a domain id of :func:`claim_domain_id` (others may use it from now on)."""
+    fd = _held.pop(domain, None)
+    if fd is not None:
+        os.close(fd)
 
 
 def ros_env(domain: int | None = None) -> dict[str, str]:

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 import subprocess
 import sys
 
-from conftest import next_domain_id
+from _ros_env import ros_env
 import numpy as np
 
 BIN = Path(sys.executable).parent
@@ -20,12 +19,8 @@ MAGLEV = (
 
 
 def private_env() -> dict[str, str]:
-    """SHM transport only and a private domain (as the ros_env fixture, usable at module scope)."""
-    env = dict(os.environ)
-    env['FASTDDS_BUILTIN_TRANSPORTS'] = 'SHM'
-    env['ROS_DOMAIN_ID'] = str(next_domain_id())
-    env.setdefault('PYTHONUNBUFFERED', '1')
-    return env
+    """SHM only, a private domain held until exit (the ros_env fixture's, at module scope)."""
+    return ros_env()
 
 
 class Run:

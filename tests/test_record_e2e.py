@@ -25,14 +25,13 @@ RATE = 1000.0
 
 @pytest.fixture(scope='module')
 def run(tmp_path_factory):
-    import os
     import sys
 
-    from conftest import next_domain_id
+    from _ros_env import ros_env
 
     maglev_cmd = [sys.executable, '-m', 'maglev_ros.cli']
     tmp = tmp_path_factory.mktemp('e2e')
-    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='SHM', ROS_DOMAIN_ID=str(next_domain_id()))
+    env = ros_env()  # a private domain held until exit: the fixture is module-scoped
     rec, summary = tmp / 'run.mcap', tmp / 'summary.json'
     r = subprocess.run(
         maglev_cmd

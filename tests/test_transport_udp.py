@@ -16,10 +16,9 @@ or ``unshare`` the test is skipped. About 20 s wall (two 2 s runs plus start-up)
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import subprocess
 
+from _ros_env import loopback_netns, netns_available
 from _testbed import MAGLEV
 import numpy as np
 import pytest
@@ -33,31 +32,6 @@ SETS = [
 ]
 DURATION = 2.0
 KEYS = ('t', 'gap', 'gap_rate', 'current', 'voltage', 'lift', 'speed', 'command')
-
-# As benchmarks/_ros_env.py: bring up lo, refuse to go on unless lo is the only link, and only
-# then switch to UDPv4 -- outside the namespace every process stays on SHM.
-NETNS_SCRIPT = (
-    'ip link set lo up || exit 97; '
-    '[ "$(ip -o link | wc -l)" -eq 1 ] '
-    '|| { echo "netns: not loopback only" >&2; exit 97; }; '
-    'export FASTDDS_BUILTIN_TRANSPORTS=UDPv4 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; '
-    'exec "$@"'
-)
-
-
-def loopback_netns(cmd: list[str]) -> list[str]:
-    return ['unshare', '-n', 'sh', '-c', NETNS_SCRIPT, 'sh', *cmd]
-
-
-def netns_unavailable() -> str | None:
-    if os.geteuid() != 0:
-        return 'UDP-on-loopback test needs root for `unshare -n` (a loopback-only netns)'
-    if shutil.which('unshare') is None or shutil.which('ip') is None:
-        return 'UDP-on-loopback test needs `unshare` (util-linux) and `ip` (iproute2)'
-    probe = subprocess.run(loopback_netns(['ip', '-o', 'link']), capture_output=True, text=True)
-    if probe.returncode != 0:
-        return f'`unshare -n` does not work here: {probe.stderr.strip()[:200]}'
-    return None
 
 
 def run(env, tmp_path, name, wrap=lambda cmd: cmd):
@@ -85,9 +59,9 @@ def run(env, tmp_path, name, wrap=lambda cmd: cmd):
 
 
 def test_lockstep_udp_loopback_bit_identical_to_shm(ros_env, tmp_path):
-    why = netns_unavailable()
+    why = netns_available()
     if why:
-        pytest.skip(why)
+        pytest.skip(f'UDP-on-loopback test: {why}')
     err_shm, s_shm, shm = run(ros_env, tmp_path, 'shm')
     err_udp, s_udp, udp = run(ros_env, tmp_path, 'udp', loopback_netns)
     # the runner names the transport its nodes got: the two runs really differ in it
