@@ -88,11 +88,12 @@ def test_realtime_monitor_models_the_measured_delay(maglev_cmd, ros_env, tmp_pat
     # the monitor's last update is due at the last multiple of 0.1 s of the measurement stamps
     last_update_ns = int(round(arrays['t'][-1] * S)) // (S // 10) * (S // 10)
     assert margins and margins[-1][0] == last_update_ns, (margins[-1][0], last_update_ns)
-    # every update recorded, from the first (before the monitor awaited the recorder, 2 of 9
-    # runs lacked the first 2.1 s, or all, of the monitor's outputs)
-    assert margins[0][0] == S // 10 and len(margins) == last_update_ns // (
-        S // 10
-    ), f'{len(margins)} updates recorded, from {margins[0][0] / S} s'
+    # recorded from the first update on (before the monitor awaited the recorder, 2 of 9 runs
+    # lacked the first 2.1 s, or all, of the monitor's outputs); every update the monitor made
+    # is in the recording: as many as `maglev analyze log` computes from the recorded inputs
+    # (checked below), which after a stall of the realtime loop (no states published while it
+    # catches up) is one per gap, not one per missed period
+    assert margins[0][0] == S // 10, f'first update recorded at {margins[0][0] / S} s'
     t_ns = np.array([s for s, _ in timing], dtype=np.int64)
     t_d = np.array([d['command_delay_steps'] for _, d in timing])
     assert np.all(t_d >= 1.0), (

@@ -223,3 +223,45 @@ def test_time_going_back_restarts_the_estimates(ramp, aero_lead):
     else:
         assert margins[0] == pytest.approx(margins[1], rel=1e-12)
         assert np.allclose(real[0], real[1], atol=1e-3, equal_nan=True)
+
+
+def test_gaps_in_the_data_give_the_same_updates_live_and_offline(ramp):
+    """
+    A realtime loop that stalls publishes no state for the steps it catches up on.
+
+    After such a gap the live monitor updates once, not once per missed period, and
+    run_offline (``maglev analyze log``) must do the same: gaps of 0.35 s (over three
+    periods), 0.12 s and an edge-aligned one, in every arrival order of the first test.
+    """
+    log = ramp[0]
+    keep = np.ones(len(log.t), dtype=bool)
+    for a, b in ((3.02, 3.37), (6.55, 6.67), (9.0, 9.2)):
+        keep &= ~((log.t > a) & (log.t < b))
+
+    class Cut:
+        pass
+
+    cut = Cut()
+    for name in ('t', 'gap_meas', 'current_meas', 'speed', 'wind_speed', 'lift', 'voltage',
+                 'accel_meas'):
+        setattr(cut, name, getattr(log, name)[keep])
+    offline = run_offline(CONFIG, cut.t, cut.gap_meas, cut.current_meas, cut.speed,
+                          cut.wind_speed, cut.lift, cut.voltage, cut.accel_meas)
+    stamps = [round(r.stamp * 1e9) for r in offline]
+    # one update for the 0.35 s gap (3.1 s, due when the sample at 3.37 s comes), none at 3.2
+    # and 3.3 s; the gap (9.0, 9.2) with samples on both edges: 9.0, 9.1 and 9.2 s all due
+    assert 3_100_000_000 in stamps and 3_200_000_000 not in stamps
+    assert 3_300_000_000 not in stamps and 3_400_000_000 in stamps
+    assert {9_000_000_000, 9_100_000_000, 9_200_000_000} <= set(stamps)
+    full = [round(r.stamp * 1e9) for r in ramp[1]]
+    assert sorted(set(full) - set(stamps)) == [3_200_000_000, 3_300_000_000]
+    for aero_offset, sensor_offset in ((0.0, 0.5), (0.5, 0.0), (15.0, 0.0)):
+        live, _ = _deliver(cut, aero_offset, sensor_offset)
+        assert len(live) in (len(offline), len(offline) - 1)
+        for (ns, rep), ref in zip(live, offline):
+            assert ns == round(ref.stamp * 1e9)
+            assert rep.critical.level == ref.critical.level, f'at {ref.stamp:.1f} s'
+            assert rep.critical.message == ref.critical.message
+            assert rep.margins['speed_margin'] == pytest.approx(
+                ref.margins['speed_margin'], rel=1e-12
+            )

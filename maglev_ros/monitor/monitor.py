@@ -588,9 +588,12 @@ def run_offline(
 
     Updates at the multiples of ``1/config.monitor_rate`` of the stamps ``t`` (s) after the
     first sample, each over the samples stamped up to that instant (as :class:`StampedMonitor`
-    in the node); ``stride`` > 1 keeps only every stride-th report (the estimators still
-    update at the monitor rate). ``timing``: ``(stamps_s, command_delay_steps)`` of the plant's
-    timing messages (``/maglev/plant/timing``), used as the node uses them (:func:`loop_delay_at`).
+    in the node), and, like it, only at those with a sample within one period before them or
+    on them: after a gap in the data (a realtime loop that stalled, a dead sensor) one update,
+    not one per missed period; ``stride`` > 1 keeps only every stride-th report (the
+    estimators still update at the monitor rate). ``timing``: ``(stamps_s,
+    command_delay_steps)`` of the plant's timing messages (``/maglev/plant/timing``), used as
+    the node uses them (:func:`loop_delay_at`).
 
     Returns
     -------
@@ -603,6 +606,9 @@ def run_offline(
     first = (int(round(t[0] * 1e9)) // period_ns + 1) * period_ns
     edges = np.arange(first, int(round(t[-1] * 1e9)) + 1, period_ns) * 1e-9
     cut = np.searchsorted(t, edges + 1e-9, side='right')
+    # StampedMonitor emits edge e when a sample lies in [e - period, e]: the edge that was due
+    # when a sample after a gap arrives, or the one a sample lands on
+    near = np.searchsorted(t, edges - period_ns * 1e-9 - 1e-9, side='left') < cut
     opt = {'voltage': voltage, 'gap_acceleration': gap_acceleration}
     arrays = [np.asarray(a, dtype=float) for a in (gap, current, speed, wind_speed, lift)]
     opt = {k: (None if v is None else np.asarray(v, dtype=float)) for k, v in opt.items()}
@@ -612,7 +618,10 @@ def run_offline(
         timing_d = np.asarray(timing[1], dtype=float)
     reports = []
     start = 0
-    for i, (edge, stop) in enumerate(zip(edges, cut)):
+    updates = 0
+    for edge, stop, due in zip(edges, cut, near):
+        if not due:
+            continue  # inside a gap in the data: StampedMonitor skips it too
         mon.feed_arrays(
             edge,
             *(a[start:stop] for a in arrays),
@@ -624,8 +633,9 @@ def run_offline(
             if d is not None:
                 mon.set_loop_delay(d)
         rep = mon.update(edge)
-        if i % stride == 0:
+        if updates % stride == 0:
             reports.append(rep)
+        updates += 1
     return reports
 
 
