@@ -405,11 +405,9 @@ class PlantNode(Node):
         self.publish_clock()
         gc.disable()  # collections run in the slack after a tick (see below), not in the tick
         try:
-            j = 0
+            _, deadline = realtime.next_deadline(self.rt_t0, self.dt, time.perf_counter())
             housekept = time.monotonic()
             while not self.done and not self.aborted:
-                j += 1
-                deadline = self.rt_t0 + j * self.dt
                 while True:
                     left = deadline - time.perf_counter()
                     if left <= 0.0:
@@ -420,10 +418,11 @@ class PlantNode(Node):
                     )
                 now = time.perf_counter()
                 self.rt_lateness.append(now - deadline)
-                self.on_tick(now, int((now - self.rt_t0) * self.rate + 1e-6))
-                # a tick that came late by whole periods has integrated those steps already
-                j = max(j, int((time.perf_counter() - self.rt_t0) * self.rate + 1e-6))
-                slack = self.rt_t0 + (j + 1) * self.dt - time.perf_counter()
+                # the tick reached: the deadline waited for, or a later one if woken that late
+                self.on_tick(now, realtime.next_deadline(self.rt_t0, self.dt, now)[0] - 1)
+                # the next deadline still ahead (a tick that overran skips those it has caught up)
+                _, deadline = realtime.next_deadline(self.rt_t0, self.dt, time.perf_counter())
+                slack = deadline - time.perf_counter()
                 overdue = time.monotonic() - housekept > 1.0  # no slack for a second: do it anyway
                 if slack > 0.5 * self.dt or overdue:
                     if gc.get_count()[0] > 500 and not overdue:
