@@ -15,7 +15,6 @@ it is estimated by least squares of the measured lift against ``(U + v)^2``
 
 from __future__ import annotations
 
-import dataclasses
 from functools import lru_cache
 import math
 from typing import Mapping, NamedTuple
@@ -205,11 +204,8 @@ class ModelBasedEstimator:
             if cfg.loop_model is not None
             else LoopModel(control_rate=cfg.control_rate)
         )
-        whole = int(math.floor(d + 1e-9))
-        self._loop_model = dataclasses.replace(
-            base, delay_steps=whole, delay_fraction=max(0.0, d - whole)
-        )
-        self._delay_steps = whole
+        self._loop_model = base.delayed(d)
+        self._delay_steps = self._loop_model.delay_steps
 
     @property
     def filtered_current(self) -> float:

@@ -28,7 +28,7 @@ speeds (:func:`realistic_critical_speeds`): that is the loop the monitor must us
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from typing import Any, Mapping
 
@@ -670,14 +670,12 @@ class LoopModel:
 
         E.g. a realtime loop's measured sample-to-command delay.
         """
-        steps = delay * control_rate
+        return cls(control_rate=control_rate, **kwargs).delayed(delay * control_rate)
+
+    def delayed(self, steps: float) -> 'LoopModel':
+        """Return this loop with a command delay of ``steps`` samples (whole plus fractional)."""
         whole = int(math.floor(steps + 1e-9))
-        return cls(
-            control_rate=control_rate,
-            delay_steps=whole,
-            delay_fraction=max(0.0, steps - whole),
-            **kwargs,
-        )
+        return replace(self, delay_steps=whole, delay_fraction=max(0.0, steps - whole))
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> 'LoopModel':
