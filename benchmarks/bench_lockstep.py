@@ -526,7 +526,7 @@ def main(argv=None) -> int:
                 r.get('delay_steps_histogram', {}).items(), key=lambda kv: int(kv[0])
             )
         )
-        va = r.get('predicted_critical_speed_A_kmh')
+        va = r.get('critical_speed_A_kmh')  # the loop that ran: its mean measured delay
         rows += [
             (
                 f'realtime 1 kHz, loop alone, {args.realtime_duration:g} s, once (load '
@@ -543,9 +543,9 @@ def main(argv=None) -> int:
                 f"{r['end_to_end_delay_p99_s'] * 1e6:.0f} us",
             ),
             (
-                'realtime delay in steps: histogram (steps: count), median -> v_A sampled.py '
-                'predicts',
-                f"{hist}; {r['delay_steps_median']} -> "
+                'realtime delay in steps: histogram (steps: count), mean -> v_A of the loop '
+                'that ran',
+                f"{hist}; {r['delay_steps_mean']:.3f} -> "
                 + (f'{va:.1f} km/h' if va is not None else 'never')
                 + ' (d = 0: 668.7 km/h)',
             ),

@@ -752,9 +752,6 @@ class PlantNode(Node):
             out['critical_speed_B_kmh'] = crit.B.speed_kmh
             designed = sampled.sampled_critical_speeds(self.p, self.rate, 1 + self.delay)
             out['designed_critical_speed_A_kmh'] = designed.A.speed_kmh
-            # kept for older readers of the summary: the same two numbers
-            out['predicted_critical_speed_A_kmh'] = crit.A.speed_kmh
-            out['predicted_critical_speed_B_kmh'] = crit.B.speed_kmh
         policy = getattr(self, 'process_policy', None)
         if policy is not None:
             out['process_policy'] = policy.as_dict()
