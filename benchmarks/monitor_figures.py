@@ -23,11 +23,16 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'tests'))  # the synthetic loop is a test helper
 
-from helpers.synthetic_loop import ramp_profile, realistic_loop_eigenvalues, simulate  # noqa: E402
+from helpers.synthetic_loop import (  # noqa: E402
+    monitor_offline,
+    ramp_profile,
+    realistic_loop_eigenvalues,
+    simulate,
+)
 from maglev_ros.commands.analyze_log import plot  # noqa: E402
 from maglev_ros.model import sampled  # noqa: E402
 from maglev_ros.model.physics import MaglevParams  # noqa: E402
-from maglev_ros.monitor.monitor import ERROR, MonitorConfig, run_offline, WARN  # noqa: E402
+from maglev_ros.monitor.monitor import ERROR, MonitorConfig, WARN  # noqa: E402
 from maglev_ros.params import KMH  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -42,17 +47,7 @@ def run(p, v_crit, rate_kmh_s, seed, mode='ideal'):
     log = simulate(
         p, dur, ramp_profile(0.70 * v_crit, rate_kmh_s / KMH), seed=seed, sensor_mode=mode
     )
-    reps = run_offline(
-        MonitorConfig(params=p),
-        log.t,
-        log.gap_meas,
-        log.current_meas,
-        log.speed,
-        log.wind_speed,
-        log.lift,
-        log.voltage,
-        log.accel_meas,
-    )
+    reps = monitor_offline(MonitorConfig(params=p), log)
     return log, reps
 
 
@@ -140,17 +135,7 @@ def main(argv=None) -> int:
         log = simulate(
             pa, 24.0, ramp_profile(330 / KMH, 10 / KMH), seed=seed, sensor_mode='realistic'
         )
-        reps = run_offline(
-            MonitorConfig(params=pa),
-            log.t,
-            log.gap_meas,
-            log.current_meas,
-            log.speed,
-            log.wind_speed,
-            log.lift,
-            log.voltage,
-            log.accel_meas,
-        )
+        reps = monitor_offline(MonitorConfig(params=pa), log)
         for r in reps:
             if r.data.valid:
                 s = realistic_loop_eigenvalues(pa, r.data.speed)

@@ -15,6 +15,7 @@ import math
 
 from helpers.synthetic_loop import (
     constant_profile,
+    monitor_offline,
     ramp_profile,
     realistic_loop_eigenvalues,
     simulate,
@@ -57,17 +58,7 @@ V_B = 1868.443 / KMH
 
 def _run(p, log, **cfg):
     config = MonitorConfig(params=p, **cfg)
-    return run_offline(
-        config,
-        log.t,
-        log.gap_meas,
-        log.current_meas,
-        log.speed,
-        log.wind_speed,
-        log.lift,
-        log.voltage,
-        log.accel_meas,
-    )
+    return monitor_offline(config, log)
 
 
 def _analytic_pair(p, speed):

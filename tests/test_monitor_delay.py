@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import struct
 
-from helpers.synthetic_loop import constant_profile, simulate
+from helpers.synthetic_loop import constant_profile, monitor_offline, simulate
 from maglev_ros import params
 from maglev_ros.model.physics import MaglevParams
 from maglev_ros.monitor.monitor import (
@@ -26,7 +26,6 @@ from maglev_ros.monitor.monitor import (
     Monitor,
     MonitorConfig,
     OK,
-    run_offline,
     StampedMonitor,
 )
 from maglev_ros.testbed import control
@@ -287,18 +286,7 @@ def _same(x: float, y: float) -> bool:
 def test_stamped_monitor_with_timing_equals_offline_in_either_arrival_order(log_520, model):
     cfg = _config(model, clock_mode='realtime')
     timing = _timing_series(log_520.t[-1])
-    offline = run_offline(
-        cfg,
-        log_520.t,
-        log_520.gap_meas,
-        log_520.current_meas,
-        log_520.speed,
-        log_520.wind_speed,
-        log_520.lift,
-        log_520.voltage,
-        log_520.accel_meas,
-        timing=(timing[0] * 1e-9, timing[1]),
-    )
+    offline = monitor_offline(cfg, log_520, timing=(timing[0] * 1e-9, timing[1]))
     delays = [r.margins['loop_delay_steps'] for r in offline]
     # the window mean of the series above, 0.01 step: the model changed often, and so did the flag
     assert delays[0] == 1.0 and len(set(delays)) >= 8 and max(delays) > 1.2

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 
-from helpers.synthetic_loop import ramp_profile, simulate
+from helpers.synthetic_loop import monitor_offline, ramp_profile, simulate
 from maglev_ros.model.physics import MaglevParams
-from maglev_ros.monitor.monitor import ERROR, MonitorConfig, OK, run_offline, StampedMonitor, WARN
+from maglev_ros.monitor.monitor import ERROR, MonitorConfig, OK, StampedMonitor, WARN
 import numpy as np
 import pytest
 
@@ -30,17 +30,7 @@ CONFIG = MonitorConfig(params=P_A)
 def ramp():
     """0.85 -> 1.02 v_A,eff at 10 km/h/s after 1 s (14 s, gusts): OK, WARN and ERROR all occur."""
     log = simulate(P_A, 14.0, ramp_profile(0.85 * V_A_EFF, 10 / 3.6, t0=1.0), seed=11)
-    offline = run_offline(
-        CONFIG,
-        log.t,
-        log.gap_meas,
-        log.current_meas,
-        log.speed,
-        log.wind_speed,
-        log.lift,
-        log.voltage,
-        log.accel_meas,
-    )
+    offline = monitor_offline(CONFIG, log)
     return log, offline
 
 
@@ -245,8 +235,7 @@ def test_gaps_in_the_data_give_the_same_updates_live_and_offline(ramp):
     for name in ('t', 'gap_meas', 'current_meas', 'speed', 'wind_speed', 'lift', 'voltage',
                  'accel_meas'):
         setattr(cut, name, getattr(log, name)[keep])
-    offline = run_offline(CONFIG, cut.t, cut.gap_meas, cut.current_meas, cut.speed,
-                          cut.wind_speed, cut.lift, cut.voltage, cut.accel_meas)
+    offline = monitor_offline(CONFIG, cut)
     stamps = [round(r.stamp * 1e9) for r in offline]
     # one update for the 0.35 s gap (3.1 s, due when the sample at 3.37 s comes), none at 3.2
     # and 3.3 s; the gap (9.0, 9.2) with samples on both edges: 9.0, 9.1 and 9.2 s all due

@@ -27,12 +27,14 @@ from typing import Any, Mapping, NamedTuple
 from maglev_ros import params
 from maglev_ros.model import physics, sampled
 from maglev_ros.model.physics import MaglevParams
+from maglev_ros.monitor.monitor import MonitorConfig, MonitorReport, run_offline
 from maglev_ros.testbed.aero import AeroModel, SpeedProfile
 from maglev_ros.testbed.control import GapController, LoopModel
 from maglev_ros.testbed.sensor_model import SensorModel
 import numpy as np
 
 __all__ = [
+    'monitor_offline',
     'SimLog',
     'simulate',
     'run_lockstep',
@@ -283,3 +285,15 @@ def realistic_loop_eigenvalues(
     mu = loop.multipliers(p, speed)
     s = sampled.s_plane(mu[np.abs(mu) > 1e-12], control_rate)
     return s[np.argsort(-s.real)]
+
+
+def monitor_offline(config: MonitorConfig, log, **options: Any) -> list[MonitorReport]:
+    """
+    Run the monitor offline over what a synthetic run's sensors measured.
+
+    ``log``: a :class:`SimLog` (or anything with its ``t``, ``gap_meas``, ``current_meas``,
+    ``speed``, ``wind_speed``, ``lift``, ``voltage`` and ``accel_meas``); ``options`` go to
+    :func:`maglev_ros.monitor.monitor.run_offline` (``stride``, ``timing``).
+    """
+    return run_offline(config, log.t, log.gap_meas, log.current_meas, log.speed, log.wind_speed,
+                       log.lift, log.voltage, log.accel_meas, **options)
