@@ -81,6 +81,10 @@ def test_realtime_monitor_models_the_measured_delay(maglev_cmd, ros_env, tmp_pat
     )
     values, live, arrays = _values(mcap)
     assert values['clock_mode'] == 'realtime' and values['monitor_model'] == 'loop'
+    # the loop starts only when the observers' subscriptions exist: before, the aero node's
+    # first tick waited for the monitor's for 2.0 s in 5 of 20 runs (2,000 deadlines missed)
+    worst = summary['realtime']['tick_lateness_max_s']
+    assert worst < 0.5, f'a tick {worst:.3f} s late'
     p, rate = MaglevParams.from_mapping(values), float(values['control_rate'])
     timing = _joint_states(mcap, T.PLANT_TIMING)
     margins = _joint_states(mcap, T.MONITOR_MARGINS)

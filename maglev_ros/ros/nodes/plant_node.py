@@ -525,6 +525,24 @@ class PlantNode(Node):
             )
         return f'{what} within {self.timeout:g} s ({peer} or an upstream node is stale)'
 
+    def unsubscribed(self, run_nodes) -> list[str]:
+        """
+        Return ``'topic: node'`` for each subscription a loop node's first message waits for.
+
+        Every loop node blocks before its first message until the subscriptions of
+        :func:`topics.required_subscribers` are matched (``wait_matched``). An observer creates
+        its subscriptions after its own start-up (the monitor's model set-up), which can end
+        seconds after its node appears; in realtime the deadlines run from the first tick, and
+        the aero node blocked in its first tick for 2.0 s in 5 of 20 runs (2,000 deadlines
+        missed at the start). So the plant starts only once every such subscription is known.
+        """
+        missing = []
+        for topic in CHAIN:
+            known = {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
+            wanted = T.required_subscribers(topic, run_nodes) - known
+            missing += [f'{topic}: {name}' for name in sorted(wanted)]
+        return missing
+
     def wait_for_peers(self, executor) -> bool:
         """Wait until the nodes of ``wait_for_nodes`` are up and every topic is matched."""
         wanted = [n.strip() for n in str(self.cfg['wait_for_nodes']).split(',') if n.strip()]
@@ -541,6 +559,7 @@ class PlantNode(Node):
                 and all(
                     self.count_publishers(t) > 0 and self.count_subscribers(t) > 0 for t in CHAIN
                 )
+                and not self.unsubscribed(wanted)
             ):
                 # let the remaining endpoints (recorder, monitor, TimeSources) finish matching
                 t_grace = time.monotonic() + 0.5
@@ -550,6 +569,7 @@ class PlantNode(Node):
                 wait_matched(self, self.pub_state, T.PLANT_STATE, self.cfg['wait_for_nodes'])
                 return True
         missing = [w for w in wanted if w not in set(self.get_node_names())]
+        missing = missing or self.unsubscribed(wanted)
         self.aborted = (
             f'peers not up within {max(30.0, 10 * self.timeout):g} s: '
             f"{', '.join(missing) or 'topics unmatched'}"
