@@ -319,6 +319,16 @@ _PARAMS: tuple[Param, ...] = (
         group='realtime',
     ),
     _p(
+        'observer_period',
+        0.02,
+        's',
+        'monitor and recorder: take what arrived in batches this often (both clock modes; '
+        '0: wake up for every message)',
+        0.0,
+        0.5,
+        group='realtime',
+    ),
+    _p(
         'spin_ahead',
         0.0002,
         's',
@@ -741,10 +751,11 @@ _PARAMS: tuple[Param, ...] = (
     ),
     _p(
         'executor',
-        'events',
+        'lean',
         '',
-        'recorder: events (rclpy EventsExecutor, faster) or single (SingleThreadedExecutor)',
-        choices=('events', 'single'),
+        'recorder: lean (the testbed dispatch loop, in batches of observer_period, with '
+        'message info), events (rclpy EventsExecutor) or single (SingleThreadedExecutor)',
+        choices=('lean', 'events', 'single'),
         group='recorder',
     ),
     _p(

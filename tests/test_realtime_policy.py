@@ -130,6 +130,16 @@ def test_policy_realtime_roles(four_cpus, layout, loop_cpus, loop, observers):
         assert set(loop) | set(observers) == {0, 1, 2, 3}
 
 
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_observers_take_messages_in_batches_the_loop_does_not(four_cpus, mode):
+    cfg = dict(RT, clock_mode=mode, observer_period=0.02)
+    assert policy_for('observer', cfg).dispatch_period == 0.02
+    assert policy_for('loop', cfg).dispatch_period == 0.0
+    assert policy_for('observer', dict(cfg, observer_period=0.0)).dispatch_period == 0.0
+    if mode == 'lockstep':  # not an OS setting: nothing to apply in lockstep
+        assert policy_for('observer', cfg).empty
+
+
 def test_policy_realtime_priority_zero_and_no_lock(four_cpus):
     pol = policy_for('loop', dict(RT, realtime_priority=0, lock_memory=False, loop_cpus=''))
     assert pol.empty

@@ -37,6 +37,7 @@ def start_recorder(
     params_file: Path | None = None,
     chunk_duration: float = 0.5,
     executor: str = 'events',
+    extra: tuple[str, ...] = (),
 ):
     cmd = [
         sys.executable,
@@ -58,6 +59,8 @@ def start_recorder(
     ]
     if params_file is not None:
         cmd += ['-p', f'params_file:={params_file}']
+    for setting in extra:
+        cmd += ['-p', setting]
     return subprocess.Popen(
         cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
@@ -128,17 +131,21 @@ def check_recording(path: Path, count: int) -> None:
             assert c.ext.offered_qos_profiles[0].reliability == QosReliability.RELIABLE
 
 
+BATCH_PERIOD = 0.05  # s: observer_period of the lean recorder below
+
+
 @pytest.mark.parametrize(
     'sig, executor',
-    [(signal.SIGINT, 'events'), (signal.SIGTERM, 'single')],
-    ids=['SIGINT-events', 'SIGTERM-single'],
+    [(signal.SIGINT, 'events'), (signal.SIGTERM, 'single'), (signal.SIGTERM, 'lean')],
+    ids=['SIGINT-events', 'SIGTERM-single', 'SIGTERM-lean'],
 )
 def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig, executor):
     out = tmp_path / 'run.mcap'
     params = tmp_path / 'params.yaml'
     params.write_text('/**:\n  ros__parameters:\n    kp: 20000.0\n    seed: 7\n')
     count = 2000
-    rec = start_recorder(ros_env, out, params, executor=executor)
+    extra = (f'observer_period:={BATCH_PERIOD}',) if executor == 'lean' else ()
+    rec = start_recorder(ros_env, out, params, executor=executor, extra=extra)
     try:
         pub = publish(ros_env, count)
         pub_out, pub_err = pub.communicate(timeout=90)
@@ -151,11 +158,20 @@ def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig, ex
             rec.kill()
     assert rec.returncode == 0, log
     assert f'recorder: {4 * count} messages' in log, log
-    if executor == 'single':  # message info (publication sequence numbers) only with this executor
+    if executor != 'events':  # message info (publication sequence numbers): not with events
         assert 'no sequence gaps' in log, log
     got, report = mcap_io.read_messages(out)
     assert report.complete, report.summary()
     check_recording(out, count)
+    # taken in batches (lean): the 2 s of 1 kHz messages arrive in about 2 / 0.05 = 40 takes,
+    # seen as pauses of about a period between log times; per message (events, single), the
+    # pauses are the publisher's 1 ms
+    log_times = sorted(m.log_time for m in got)
+    pauses = sum(1 for a, b in zip(log_times, log_times[1:]) if b - a > 0.4 * BATCH_PERIOD * 1e9)
+    if executor == 'lean':
+        assert 20 <= pauses <= 60, pauses
+    else:
+        assert pauses <= 5, pauses
     meta = mcap_io.read_metadata(out)
     run = meta['maglev_run']
     assert run['seed'] == '7' and run['scenario'] == 'unit_test' and run['mode'] == 'test'

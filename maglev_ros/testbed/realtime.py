@@ -119,6 +119,9 @@ class ProcessPolicy:
         Niceness to add (observers); 0 leaves it alone.
     lock_memory : bool
         ``mlockall`` current and future pages.
+    dispatch_period : float
+        Observers: s between batches of messages taken (0: every message wakes the process).
+        Not an OS setting: the dispatch loop of the process applies it.
 
     """
 
@@ -126,6 +129,7 @@ class ProcessPolicy:
     cpus: tuple[int, ...] | None = None
     nice: int = 0
     lock_memory: bool = False
+    dispatch_period: float = 0.0
 
     @property
     def empty(self) -> bool:
@@ -140,8 +144,12 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     involved, results do not depend on scheduling, and a FIFO process would only take the
     machine from the observers that must keep up with it.
     """
+    # Observers take their messages in batches, in both clock modes: woken for every message
+    # (about 2,000 a second for the monitor, 5,000 for the recorder) they spent more CPU in
+    # waking up than in their work, on the machine the loop runs on (docs/testbed.md).
+    period = float(cfg.get('observer_period', 0.0)) if role == 'observer' else 0.0
     if cfg.get('clock_mode') != 'realtime':
-        return ProcessPolicy()
+        return ProcessPolicy(dispatch_period=period)
     cpus_text = cfg.get('loop_cpus', '')
     if cpus_text == 'auto' and cfg.get('process_layout', 'per_node') != 'composed':
         # four FIFO processes on one CPU queue behind each other's middleware threads (measured:
@@ -158,7 +166,8 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     if loop_cpus is not None:
         rest = tuple(c for c in sorted(os.sched_getaffinity(0)) if c not in loop_cpus)
         others = rest or None
-    return ProcessPolicy(cpus=others, nice=int(cfg.get('observer_nice', 0)))
+    nice = int(cfg.get('observer_nice', 0))
+    return ProcessPolicy(cpus=others, nice=nice, dispatch_period=period)
 
 
 @dataclass
@@ -172,6 +181,7 @@ class AppliedPolicy:
     cpus: tuple[int, ...] = ()
     nice: int = 0
     memory_locked: bool = False
+    dispatch_period: float = 0.0
     warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -183,6 +193,7 @@ class AppliedPolicy:
             'cpus': list(self.cpus),
             'nice': self.nice,
             'memory_locked': self.memory_locked,
+            'dispatch_period': self.dispatch_period,
             'warnings': list(self.warnings),
         }
 
@@ -243,6 +254,7 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
             locked = True
     applied = read_policy()
     applied.memory_locked = applied.memory_locked or locked
+    applied.dispatch_period = policy.dispatch_period
     applied.warnings = warnings
     return applied
 

@@ -18,6 +18,7 @@ import rclpy
 from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
@@ -39,6 +40,7 @@ __all__ = [
     'stamp_ns',
     'diagnostic',
     'run_main',
+    'spin_batched',
     'diagnostic_level',
 ]
 
@@ -92,6 +94,14 @@ def diagnostic(
     st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
     arr.status = [st]
     return arr
+
+
+def _dispatcher(sub) -> Callable[[tuple], None]:
+    """Call of a subscription's callback with a taken ``(message, info)``, as rclpy would."""
+    cb = sub.callback
+    if getattr(sub, '_callback_type', None) is Subscription.CallbackType.WithMessageInfo:
+        return lambda taken: cb(taken[0], taken[1])
+    return lambda taken: cb(taken[0])
 
 
 class LeanLoop:
@@ -182,7 +192,9 @@ class LeanLoop:
         lazy = [s for s in subs if id(s) in wanted and s not in polled]
         self._lazy += [(s.handle, s.msg_type, s.raw, s.callback, wanted[id(s)]) for s in lazy]
         subs = [s for s in subs if s not in polled and s not in lazy]
-        self._subs += [(s.handle, s.handle.pointer, s.msg_type, s.raw, s.callback) for s in subs]
+        self._subs += [
+            (s.handle, s.handle.pointer, s.msg_type, s.raw, _dispatcher(s)) for s in subs
+        ]
         self._timers += [(t.handle, t.handle.pointer, t.callback) for t in timers]
 
     def _take_lazy(self) -> None:
@@ -267,7 +279,7 @@ class LeanLoop:
                     if info is None:
                         active.remove(entry)
                     else:
-                        cb(info[0])
+                        cb(info)
         if self._timers:
             ready = ws.get_ready_entities('timer')
             for h, ptr, cb in self._timers:
@@ -482,6 +494,7 @@ REALTIME_KEYS = (
     'loop_cpus',
     'lock_memory',
     'observer_nice',
+    'observer_period',
 )
 """Parameters of the process policy (:mod:`maglev_ros.testbed.realtime`), read by every node."""
 
@@ -501,6 +514,7 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
     role = 'loop' if names & set(realtime.LOOP_NODES) else 'observer'
     policy = realtime.policy_for(role, cfg)
     applied = realtime.apply_policy(policy) if not policy.empty else realtime.read_policy()
+    applied.dispatch_period = policy.dispatch_period
     for line in applied.warnings:
         node.get_logger().warning(line)
     if not policy.empty:
@@ -548,9 +562,7 @@ def run_main(
         # reach from now on: a collection in the run walks only what the run allocates
         realtime.freeze_garbage()
         if spin is None:
-            loop = make_dispatch_loop(nodes, executor)
-            while nodes[0].context.ok():
-                loop.spin_once(0.1)
+            spin_batched(make_dispatch_loop(nodes, executor), nodes[0], applied.dispatch_period)
         else:
             status = int(spin(built, executor) or 0)
     except (KeyboardInterrupt, ExternalShutdownException, RuntimeError) as exc:
@@ -572,6 +584,25 @@ def run_main(
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def spin_batched(loop, node, period: float, until: Callable[[], bool] | None = None) -> None:
+    """
+    Dispatch with ``loop`` until the context is shut down (or ``until()`` is true).
+
+    ``period > 0`` (observers): after each turn the loop sleeps for the rest of ``period``, so
+    that it takes what arrived meanwhile in one batch instead of waking up for each message. The
+    middleware keeps receiving into the subscriptions' queues (deep enough for seconds), so
+    nothing is lost; what changes is the number of wake-ups, from one per message to one per
+    ``period``.
+    """
+    while node.context.ok() and not (until is not None and until()):
+        start = time.monotonic()
+        loop.spin_once(0.1)
+        if period > 0.0:
+            left = period - (time.monotonic() - start)
+            if left > 0.0:
+                time.sleep(left)
 
 
 def flush_publishers(node, timeout: float = 2.0) -> None:

@@ -42,9 +42,17 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from ._common import apply_process_policy, make_dispatch_loop, spin_batched
+
 DISCOVER_PREFIX = '/maglev/'
 PARAMETERS = (*params.names('recorder'), 'seed')
 """Schema keys of the recorder: its own group and the run's seed (for the metadata record)."""
+
+SEQUENCE_CHECKED = frozenset(T.TOPIC_TYPES) - {T.DIAGNOSTICS}
+"""Topics with one publisher each, whose publication sequence numbers show a lost message.
+
+Not ``/diagnostics`` (every node publishes there, each with its own numbering), nor topics
+found at run time (their publishers are unknown)."""
 
 
 def _message_class(type_name: str):
@@ -201,6 +209,8 @@ class RecorderNode(Node):
         return [qos_spec(i.qos_profile) for i in infos] or [qos_spec(subscription_qos(topic))]
 
     def _on_message(self, topic: str, data: bytes, info: dict | None) -> None:
+        # log time: when the recorder takes the message (in batches: up to observer_period after
+        # it arrived), so that log times never decrease in file order, as readers expect
         log_time = time.time_ns()
         self.last_message = time.monotonic()
         w = self.writer
@@ -215,7 +225,7 @@ class RecorderNode(Node):
                 int(info.get('source_timestamp', log_time)) if isinstance(info, dict) else log_time
             )
         seq = 0
-        if info is not None:
+        if info is not None and topic in SEQUENCE_CHECKED:
             seq = int(info.get('publication_sequence_number', 0))
             last = self._last_seq.get(topic)
             if last is not None and seq > last + 1:
@@ -264,10 +274,12 @@ def _has_events_executor() -> bool:
 
 def make_executor(kind: str):
     """
-    Make the executor: ``events`` or ``single``.
+    Make the executor: ``events``, or ``single`` (also the service executor of ``lean``).
 
-    ``events``: rclpy's EventsExecutor (C++ event queue, several times cheaper per message);
+    ``events``: rclpy's EventsExecutor (C++ event queue; one wake-up per message);
     ``single``: the SingleThreadedExecutor. Falls back to ``single`` where events is missing.
+    ``lean`` (the default) dispatches with the testbed's loop (:func:`make_dispatch_loop`) in
+    batches of ``observer_period``, and the SingleThreadedExecutor serves the parameters.
     """
     if kind == 'events':
         try:
@@ -299,8 +311,16 @@ def main(args=None) -> int:
         node = RecorderNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
-        while rclpy.ok() and not signals:
-            executor.spin_once(timeout_sec=0.1)
+        # an observer: on the observers' CPUs in realtime, messages taken in batches
+        node.process_policy = apply_process_policy([node])
+        if node.executor_kind == 'lean':
+            loop = make_dispatch_loop(node, executor)
+            period = node.process_policy.dispatch_period
+            spin_batched(loop, node, period, until=lambda: bool(signals))
+        else:
+            loop = executor
+            while rclpy.ok() and not signals:
+                executor.spin_once(timeout_sec=0.1)
         # read now, not at start: drain_idle and drain_timeout may be changed during a run
         drain = ros_params.read(node, ('drain_idle', 'drain_timeout'))
         idle, timeout = drain['drain_idle'], drain['drain_timeout']
@@ -311,7 +331,7 @@ def main(args=None) -> int:
             and time.monotonic() < end
             and time.monotonic() - node.last_message < idle
         ):
-            executor.spin_once(timeout_sec=0.02)
+            loop.spin_once(0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, mcap_io.McapError) as exc:
