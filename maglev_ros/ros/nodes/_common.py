@@ -17,6 +17,7 @@ from maglev_ros.testbed import realtime
 import rclpy
 from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rclpy.time import Time
@@ -96,6 +97,11 @@ def diagnostic(
     return arr
 
 
+def _keeps_one(sub) -> bool:
+    qos = getattr(sub, 'qos_profile', None)
+    return qos is not None and qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
+
+
 def _dispatcher(sub) -> Callable[[tuple], None]:
     """Call of a subscription's callback with a taken ``(message, info)``, as rclpy would."""
     cb = sub.callback
@@ -126,9 +132,9 @@ class LeanLoop:
     changes nothing else: the input is handled before the message that needs it, and waited for
     when the node is blocked on it.
 
-    Limitations: subscriptions with ``MessageOnly`` callbacks and timers only (what the testbed
-    nodes use); entities created later are picked up (the wait set is rebuilt when the counts
-    change).
+    Limitations: subscriptions (callbacks with or without message info) and timers only (what
+    the testbed nodes use); entities created later are picked up at the next :meth:`serve` (the
+    wait set is rebuilt when the counts changed).
 
     It relies on rclpy internals (private attributes, the ``rcl`` wait set binding): build it with
     :func:`make_dispatch_loop`, which checks them first (:func:`lean_loop_missing`) and falls back
@@ -187,7 +193,9 @@ class LeanLoop:
         clock_sub = getattr(ts, '_clock_sub', None)
         ros_timer = any(t.clock.clock_type == ClockType.ROS_TIME for t in timers)
         polled = [s for s in subs if s is clock_sub and not ros_timer and len(subs) > 1]
-        self._polled += [(s.handle, s.msg_type, s.raw, s.callback, ts) for s in polled]
+        # a queue of one (the TimeSource's own QoS) is emptied by one take: no second take that
+        # finds nothing, per node and step
+        self._polled += [(s.handle, s.msg_type, _keeps_one(s), s.callback, ts) for s in polled]
         wanted = {id(s): w for s, w in (getattr(node, 'lazy_subscriptions', None) or ())}
         lazy = [s for s in subs if id(s) in wanted and s not in polled]
         self._lazy += [(s.handle, s.msg_type, s.raw, s.callback, wanted[id(s)]) for s in lazy]
@@ -206,7 +214,7 @@ class LeanLoop:
                 cb(info[0])
 
     def _poll(self) -> None:
-        for h, msg_type, raw, cb, ts in self._polled:
+        for h, msg_type, keeps_one, cb, ts in self._polled:
             last = None
             while True:
                 info = h.take_message(
@@ -215,6 +223,8 @@ class LeanLoop:
                 if info is None:
                     break
                 last = info[0]
+                if keeps_one:
+                    break
             if last is None:
                 continue
             try:
@@ -230,9 +240,16 @@ class LeanLoop:
                     clock.handle.set_ros_time_override(t._time_handle)
 
     def serve(self) -> None:
-        """Serve services (parameters) and all else of the regular executor, without waiting."""
+        """
+        Serve services (parameters) and all else of the regular executor, without waiting.
+
+        Also where entities created since the last turn (a subscription made in a callback) are
+        taken into the wait set: counting them on every pass cost 4 % of a lockstep step.
+        """
         self._next_service = time.monotonic() + self.service_period
         self.executor.spin_once(timeout_sec=0)
+        if self._counts is not None and self._counts != self._entity_counts():
+            self._rebuild()
 
     def spin_once(self, timeout_sec: float = 0.1, service: bool = True) -> None:
         """
@@ -243,7 +260,7 @@ class LeanLoop:
         """
         if service and time.monotonic() >= self._next_service:
             self.serve()
-        if self._counts != self._entity_counts():
+        if self._counts is None:
             self._rebuild()
         ws = self._ws
         ws.clear_entities()
