@@ -15,7 +15,12 @@ claimed private domain:
    the critical speed A the monitor publishes at the end against the loop's (from its measured
    delay) and the lockstep model's 668.7 km/h, and the level it reaches;
 6. ``composed`` with the observers starved: a SCHED_FIFO 60 busy loop on every CPU but the
-   loop's, for 8 s from 8 s on (observers must never delay the loop).
+   loop's, for 8 s from 8 s on (observers must never delay the loop);
+7. ``composed`` with the loop's CPU left to idle between ticks (``keep_cpu_awake=false``);
+
+and first, the baseline: 0. the machine's own floor, the plant's deadline rule in a bare process
+(no ROS, no work; SCHED_FIFO 50 on the loop's CPU, memory locked) beside a load of 0 %, 40 % (about
+the observers' share) and 100 % on the other CPU(s), its own CPU left to idle or kept awake.
 
 Printed and written to the '## Realtime HIL' section of docs/benchmarks.md: deadline misses,
 end-to-end delay (state published -> its command applied) p50/p99, the latest tick, whether the
@@ -54,6 +59,55 @@ HOG = (
     '    pass\n'
 )
 HOG_DELAY_S, HOG_S = 8.0, 8.0
+# The machine's own floor: the plant's deadline rule with no ROS and no work -- SCHED_FIFO 50,
+# pinned to the loop's CPU, memory locked, garbage frozen, asleep until spin_ahead before each
+# deadline, then polling; a deadline passed without its own tick is a miss, counted as the plant
+# counts them (maglev_ros.testbed.realtime.next_deadline, the same helper)
+FLOOR = (
+    'import ctypes, gc, json, os, sys, time\n'
+    'from maglev_ros.testbed.realtime import next_deadline\n'
+    'duration, dt, ahead = float(sys.argv[1]), 1e-3, 2e-4\n'
+    'os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})\n'
+    'os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))\n'
+    'ctypes.CDLL(None).mlockall(3)\n'
+    'gc.collect(); gc.freeze(); gc.disable()\n'
+    'pc = time.perf_counter\n'
+    't0 = pc(); n = int(duration / dt); k = 0; misses = 0; late = []\n'
+    'while k < n:\n'
+    '    deadline = t0 + (k + 1) * dt\n'
+    '    left = deadline - pc()\n'
+    '    if left > ahead:\n'
+    '        time.sleep(left - ahead)\n'
+    '    while pc() < deadline:\n'
+    '        pass\n'
+    '    now = pc()\n'
+    '    late.append(now - deadline)\n'
+    '    target = next_deadline(t0, dt, now)[0] - 1\n'
+    '    misses += max(0, min(n, target) - k - 1)\n'
+    '    k = max(k + 1, min(n, target))\n'
+    'late.sort()\n'
+    'print(json.dumps({"deadlines": n, "misses": misses,'
+    ' "late_p99_s": late[int(0.99 * len(late))], "late_max_s": late[-1]}))\n'
+)
+# a duty-cycle load (busy `duty` of every 10 ms) on every CPU but the loop's
+DUTY = (
+    'import os, sys, time\n'
+    'cpus = set(os.sched_getaffinity(0)) - {max(os.sched_getaffinity(0))}\n'
+    'os.sched_setaffinity(0, cpus or os.sched_getaffinity(0))\n'
+    'duty = float(sys.argv[1])\n'
+    'while True:\n'
+    '    end = time.perf_counter() + duty * 0.01\n'
+    '    while time.perf_counter() < end:\n'
+    '        pass\n'
+    '    if duty < 1.0:\n'
+    '        time.sleep((1.0 - duty) * 0.01)\n'
+)
+FLOOR_DUTIES = (0.0, 0.4, 1.0)
+"""Load on the other CPU for the floor.
+
+None; about the observers' share (monitor 4.0 s + recorder 3.4 s of CPU in a 20 s realtime run:
+37 %); all of it (what a busy process beside does).
+"""
 EMPTY_PROFILE = (
     '<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns='
     '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
@@ -91,6 +145,37 @@ def run(duration: float, sets: list[str], env: dict[str, str], tmp: Path, name: 
     s['_record'] = str(record)
     s['_exit'] = proc.returncode
     return s
+
+
+def machine_floor(duration: float, duty: float, env: dict[str, str], awake: bool) -> dict:
+    """
+    Run the bare deadline loop (:data:`FLOOR`) for ``duration`` s beside a ``duty`` load.
+
+    ``awake``: with the loop's CPU kept awake as in a run (``keep_cpu_awake``).
+    """
+    from maglev_ros.testbed.realtime import KeepAwake
+
+    load = None
+    if duty > 0.0:
+        load = subprocess.Popen([sys.executable, '-c', DUTY, str(duty)], env=env)
+    keeper = KeepAwake([max(os.sched_getaffinity(0))]) if awake else None
+    try:
+        proc = subprocess.run(
+            [sys.executable, '-c', FLOOR, str(duration)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=duration + 60,
+        )
+    finally:
+        if keeper is not None:
+            keeper.stop()
+        if load is not None:
+            load.kill()
+            load.wait()
+    if proc.returncode != 0:
+        raise RuntimeError(f'machine floor: exit {proc.returncode}: {proc.stderr[-800:]}')
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def monitor_at_end(record: str) -> dict:
@@ -144,10 +229,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=60.0, help='s per run (default 60)')
     ap.add_argument('--monitor-duration', type=float, default=15.0)
-    ap.add_argument('--only', default='', help='comma-separated variant numbers (default: all)')
+    ap.add_argument(
+        '--only', default='', help='comma-separated variant numbers, 0: the floor (default: all)'
+    )
+    ap.add_argument(
+        '--floor-duration', type=float, default=30.0, help='s per floor run (default 30)'
+    )
     ap.add_argument('--no-doc', action='store_true')
     args = ap.parse_args(argv)
-    only = {int(x) for x in args.only.split(',') if x.strip()} or {1, 2, 3, 4, 5, 6}
+    only = {int(x) for x in args.only.split(',') if x.strip()} or {0, 1, 2, 3, 4, 5, 6, 7}
     env = ros_env()
     rows, t0 = [], time.monotonic()
     with tempfile.TemporaryDirectory() as tmp_:
@@ -158,6 +248,13 @@ def main(argv=None) -> int:
             (1, 'composed (default layout), idle', ['speed_kmh=300'], env, False),
             (2, 'composed, one busy-loop process beside', ['speed_kmh=300'], env, True),
             (3, 'per_node, idle', ['speed_kmh=300', 'process_layout=per_node'], env, False),
+            (
+                7,
+                'composed, the loop CPU left to idle (keep_cpu_awake=false)',
+                ['speed_kmh=300', 'keep_cpu_awake=false'],
+                env,
+                False,
+            ),
             (
                 6,
                 'composed, observers starved: SCHED_FIFO 60 busy loop on their CPU for '
@@ -174,6 +271,23 @@ def main(argv=None) -> int:
                 False,
             ),
         ]
+        if 0 in only:
+            floor_s = args.floor_duration
+            for duty, awake in [(d, a) for d in FLOOR_DUTIES for a in (False, True)]:
+                f = machine_floor(floor_s, duty, env, awake)
+                load = load_avg()
+                text = (
+                    f"{f['misses']} of {f['deadlines']} deadlines missed "
+                    f"({100 * f['misses'] / f['deadlines']:.3f} %); lateness p99 "
+                    f"{f['late_p99_s'] * 1e3:.2f} ms, max {f['late_max_s'] * 1e3:.1f} ms"
+                )
+                label = (
+                    f'0. machine floor: bare deadline loop (no ROS), other CPU(s) '
+                    f'{100 * duty:.0f} % busy, its CPU '
+                    f"{'kept awake' if awake else 'left to idle'}, {floor_s:g} s"
+                )
+                print(f'[0] {label} (load {load}): {text}', flush=True)
+                rows.append((f'{label} (load after: {load})', text))
         for number, label, sets, env_, busy in variants:
             if number not in only:
                 continue

@@ -319,6 +319,14 @@ _PARAMS: tuple[Param, ...] = (
         group='realtime',
     ),
     _p(
+        'keep_cpu_awake',
+        True,
+        '',
+        'realtime mode: a SCHED_IDLE busy process on each loop CPU, so that it never idles (an '
+        'idle virtual CPU woke up to 11 ms late for a tick here)',
+        group='realtime',
+    ),
+    _p(
         'observer_period',
         0.02,
         's',

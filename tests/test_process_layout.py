@@ -118,6 +118,18 @@ def test_bad_realtime_setting_exits_2_before_any_process(ros_env, tmp_path, sett
 # --- (c) realtime, composed: what the summary says first --------------------------------------
 
 
+def realtime_keepers() -> list[int]:
+    """Pids of CPU keep-awake processes (realtime.KeepAwake) still running."""
+    import psutil
+
+    found = []
+    for proc in psutil.process_iter(['pid', 'cmdline']):
+        cmd = ' '.join(proc.info['cmdline'] or ())
+        if 'SCHED_IDLE' in cmd and proc.info['pid'] != os.getpid():
+            found.append(proc.info['pid'])
+    return found
+
+
 def summary_lines(stdout: str) -> list[str]:
     lines = stdout.splitlines()
     return lines[lines.index('maglev run summary'):]
@@ -163,6 +175,11 @@ def test_realtime_composed_summary(ros_env, tmp_path):
     v_a = rt['critical_speed_A_kmh']
     assert math.isfinite(v_a) and 0 < v_a <= rt['designed_critical_speed_A_kmh'] + 1.0
     pol = rt['process_policy']
+    # the loop's CPU kept awake (keep_cpu_awake, default on) while the run lasted, and its busy
+    # process gone with the run
+    if len(os.sched_getaffinity(0)) >= 2:
+        assert pol['awake_cpus'] == pol['cpus'] == [max(os.sched_getaffinity(0))], pol
+    assert not realtime_keepers(), realtime_keepers()
     if os.geteuid() == 0:
         cpu = max(os.sched_getaffinity(0))
         assert pol['scheduler'] == 'fifo' and pol['priority'] == 10, pol

@@ -140,6 +140,78 @@ def test_observers_take_messages_in_batches_the_loop_does_not(four_cpus, mode):
         assert policy_for('observer', cfg).empty
 
 
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_keep_awake_is_for_the_loop_in_realtime_only(four_cpus, mode):
+    cfg = dict(RT, clock_mode=mode, keep_cpu_awake=True)
+    assert policy_for('loop', cfg).keep_awake == (mode == 'realtime')
+    assert not policy_for('observer', cfg).keep_awake
+    assert not policy_for('loop', dict(cfg, keep_cpu_awake=False)).keep_awake
+
+
+def _sched(pid: int) -> tuple[int, set[int]] | None:
+    try:
+        return os.sched_getscheduler(pid), os.sched_getaffinity(pid)
+    except (ProcessLookupError, PermissionError):
+        return None
+
+
+def _gone(pid: int, timeout: float = 5.0) -> bool:
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            with open(f'/proc/{pid}/stat') as f:
+                if f.read().rsplit(')', 1)[1].split()[0] == 'Z':
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_keep_awake_runs_sched_idle_on_its_cpu_and_stops():
+    cpu = max(os.sched_getaffinity(0))
+    keeper = realtime.KeepAwake([cpu])
+    try:
+        import time
+
+        time.sleep(0.5)  # the child sets its own policy after it starts
+        (pid,) = keeper.pids
+        assert _sched(pid) == (os.SCHED_IDLE, {cpu})
+    finally:
+        keeper.stop()
+        keeper.stop()  # idempotent
+    assert _gone(pid)
+
+
+def test_keep_awake_dies_with_a_killed_parent():
+    # the parent starts a keeper, prints its pid and is then SIGKILLed: no cleanup code runs
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            '-c',
+            'import os, sys, time\n'
+            'from maglev_ros.testbed.realtime import KeepAwake\n'
+            'k = KeepAwake([max(os.sched_getaffinity(0))])\n'
+            'print(k.pids[0], flush=True)\n'
+            'time.sleep(60)\n',
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        pid = int(parent.stdout.readline())
+        import time
+
+        time.sleep(0.5)
+        assert _sched(pid) is not None and _sched(pid)[0] == os.SCHED_IDLE
+    finally:
+        parent.kill()
+        parent.wait()
+    assert _gone(pid), f'keep-awake process {pid} outlived its parent'
+
+
 def test_policy_realtime_priority_zero_and_no_lock(four_cpus):
     pol = policy_for('loop', dict(RT, realtime_priority=0, lock_memory=False, loop_cpus=''))
     assert pol.empty

@@ -11,6 +11,12 @@ else on the machine. What real-time ROS 2 systems do, and what this module gives
   on the other CPUs, so that an observer busy with an estimate never shares a core with the loop;
 * **locked memory** -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the tick;
 * **observers niced** -- ``observer_nice`` for the observers' processes;
+* **loop CPU kept awake** -- :class:`KeepAwake`: a ``SCHED_IDLE`` busy process on each loop CPU,
+  so that the CPU never idles between ticks. On a virtual machine an idle virtual CPU is given
+  back to the host, and the timer that ends the tick's sleep then waits for the host to run it
+  again: a bare deadline loop with no ROS at all missed 11-30 of 10,000 deadlines (late by up to
+  11 ms) on these machines, and none (at most 0.5 ms late) with the CPU kept busy this way.
+  ``SCHED_IDLE`` runs only when nothing else wants the CPU, so it takes nothing from the loop;
 * **garbage collection** -- :func:`freeze_garbage` after start-up moves every object built so far
   out of the collector's reach, so that a collection in the run walks only the few objects the
   run allocates (a full collection of a freshly imported rclpy + numpy process takes
@@ -39,6 +45,7 @@ __all__ = [
     'apply_policy',
     'read_policy',
     'drop_priority',
+    'KeepAwake',
     'freeze_garbage',
     'next_deadline',
 ]
@@ -122,6 +129,9 @@ class ProcessPolicy:
     dispatch_period : float
         Observers: s between batches of messages taken (0: every message wakes the process).
         Not an OS setting: the dispatch loop of the process applies it.
+    keep_awake : bool
+        Loop: keep the loop's CPUs from idling (:class:`KeepAwake`), started by the process
+        that holds the plant.
 
     """
 
@@ -130,6 +140,7 @@ class ProcessPolicy:
     nice: int = 0
     lock_memory: bool = False
     dispatch_period: float = 0.0
+    keep_awake: bool = False
 
     @property
     def empty(self) -> bool:
@@ -161,6 +172,7 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
             priority=int(cfg.get('realtime_priority', 0)),
             cpus=loop_cpus,
             lock_memory=bool(cfg.get('lock_memory', False)),
+            keep_awake=bool(cfg.get('keep_cpu_awake', False)),
         )
     others = None
     if loop_cpus is not None:
@@ -182,6 +194,7 @@ class AppliedPolicy:
     nice: int = 0
     memory_locked: bool = False
     dispatch_period: float = 0.0
+    awake_cpus: tuple[int, ...] = ()
     warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -194,6 +207,7 @@ class AppliedPolicy:
             'nice': self.nice,
             'memory_locked': self.memory_locked,
             'dispatch_period': self.dispatch_period,
+            'awake_cpus': list(self.awake_cpus),
             'warnings': list(self.warnings),
         }
 
@@ -295,6 +309,68 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
         nice=nice,
         memory_locked=locked,
     )
+
+
+_KEEP_AWAKE_SCRIPT = (
+    'import ctypes, os, signal, sys\n'
+    'parent = int(sys.argv[2])\n'
+    # die with the process that started it, even by SIGKILL (PR_SET_PDEATHSIG = 1)
+    'ctypes.CDLL(None).prctl(1, signal.SIGKILL)\n'
+    'if os.getppid() != parent:\n'
+    '    sys.exit(0)\n'
+    'os.sched_setaffinity(0, {int(sys.argv[1])})\n'
+    'os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n'
+    'while True:\n'
+    '    pass\n'
+)
+
+
+class KeepAwake:
+    """
+    One ``SCHED_IDLE`` busy process per CPU of ``cpus``: the CPUs never idle.
+
+    ``SCHED_IDLE`` threads run only when no other thread of the CPU is runnable, so the loop's
+    threads (SCHED_FIFO, or the normal scheduler) preempt them at once. The processes die with
+    the process that started them (``PR_SET_PDEATHSIG``), and :meth:`stop` ends them (idempotent).
+
+    Parameters
+    ----------
+    cpus : iterable of int
+        CPUs to keep awake.
+
+    """
+
+    def __init__(self, cpus: Iterable[int]):
+        import subprocess
+        import sys
+
+        self.cpus = tuple(sorted({int(c) for c in cpus}))
+        self.procs = [
+            subprocess.Popen(
+                [sys.executable, '-c', _KEEP_AWAKE_SCRIPT, str(cpu), str(os.getpid())],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                env={k: v for k, v in os.environ.items() if not k.startswith('PYTHON')},
+            )
+            for cpu in self.cpus
+        ]
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in self.procs]
+
+    def stop(self) -> None:
+        """End the busy processes (idempotent)."""
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.kill()
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=5)
+            except Exception:  # noqa: BLE001 - nothing more to do at shutdown
+                pass
+        self.procs = []
 
 
 def drop_priority() -> None:

@@ -512,8 +512,13 @@ REALTIME_KEYS = (
     'lock_memory',
     'observer_nice',
     'observer_period',
+    'keep_cpu_awake',
 )
 """Parameters of the process policy (:mod:`maglev_ros.testbed.realtime`), read by every node."""
+
+
+_KEEPERS: list[realtime.KeepAwake] = []
+"""The CPU keep-awake processes this process started (stopped when it ends)."""
 
 
 def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
@@ -532,8 +537,19 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
     policy = realtime.policy_for(role, cfg)
     applied = realtime.apply_policy(policy) if not policy.empty else realtime.read_policy()
     applied.dispatch_period = policy.dispatch_period
+    if policy.keep_awake and 'plant' in names:  # one set per run: the plant's process starts it
+        cpus = policy.cpus or tuple(sorted(os.sched_getaffinity(0)))
+        try:
+            keeper = realtime.KeepAwake(cpus)
+        except OSError as exc:
+            applied.warnings.append(f'keep_cpu_awake: not started ({exc}); CPUs may idle')
+        else:
+            applied.awake_cpus = keeper.cpus
+            _KEEPERS.append(keeper)
     for line in applied.warnings:
         node.get_logger().warning(line)
+    if applied.awake_cpus:
+        node.get_logger().info(f'CPUs {list(applied.awake_cpus)} kept awake (SCHED_IDLE)')
     if not policy.empty:
         node.get_logger().info(
             f"{role} process ({', '.join(sorted(names))}): scheduler {applied.scheduler} priority "
@@ -593,6 +609,8 @@ def run_main(
             if closing is not None:
                 status = max(status, int(closing() or 0))
     finally:
+        while _KEEPERS:
+            _KEEPERS.pop().stop()
         # the middleware's teardown waits on threads a FIFO one can starve
         realtime.drop_priority()
         for node in nodes[::-1]:
