@@ -183,8 +183,10 @@ def test_realtime_composed_summary(ros_env, tmp_path):
     if os.geteuid() == 0:
         cpu = max(os.sched_getaffinity(0))
         assert pol['scheduler'] == 'fifo' and pol['priority'] == 10, pol
-        # every thread FIFO, the middleware's too (its event thread holds locks the loop needs)
-        assert pol['threads'] > 1 and pol['threads_fifo'] == pol['threads'], pol
+        # every thread FIFO, the middleware's too (its event thread holds locks the loop needs),
+        # but its asynchronous sender (realtime.NORMAL_SCHEDULER_THREADS: it polls without
+        # sleeping while samples wait for a starved reader)
+        assert pol['threads'] > 1 and pol['threads_fifo'] == pol['threads'] - 1, pol
         assert pol['cpus'] == ([cpu] if len(os.sched_getaffinity(0)) >= 2 else pol['cpus'])
         assert pol['memory_locked'] is True and pol['warnings'] == [], pol
     # the printed summary: the real-time verdict first, agreeing with the JSON

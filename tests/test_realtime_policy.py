@@ -392,6 +392,42 @@ def test_apply_policy_as_root_reads_back_from_the_kernel():
     assert out['dropped']['sched'] == [out['OTHER']] and out['dropped']['prio'] == [0]
 
 
+CHILD_ASYNC_SENDER = textwrap.dedent("""
+    import ctypes, json, os, threading
+    from maglev_ros.testbed import realtime
+    stop, named = threading.Event(), threading.Event()
+
+    def sender():  # stands for Fast DDS's asynchronous sender thread
+        ctypes.CDLL(None).prctl(15, b'dds.asyn.0.0')  # PR_SET_NAME
+        named.set()
+        stop.wait()
+    threads = [threading.Thread(target=sender), threading.Thread(target=stop.wait)]
+    for t in threads:
+        t.start()
+    named.wait()
+    cpu = max(os.sched_getaffinity(0))
+    realtime.apply_policy(realtime.ProcessPolicy(priority=10, cpus=(cpu,)))
+    out = {}
+    for t in os.listdir('/proc/self/task'):
+        name = open(f'/proc/self/task/{t}/comm').read().strip()
+        out[f'{t}:{name}'] = [os.sched_getscheduler(int(t)), sorted(os.sched_getaffinity(int(t)))]
+    stop.set()
+    print(json.dumps({'threads': out, 'cpu': cpu, 'FIFO': os.SCHED_FIFO, 'OTHER': os.SCHED_OTHER}))
+""")
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root')
+def test_the_middleware_async_sender_stays_at_the_normal_scheduler_on_the_loop_cpu():
+    out = run_child(CHILD_ASYNC_SENDER)
+    names = {key.split(':', 1)[1]: v for key, v in out['threads'].items()}
+    assert len(out['threads']) == 3, out
+    for key, (sched, cpus) in out['threads'].items():
+        want = out['OTHER'] if key.endswith(':dds.asyn.0.0') else out['FIFO']
+        assert sched == want, (key, sched)
+        assert cpus == [out['cpu']], (key, cpus)  # pinned all the same: it runs beside the loop
+    assert 'dds.asyn.0.0' in names
+
+
 CHILD_READ_LOCKED = textwrap.dedent("""
     import json, os
     from maglev_ros.testbed import realtime

@@ -6,7 +6,8 @@ else on the machine. What real-time ROS 2 systems do, and what this module gives
 
 * **priority** -- ``SCHED_FIFO`` at ``realtime_priority`` for the loop's processes (plant, aero,
   sensor, controller), applied to *every thread* of the process (the middleware's receive and
-  event threads carry the messages, so a FIFO main thread alone does not help);
+  event threads carry the messages, so a FIFO main thread alone does not help) but the
+  middleware's asynchronous sender (:data:`NORMAL_SCHEDULER_THREADS`);
 * **CPU affinity** -- the loop on ``loop_cpus``, the observers (monitor, recorder, rerun bridge)
   on the other CPUs, so that an observer busy with an estimate never shares a core with the loop;
 * **locked memory** -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the tick;
@@ -48,6 +49,7 @@ __all__ = [
     'KeepAwake',
     'freeze_garbage',
     'next_deadline',
+    'NORMAL_SCHEDULER_THREADS',
 ]
 
 LOOP_NODES = ('plant', 'aero', 'sensor', 'controller')
@@ -212,6 +214,26 @@ class AppliedPolicy:
         }
 
 
+NORMAL_SCHEDULER_THREADS = ('dds.asyn',)
+"""Threads of a loop process left at the normal scheduler (on the loop's CPU), by name prefix.
+
+Fast DDS's asynchronous sender (``dds.asyn``): a sample the publishing thread could not send at
+once (a reader's shared-memory port full: an observer starved of CPU) is queued to it, and while
+the queue is not empty it polls the writers' locks without ever sleeping. At SCHED_FIFO, with the
+loop's thread at the same priority on the same CPU, that poll never gave the CPU back: with the
+recorder and monitor starved for 8 s by a busy SCHED_FIFO 60 process on their CPU, the realtime
+loop stopped for good (4 of 4 runs; 10 s of that thread's CPU in 12 s). At the normal scheduler it
+runs whenever the loop's thread waits, and the loop's thread preempts it."""
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f'/proc/self/task/{tid}/comm') as f:
+            return f.read().strip()
+    except OSError:
+        return ''
+
+
 def _threads(pid: int | None = None) -> list[int]:
     base = f'/proc/{pid}/task' if pid else '/proc/self/task'
     try:
@@ -246,6 +268,8 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
     if policy.priority:
         param = os.sched_param(policy.priority)
         for tid in _threads():
+            if _thread_name(tid).startswith(NORMAL_SCHEDULER_THREADS):
+                continue
             try:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, param)
             except OSError as exc:
