@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import re
 import subprocess
+import time
 import types
 
 from _testbed import LOG_KEYS, MAGLEV, run_graph, SCENARIO
@@ -393,3 +394,48 @@ def test_forced_fallback_gives_the_same_run(ros_env, tmp_path, layout):
             f'{np.nanmax(np.abs(a - b)):.3g}'
         )
     assert set(procs) == (set(runner.CORE_NODES) if layout == 'per_node' else {'loop'})
+
+
+# --- (4) composed: one /clock subscription for the process ---------------------------------------
+
+
+def test_composed_nodes_share_one_time_source(context):
+    from maglev_ros.ros.nodes.composed_loop import share_time_source
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    sim = [Parameter('use_sim_time', value=True)]
+    owner = Node('clock_owner', context=context, parameter_overrides=sim)
+    others = [Node(f'clock_user_{i}', context=context, parameter_overrides=sim) for i in range(2)]
+    wall = Node('clock_wall', context=context)  # use_sim_time false: left alone
+    nodes = [owner, *others, wall]
+    ex = SingleThreadedExecutor(context=context)
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        assert all(n._time_source._clock_sub is not None for n in (owner, *others))
+        assert share_time_source(owner, [*others, wall]) == 2
+        # the others' /clock subscriptions are gone; the owner's TimeSource sets their clocks
+        assert all(n._time_source._clock_sub is None for n in others)
+        assert sum(1 for s in owner.subscriptions if s.topic_name == '/clock') == 1
+        pub = owner.create_publisher(ClockMsg, '/clock', 10)
+        loop = make_dispatch_loop(nodes, ex)
+        for ns in (1_000_000, 2_500_000_000):
+            pub.publish(_clock(ns))
+            end = time.monotonic() + 5.0
+            while time.monotonic() < end and owner.get_clock().now().nanoseconds != ns:
+                loop.spin_once(0.05)
+            assert [n.get_clock().now().nanoseconds for n in (owner, *others)] == [ns] * 3
+            assert wall.get_clock().now().nanoseconds > 1_000_000_000_000_000_000  # wall time
+        assert all(n.get_parameter('use_sim_time').value for n in (owner, *others))
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in nodes:
+            n.destroy_node()
+
+
+def _clock(ns: int):
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    msg = ClockMsg()
+    msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+    return msg

@@ -30,7 +30,39 @@ NODE_CLASSES = (ControllerNode, SensorNode, AeroNode, PlantNode)
 
 def build() -> list:
     """Create the four loop nodes (``ConfigError`` from any of them: one line, exit status 2)."""
-    return [cls() for cls in NODE_CLASSES]
+    nodes = [cls() for cls in NODE_CLASSES]
+    share_time_source(nodes[-1], nodes[:-1])
+    return nodes
+
+
+def share_time_source(owner, others) -> int:
+    """
+    Let ``others`` follow ``/clock`` through ``owner``'s TimeSource; return how many do.
+
+    With ``use_sim_time`` every node's TimeSource subscribes to ``/clock`` on its own: four
+    subscriptions in this process taking the same message every step (a delivery and a take
+    each). One is enough for a process: the others' clocks are attached to the owner's
+    TimeSource (rclpy's ``TimeSource.attach_clock``), which sets them on every ``/clock`` message
+    as it sets its own, and their own subscriptions are removed. Their ROS time is the same as
+    before at every callback; ``use_sim_time`` reads as it was set. Nodes whose TimeSource is
+    not active (wall time) are left alone, as is everything when an rclpy release lacks the
+    attributes used.
+    """
+    owner_ts = getattr(owner, '_time_source', None)
+    if owner_ts is None or not getattr(owner_ts, 'ros_time_is_active', False):
+        return 0
+    shared = 0
+    for node in others:
+        ts = getattr(node, '_time_source', None)
+        if ts is None or not ts.ros_time_is_active or getattr(ts, '_clock_sub', None) is None:
+            continue
+        try:
+            ts.detach_node()  # destroys its /clock subscription
+            owner_ts.attach_clock(node.get_clock())
+        except (AttributeError, RuntimeError, ValueError):
+            continue
+        shared += 1
+    return shared
 
 
 def main(args=None) -> int:
