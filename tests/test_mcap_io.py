@@ -331,7 +331,9 @@ def test_writer_api_errors(tmp_path):
     w = mcap_io.McapRecordingWriter(tmp_path / 'a.mcap')
     with pytest.raises(mcap_io.McapError, match='not registered'):
         w.write('/nope', b'\x00\x01\x00\x00', 1)
+    assert not w.has_topic(STATE)
     w.add_channel(STATE, TYPES[STATE])
+    assert w.has_topic(STATE) and not w.has_topic('/nope') and STATE in w.topics
     assert w.add_channel(STATE, TYPES[STATE]) == 1
     with pytest.raises(mcap_io.McapError, match='already registered'):
         w.add_channel(STATE, TYPES[CLOCK])

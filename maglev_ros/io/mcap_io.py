@@ -544,6 +544,10 @@ class McapRecordingWriter:
         """Return the registered topics and their types."""
         return {t: info[0] for t, info in self._topic_info.items()}
 
+    def has_topic(self, topic: str) -> bool:
+        """Tell whether ``topic`` is registered (cheap: called for every message recorded)."""
+        return topic in self._channels
+
     # -- writing
     def _check_open(self) -> None:
         if self._finished:

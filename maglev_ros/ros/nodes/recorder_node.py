@@ -216,7 +216,7 @@ class RecorderNode(Node):
         w = self.writer
         if w.finished:
             return
-        if topic not in w.topics:
+        if not w.has_topic(topic):  # not `topics`: that builds a dict, per message
             w.add_channel(topic, self._types[topic], self._offered_qos(topic))
         reader = self._stamp[topic]
         stamp = reader(data) if reader is not None else None
