@@ -185,6 +185,38 @@ def test_keep_awake_runs_sched_idle_on_its_cpu_and_stops():
     assert _gone(pid)
 
 
+def _cpu_seconds(pid: int) -> float:
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='needs another CPU to load')
+def test_keep_awake_pauses_while_the_other_cpus_are_busy():
+    import time
+
+    cpu = max(os.sched_getaffinity(0))
+    others = sorted(os.sched_getaffinity(0) - {cpu})
+    # the other CPUs busy: the keeper must give them back to the host (KEEP_AWAKE_BUSY_LIMIT)
+    busy = [
+        subprocess.Popen(['taskset', '-c', str(c), sys.executable, '-c', 'while True: pass'])
+        for c in others
+    ]
+    keeper = realtime.KeepAwake([cpu])
+    try:
+        time.sleep(0.5)  # its first look at /proc/stat
+        (pid,) = keeper.pids
+        before, t0 = _cpu_seconds(pid), time.monotonic()
+        time.sleep(1.5)
+        share = (_cpu_seconds(pid) - before) / (time.monotonic() - t0)
+    finally:
+        keeper.stop()
+        for proc in busy:
+            proc.kill()
+            proc.wait()
+    assert share < 0.4, f'kept its CPU {100 * share:.0f} % busy beside busy CPUs'
+
+
 def test_keep_awake_dies_with_a_killed_parent():
     # the parent starts a keeper, prints its pid and is then SIGKILLed: no cleanup code runs
     parent = subprocess.Popen(

@@ -335,17 +335,41 @@ def read_policy(pid: int | None = None) -> AppliedPolicy:
     )
 
 
+KEEP_AWAKE_BUSY_LIMIT = 0.75
+"""Busy share of the other CPUs above which :class:`KeepAwake` pauses (for 0.1 s at a time).
+
+With the other virtual CPU(s) busy as well, a CPU kept busy made the host take time from both:
+a bare deadline loop missed 139 of 30,000 deadlines kept awake against 6 left to idle, with the
+other CPU 100 % busy (and 0 against 32 with it idle)."""
+
 _KEEP_AWAKE_SCRIPT = (
-    'import ctypes, os, signal, sys\n'
-    'parent = int(sys.argv[2])\n'
+    'import ctypes, os, signal, sys, time\n'
+    'cpu, parent, limit = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])\n'
     # die with the process that started it, even by SIGKILL (PR_SET_PDEATHSIG = 1)
     'ctypes.CDLL(None).prctl(1, signal.SIGKILL)\n'
     'if os.getppid() != parent:\n'
     '    sys.exit(0)\n'
-    'os.sched_setaffinity(0, {int(sys.argv[1])})\n'
+    'os.sched_setaffinity(0, {cpu})\n'
     'os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n'
+    'def others():\n'
+    '    total = idle = 0\n'
+    "    with open('/proc/stat') as f:\n"
+    '        for line in f:\n'
+    "            if line[:3] == 'cpu' and line[3].isdigit() and int(line.split()[0][3:]) != cpu:\n"
+    '                v = [int(x) for x in line.split()[1:8]]\n'
+    '                total, idle = total + sum(v), idle + v[3] + v[4]\n'
+    '    return total, idle\n'
+    'last = others()\n'
     'while True:\n'
-    '    pass\n'
+    '    end = time.monotonic() + 0.1\n'
+    '    now = others()\n'
+    '    total, idle = now[0] - last[0], now[1] - last[1]\n'
+    '    last = now\n'
+    '    if total <= 0 or 1.0 - idle / total < limit:\n'
+    '        while time.monotonic() < end:\n'
+    '            pass\n'
+    '    else:\n'
+    '        time.sleep(0.1)\n'
 )
 
 
@@ -354,8 +378,10 @@ class KeepAwake:
     One ``SCHED_IDLE`` busy process per CPU of ``cpus``: the CPUs never idle.
 
     ``SCHED_IDLE`` threads run only when no other thread of the CPU is runnable, so the loop's
-    threads (SCHED_FIFO, or the normal scheduler) preempt them at once. The processes die with
-    the process that started them (``PR_SET_PDEATHSIG``), and :meth:`stop` ends them (idempotent).
+    threads (SCHED_FIFO, or the normal scheduler) preempt them at once. Each one pauses for 0.1 s
+    while the other CPUs were more than :data:`KEEP_AWAKE_BUSY_LIMIT` busy in the last 0.1 s
+    (``/proc/stat``). The processes die with the process that started them
+    (``PR_SET_PDEATHSIG``), and :meth:`stop` ends them (idempotent).
 
     Parameters
     ----------
@@ -371,7 +397,14 @@ class KeepAwake:
         self.cpus = tuple(sorted({int(c) for c in cpus}))
         self.procs = [
             subprocess.Popen(
-                [sys.executable, '-c', _KEEP_AWAKE_SCRIPT, str(cpu), str(os.getpid())],
+                [
+                    sys.executable,
+                    '-c',
+                    _KEEP_AWAKE_SCRIPT,
+                    str(cpu),
+                    str(os.getpid()),
+                    str(KEEP_AWAKE_BUSY_LIMIT),
+                ],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
