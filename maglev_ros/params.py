@@ -322,8 +322,9 @@ _PARAMS: tuple[Param, ...] = (
         'keep_cpu_awake',
         True,
         '',
-        'realtime mode: a SCHED_IDLE busy process on each loop CPU, so that it never idles (an '
-        'idle virtual CPU woke up to 11 ms late for a tick here)',
+        'realtime mode, loop pinned to its CPUs: a SCHED_IDLE busy process on each, so that it '
+        'never idles (an idle virtual CPU woke up to 11 ms late for a tick here); it pauses while '
+        'the other CPUs are more than 75 % busy',
         group='realtime',
     ),
     _p(

@@ -537,8 +537,11 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
     policy = realtime.policy_for(role, cfg)
     applied = realtime.apply_policy(policy) if not policy.empty else realtime.read_policy()
     applied.dispatch_period = policy.dispatch_period
-    if policy.keep_awake and 'plant' in names:  # one set per run: the plant's process starts it
-        cpus = policy.cpus or tuple(sorted(os.sched_getaffinity(0)))
+    # one set per run (the plant's process starts it), for a loop pinned to its CPUs: an unpinned
+    # loop (per node) has no CPU of its own, and keepers on every CPU kept the host short of CPU
+    # for all of them (and paused for each other: each sees the others' CPUs busy)
+    if policy.keep_awake and policy.cpus and 'plant' in names:
+        cpus = policy.cpus
         try:
             keeper = realtime.KeepAwake(cpus)
         except OSError as exc:
