@@ -163,15 +163,16 @@ def test_records_every_message_and_finishes_on_signal(ros_env, tmp_path, sig, ex
     got, report = mcap_io.read_messages(out)
     assert report.complete, report.summary()
     check_recording(out, count)
-    # taken in batches (lean): the 2 s of 1 kHz messages arrive in about 2 / 0.05 = 40 takes,
-    # seen as pauses of about a period between log times; per message (events, single), the
-    # pauses are the publisher's 1 ms
+    # taken in batches (lean): the 2 s of 1 kHz messages arrive in about 2 / 0.05 = 40 takes
+    # (span / period), seen as pauses of about a period between log times; per message (events,
+    # single), the pauses are the publisher's 1 ms
     log_times = sorted(m.log_time for m in got)
     pauses = sum(1 for a, b in zip(log_times, log_times[1:]) if b - a > 0.4 * BATCH_PERIOD * 1e9)
+    batches = (log_times[-1] - log_times[0]) / 1e9 / BATCH_PERIOD  # what the span allows
     if executor == 'lean':
-        assert 20 <= pauses <= 60, pauses
-    else:
-        assert pauses <= 5, pauses
+        assert 0.5 * batches <= pauses <= 1.2 * batches + 2, (pauses, batches)
+    else:  # far fewer than in batches (a stall of the recorder makes a pause too)
+        assert pauses < 0.25 * batches, (pauses, batches)
     meta = mcap_io.read_metadata(out)
     run = meta['maglev_run']
     assert run['seed'] == '7' and run['scenario'] == 'unit_test' and run['mode'] == 'test'
