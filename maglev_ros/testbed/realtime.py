@@ -292,7 +292,6 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
             locked = True
     applied = read_policy()
     applied.memory_locked = applied.memory_locked or locked
-    applied.dispatch_period = policy.dispatch_period
     applied.warnings = warnings
     return applied
 

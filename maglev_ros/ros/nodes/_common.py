@@ -36,6 +36,7 @@ __all__ = [
     'dispatch_mode',
     'DISPATCH_ENV',
     'wait_matched',
+    'missing_subscribers',
     'joint_state',
     'set_stamp',
     'stamp_ns',
@@ -475,6 +476,17 @@ def make_dispatch_loop(nodes, executor, service_period: float = 0.25):
     return ExecutorLoop(nodes, executor, service_period)
 
 
+def missing_subscribers(node, topic: str, run_nodes, infos=None) -> frozenset[str]:
+    """
+    Nodes of :func:`topics.required_subscribers` with no subscription on ``topic`` in the graph.
+
+    ``infos``: ``node.get_subscriptions_info_by_topic(topic)`` when the caller has it already.
+    """
+    if infos is None:
+        infos = node.get_subscriptions_info_by_topic(topic)
+    return T.required_subscribers(topic, run_nodes) - {i.node_name for i in infos}
+
+
 def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: float = 10.0) -> int:
     """
     Block until ``publisher`` is matched with every subscriber its first message must reach.
@@ -491,7 +503,7 @@ def wait_matched(node, publisher, topic: str, run_nodes: str = '', timeout: floa
     while True:
         matched = publisher.get_subscription_count()
         infos = node.get_subscriptions_info_by_topic(topic)
-        missing = required - {i.node_name for i in infos}
+        missing = missing_subscribers(node, topic, run_nodes, infos)
         if not missing and matched >= max(len(required), len(infos)):
             return matched
         if time.monotonic() > end:

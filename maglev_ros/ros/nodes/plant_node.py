@@ -57,7 +57,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic, make_dispatch_loop, run_main, wait_matched
+from ._common import diagnostic, make_dispatch_loop, missing_subscribers, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',
@@ -536,12 +536,11 @@ class PlantNode(Node):
         the aero node blocked in its first tick for 2.0 s in 5 of 20 runs (2,000 deadlines
         missed at the start). So the plant starts only once every such subscription is known.
         """
-        missing = []
-        for topic in CHAIN:
-            known = {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
-            wanted = T.required_subscribers(topic, run_nodes) - known
-            missing += [f'{topic}: {name}' for name in sorted(wanted)]
-        return missing
+        return [
+            f'{topic}: {name}'
+            for topic in CHAIN
+            for name in sorted(missing_subscribers(self, topic, run_nodes))
+        ]
 
     def wait_for_peers(self, executor) -> bool:
         """Wait until the nodes of ``wait_for_nodes`` are up and every topic is matched."""

@@ -313,14 +313,10 @@ def main(args=None) -> int:
         executor.add_node(node)
         # an observer: on the observers' CPUs in realtime, messages taken in batches
         node.process_policy = apply_process_policy([node])
-        if node.executor_kind == 'lean':
-            loop = make_dispatch_loop(node, executor)
-            period = node.process_policy.dispatch_period
-            spin_batched(loop, node, period, until=lambda: bool(signals))
-        else:
-            loop = executor
-            while rclpy.ok() and not signals:
-                executor.spin_once(timeout_sec=0.1)
+        lean = node.executor_kind == 'lean'
+        loop = make_dispatch_loop(node, executor) if lean else executor
+        period = node.process_policy.dispatch_period if lean else 0.0
+        spin_batched(loop, node, period, until=lambda: bool(signals))
         # read now, not at start: drain_idle and drain_timeout may be changed during a run
         drain = ros_params.read(node, ('drain_idle', 'drain_timeout'))
         idle, timeout = drain['drain_idle'], drain['drain_timeout']
