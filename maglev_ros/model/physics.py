@@ -728,18 +728,38 @@ def rk4_step(
     z, r, i = state
     h = dt / substeps
     contact = stop = clamped = False
+    # _rhs written out four times (the plant's hot loop: ~40 % of its step in calls and tuples).
+    # Every expression is _rhs's, in its order, so the result is the same to the last bit.
+    g, fc, m, res = c.gravity, c.force_constant, c.mass, c.resistance
+    lift_accel = lift / m
+    two_fc = 2.0 * fc
+    half_h = 0.5 * h
+    sixth_h = h / 6.0
+    contact_gap, stop_gap = limits.contact_gap, limits.stop_gap
+    unipolar = limits.unipolar_current
     for _ in range(substeps):
-        k1 = _rhs(c, z, r, i, v, lift)
-        k2 = _rhs(c, z + 0.5 * h * k1[0], r + 0.5 * h * k1[1], i + 0.5 * h * k1[2], v, lift)
-        k3 = _rhs(c, z + 0.5 * h * k2[0], r + 0.5 * h * k2[1], i + 0.5 * h * k2[2], v, lift)
-        k4 = _rhs(c, z + h * k3[0], r + h * k3[1], i + h * k3[2], v, lift)
-        z += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        r += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        i += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        if z <= limits.contact_gap:
-            z, r, contact = limits.contact_gap, max(r, 0.0), True
-        elif z >= limits.stop_gap:
-            z, r, stop = limits.stop_gap, min(r, 0.0), True
-        if limits.unipolar_current and i < 0.0:
+        # k1 = _rhs(z, r, i)
+        a1 = g - fc * i * i / (z * z * m) + lift_accel
+        d1 = (v - res * i) / (two_fc / z) + i * r / z
+        # k2 = _rhs(z + h/2 k1, ...)
+        z2, r2, i2 = z + half_h * r, r + half_h * a1, i + half_h * d1
+        a2 = g - fc * i2 * i2 / (z2 * z2 * m) + lift_accel
+        d2 = (v - res * i2) / (two_fc / z2) + i2 * r2 / z2
+        # k3
+        z3, r3, i3 = z + half_h * r2, r + half_h * a2, i + half_h * d2
+        a3 = g - fc * i3 * i3 / (z3 * z3 * m) + lift_accel
+        d3 = (v - res * i3) / (two_fc / z3) + i3 * r3 / z3
+        # k4
+        z4, r4, i4 = z + h * r3, r + h * a3, i + h * d3
+        a4 = g - fc * i4 * i4 / (z4 * z4 * m) + lift_accel
+        d4 = (v - res * i4) / (two_fc / z4) + i4 * r4 / z4
+        z += sixth_h * (r + 2.0 * r2 + 2.0 * r3 + r4)
+        r += sixth_h * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        i += sixth_h * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+        if z <= contact_gap:
+            z, r, contact = contact_gap, max(r, 0.0), True
+        elif z >= stop_gap:
+            z, r, stop = stop_gap, min(r, 0.0), True
+        if unipolar and i < 0.0:
             i, clamped = 0.0, True
     return (z, r, i), StepFlags(contact, stop, sat, clamped)
