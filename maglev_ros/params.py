@@ -296,7 +296,7 @@ _PARAMS: tuple[Param, ...] = (
         'loop_cpus',
         'auto',
         '',
-        "realtime mode: CPUs of the loop processes ('auto': composed, the last CPU when there are "
+        "both modes: CPUs of the loop processes ('auto': composed, the last CPU when there are "
         "two or more; per_node, no pinning; '': no pinning; or a list such as '1' or '2-3'); "
         'observers get the other CPUs',
         group='realtime',

@@ -3,8 +3,9 @@ The real-time process policy (maglev_ros/testbed/realtime.py) and its parameters
 
 * parse_cpus: '' / 'auto' (one and two CPUs available) / lists and ranges; bad strings and CPUs
   this process may not use raise ValueError.
-* policy_for: lockstep gives the empty policy for every role; realtime gives the loop priority,
-  loop_cpus and lock_memory, the observers the complement of loop_cpus and observer_nice.
+* policy_for: lockstep gives CPU affinity only (loop_cpus), for every role; realtime gives the
+  loop priority, loop_cpus and lock_memory, the observers the complement of loop_cpus and
+  observer_nice.
 * next_deadline: an absolute grid ``start + j * period``; a late ``now`` skips to the next
   future tick; 1e6 periods of late wake-ups do not drift the grid (exact: the deadline is
   recomputed from ``start`` each time; a relative timer drifts by every delay).
@@ -101,10 +102,22 @@ def four_cpus(monkeypatch):
     monkeypatch.setattr(realtime.os, 'sched_getaffinity', lambda pid: {0, 1, 2, 3})
 
 
-@pytest.mark.parametrize('role', ['loop', 'observer'])
-def test_policy_lockstep_is_empty(four_cpus, role):
-    pol = policy_for(role, dict(RT, clock_mode='lockstep'))
-    assert pol == ProcessPolicy() and pol.empty
+@pytest.mark.parametrize(
+    'layout,loop_cpus,loop,observers',
+    [
+        ('composed', 'auto', (3,), (0, 1, 2)),
+        ('composed', '', None, None),
+        ('per_node', 'auto', None, None),
+        ('per_node', '1', (1,), (0, 2, 3)),
+    ],
+)
+def test_policy_lockstep_is_cpu_affinity_only(four_cpus, layout, loop_cpus, loop, observers):
+    # no priority, locked memory, niceness or keepers in lockstep, whatever the settings say
+    cfg = dict(RT, clock_mode='lockstep', loop_cpus=loop_cpus, process_layout=layout,
+               keep_cpu_awake=True)
+    assert policy_for('loop', cfg) == ProcessPolicy(cpus=loop)
+    assert policy_for('observer', cfg) == ProcessPolicy(cpus=observers)
+    assert policy_for('loop', cfg).empty == (loop is None)
 
 
 @pytest.mark.parametrize(
@@ -136,8 +149,8 @@ def test_observers_take_messages_in_batches_the_loop_does_not(four_cpus, mode):
     assert policy_for('observer', cfg).dispatch_period == 0.02
     assert policy_for('loop', cfg).dispatch_period == 0.0
     assert policy_for('observer', dict(cfg, observer_period=0.0)).dispatch_period == 0.0
-    if mode == 'lockstep':  # not an OS setting: nothing to apply in lockstep
-        assert policy_for('observer', cfg).empty
+    if mode == 'lockstep':  # not an OS setting: nothing to apply in lockstep but the CPUs
+        assert policy_for('observer', dict(cfg, loop_cpus='')).empty
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])

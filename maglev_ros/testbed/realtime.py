@@ -153,16 +153,18 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     """
     Return the policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
 
-    Real-time settings apply in ``clock_mode = realtime`` only: in lockstep no wall clock is
-    involved, results do not depend on scheduling, and a FIFO process would only take the
-    machine from the observers that must keep up with it.
+    CPU affinity (``loop_cpus``: the loop on its CPUs, observers on the others) applies in both
+    clock modes; priority, locked memory, niceness and keeping CPUs awake in ``clock_mode =
+    realtime`` only. In lockstep no wall clock is involved and results do not depend on
+    scheduling, a FIFO process would only take the machine from the observers that must keep up
+    with it -- but the loop kept apart from the observers' threads is faster: the composed loop
+    with the default graph stepped 8-15 % faster pinned than unpinned (docs/benchmarks.md).
     """
     # Observers take their messages in batches, in both clock modes: woken for every message
     # (about 2,000 a second for the monitor, 5,000 for the recorder) they spent more CPU in
     # waking up than in their work, on the machine the loop runs on (docs/testbed.md).
     period = float(cfg.get('observer_period', 0.0)) if role == 'observer' else 0.0
-    if cfg.get('clock_mode') != 'realtime':
-        return ProcessPolicy(dispatch_period=period)
+    realtime_mode = cfg.get('clock_mode') == 'realtime'
     cpus_text = cfg.get('loop_cpus', '')
     if cpus_text == 'auto' and cfg.get('process_layout', 'per_node') != 'composed':
         # four FIFO processes on one CPU queue behind each other's middleware threads (measured:
@@ -170,6 +172,8 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
         cpus_text = ''
     loop_cpus = parse_cpus(cpus_text)
     if role == 'loop':
+        if not realtime_mode:
+            return ProcessPolicy(cpus=loop_cpus)
         return ProcessPolicy(
             priority=int(cfg.get('realtime_priority', 0)),
             cpus=loop_cpus,
@@ -180,6 +184,8 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     if loop_cpus is not None:
         rest = tuple(c for c in sorted(os.sched_getaffinity(0)) if c not in loop_cpus)
         others = rest or None
+    if not realtime_mode:
+        return ProcessPolicy(cpus=others, dispatch_period=period)
     nice = int(cfg.get('observer_nice', 0))
     return ProcessPolicy(cpus=others, nice=nice, dispatch_period=period)
 
