@@ -225,6 +225,30 @@ payloads and the physics; the testbed's nodes dispatch with `LeanLoop` (see belo
 `rclpy.spin`. Before the chain, the baseline was the ping-pong (one step >= 1.5 round trips, so
 0.5 was the goal there); the history below gives ratios to the ping-pong.
 
+The last three changes (2026-12-17; before them: default graph 2,370 steps/s = 1.75x the chain,
+per node 0.81x), found with `perf record -g` on the composed loop process during stepping:
+
+* the writers' NACK suppression at 10 ms instead of 0 (`msg_config/fastdds_profiles.xml`): at 0,
+  every sample to a reader in another process (monitor, recorder) restarted a timer that fired at
+  once, waking Fast DDS's event thread: 13.8 % of the loop process's samples were in that thread,
+  2.5 % after;
+* `physics.rk4_step` with the right-hand side written out (same expressions in the same order,
+  bit-identical): 17.5 -> 10.8 us per 1 ms step;
+* both together, default graph, composed, 10 s runs alternately with the code before (load
+  0.6-1.6): stepping 3.65 / 3.52 / 4.03 / 3.68 s -> 3.21 / 3.54 / 3.30 / 3.30 s (-10 % mean);
+* `loop_cpus` now also in lockstep (affinity only: the loop process on the last CPU, the observers
+  on the other): real-time factor 3.01 / 2.91 / 3.23 unpinned -> 3.44 / 3.25 / 3.56 pinned in 3
+  pairs (+10 to +14 %).
+
+Per node is still below the chain (about 0.9x). There the six processes share 2 cores and the
+step's work is mostly the middleware's: 17 deliveries to another process per step (`/clock` alone
+to five: aero, sensor, controller, monitor, recorder), each waking a thread there. CPU per step,
+10 s run: plant 0.32 ms, controller 0.24, monitor 0.21, aero 0.20, sensor 0.19, recorder 0.16
+(1.3 ms in all: at the chain's 1,430 steps/s that is 1.9 of the 2 cores). Tried and not kept:
+sensor and controller without `use_sim_time` (they never read their clock; two deliveries fewer
+per step): +5 to +11 % in 3 pairs, but a node of a simulated-time graph whose clock is the wall's
+is a trap for whoever extends it.
+
 One lockstep step is three message hops on the critical path (plant -> sensor -> controller ->
 plant) plus the clock -> aero hop beside it, i.e. at least 1.5 ping-pong round trips, and every
 node with `use_sim_time` also receives each `/clock` message. `LeanLoop` (one `rcl` wait set,

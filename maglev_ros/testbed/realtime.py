@@ -158,7 +158,7 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     realtime`` only. In lockstep no wall clock is involved and results do not depend on
     scheduling, a FIFO process would only take the machine from the observers that must keep up
     with it -- but the loop kept apart from the observers' threads is faster: the composed loop
-    with the default graph stepped 8-15 % faster pinned than unpinned (docs/benchmarks.md).
+    with the default graph stepped 10-14 % faster pinned than unpinned (docs/benchmarks.md).
     """
     # Observers take their messages in batches, in both clock modes: woken for every message
     # (about 2,000 a second for the monitor, 5,000 for the recorder) they spent more CPU in
