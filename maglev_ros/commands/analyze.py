@@ -13,6 +13,9 @@ Sub-commands
     ``--json`` prints one JSON object (never NaN: "never reached" is ``null``).
 ``figures --out DIR``
     PNG plots matching the study's Figs 2-13 plus the sampled-vs-continuous v_A figure.
+``hopf``
+    Past critical speed A: the type of the Hopf bifurcation, the limit cycle against speed and
+    the speed at which it reaches the rail (:mod:`maglev_ros.commands.analyze_hopf`).
 ``log PATH.mcap ...``
     Offline analysis of a recorded run (:mod:`maglev_ros.commands.analyze_log`).
 
@@ -458,6 +461,31 @@ def _build_parser() -> argparse.ArgumentParser:
     fig.add_argument(
         '--out', metavar='DIR', required=True, help='output directory (created if missing)'
     )
+    hop = sub.add_parser(
+        'hopf',
+        help='past critical speed A: limit cycle or crash (continuous and sampled loop)',
+        description='Type of the Hopf bifurcation at critical speed A (first Lyapunov '
+        'coefficient of the continuous loop; growth of small oscillations in the simulated '
+        'sampled loop), the limit-cycle amplitude against speed (predicted and simulated) and '
+        'the speed above which the oscillation reaches the rail (docs/analysis.md). Takes a '
+        'few minutes: progress on stderr.',
+    )
+    hop.add_argument('--config', metavar='FILE', help='ROS parameter file')
+    hop.add_argument('--scenario', metavar='FILE', help='scenario parameter file')
+    hop.add_argument(
+        '--set',
+        dest='overrides',
+        metavar='NAME=VALUE',
+        action='append',
+        default=[],
+        help='override one parameter (repeatable)',
+    )
+    hop.add_argument('--png', metavar='OUT.png', help='write the amplitude-vs-speed figure')
+    hop.add_argument(
+        '--no-touch', action='store_true', help='skip the search for the touch speed'
+    )
+    hop.add_argument('--json', action='store_true', help='print one JSON object instead of text')
+    hop.add_argument('--quiet', action='store_true', help='no progress lines')
     sub.add_parser(
         'log', help='analyse a recorded run: maglev analyze log PATH.mcap ...', add_help=False
     )
@@ -500,6 +528,15 @@ def main(argv: list[str] | None = None) -> int:
             json.dumps(report, indent=2, allow_nan=False) if args.json else format_critical(report)
         )
         return 0
+    if args.what == 'hopf':
+        from maglev_ros.commands import analyze_hopf
+
+        if args.png and not str(args.png).endswith('.png'):
+            raise ConfigError(
+                f"invalid value for '--png': {args.png!r}; allowed: a path ending in .png"
+            )
+        args.values = load_config(args.config, args.scenario, args.overrides)
+        return analyze_hopf.main(args)
     if args.what == 'figures':
         from maglev_ros.model.figures import write_figures
 
