@@ -16,6 +16,9 @@ Sub-commands
 ``hopf``
     Past critical speed A: the type of the Hopf bifurcation, the limit cycle against speed and
     the speed at which it reaches the rail (:mod:`maglev_ros.commands.analyze_hopf`).
+``design --target-speed KMH [--margin F] [--lift-coefficient-range A,B]``
+    Gains that keep the running loop stable up to a target speed
+    (:mod:`maglev_ros.commands.analyze_design`).
 ``log PATH.mcap ...``
     Offline analysis of a recorded run (:mod:`maglev_ros.commands.analyze_log`).
 
@@ -486,6 +489,33 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     hop.add_argument('--json', action='store_true', help='print one JSON object instead of text')
     hop.add_argument('--quiet', action='store_true', help='no progress lines')
+    des = sub.add_parser(
+        'design',
+        help='gains (kp, kd, ka) that keep the running loop stable up to a target speed',
+        description='The region of gains for which the sampled loop (control_rate, '
+        'control_delay_steps) stays stable up to TARGET*(1 + MARGIN) for every lift coefficient '
+        'in the range, the recommended gains (closest to the configured ones; most damped) '
+        'checked by the critical-speed scan, and a PNG of the region (docs/analysis.md).',
+    )
+    des.add_argument(
+        '--target-speed', metavar='KMH', type=float, required=True, help='target speed, km/h'
+    )
+    des.add_argument(
+        '--margin', metavar='F', type=float, default=0.1,
+        help='stay stable this fraction beyond the target (default %(default)g)',
+    )
+    des.add_argument(
+        '--lift-coefficient-range', metavar='LOW,HIGH', default=None,
+        help='lift coefficients to cover (default: the configured lift_coefficient)',
+    )
+    des.add_argument('--config', metavar='FILE', help='ROS parameter file')
+    des.add_argument('--scenario', metavar='FILE', help='scenario parameter file')
+    des.add_argument(
+        '--set', dest='overrides', metavar='NAME=VALUE', action='append', default=[],
+        help='override one parameter (repeatable)',
+    )
+    des.add_argument('--png', metavar='OUT.png', help='write the feasible-region figure')
+    des.add_argument('--json', action='store_true', help='print one JSON object instead of text')
     sub.add_parser(
         'log', help='analyse a recorded run: maglev analyze log PATH.mcap ...', add_help=False
     )
@@ -528,13 +558,30 @@ def main(argv: list[str] | None = None) -> int:
             json.dumps(report, indent=2, allow_nan=False) if args.json else format_critical(report)
         )
         return 0
+    if args.what in ('hopf', 'design') and args.png and not str(args.png).endswith('.png'):
+        raise ConfigError(
+            f"invalid value for '--png': {args.png!r}; allowed: a path ending in .png"
+        )
+    if args.what == 'design':
+        from maglev_ros.commands import analyze_design
+
+        if not (args.target_speed > 0 and math.isfinite(args.target_speed)):
+            raise ConfigError(
+                f"invalid value for '--target-speed': {args.target_speed!r}; allowed: a number "
+                '> 0 (km/h)'
+            )
+        if not (0 <= args.margin < 10 and math.isfinite(args.margin)):
+            raise ConfigError(
+                f"invalid value for '--margin': {args.margin!r}; allowed: 0 <= F < 10 (0.1: 10 %)"
+            )
+        args.values = load_config(args.config, args.scenario, args.overrides)
+        cl = float(args.values['lift_coefficient'])
+        text = args.lift_coefficient_range
+        args.lift_range = analyze_design.parse_range(text) if text else (cl, cl)
+        return analyze_design.main(args)
     if args.what == 'hopf':
         from maglev_ros.commands import analyze_hopf
 
-        if args.png and not str(args.png).endswith('.png'):
-            raise ConfigError(
-                f"invalid value for '--png': {args.png!r}; allowed: a path ending in .png"
-            )
         args.values = load_config(args.config, args.scenario, args.overrides)
         return analyze_hopf.main(args)
     if args.what == 'figures':

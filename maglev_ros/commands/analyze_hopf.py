@@ -229,7 +229,7 @@ def format_hopf(report: Mapping[str, Any]) -> str:
             elif r['simulated'] != 'cycle':
                 note = f"simulated: {r['simulated']}"
             lines.append(
-                f"{name:<12} {r['ratio']:>7.3f} {r['speed_kmh']:>8.1f} {_mm(pred):>10} "
+                f"{name:<12} {r['ratio']:>7.4f} {r['speed_kmh']:>8.1f} {_mm(pred):>10} "
                 f'{_mm(sim):>10}  {note}'
             )
     for name, part in (('continuous', c), ('sampled', s)):
