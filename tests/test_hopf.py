@@ -15,6 +15,9 @@ Numbers from docs/analysis.md, "Past critical speed A" (study defaults: C_L = -0
 * through the running graph (lockstep, composed, 40 s at 1.005 v_A,eff = 672.0 km/h): a run
   below the cycle grows and one above it decays, each at the rate the rclpy-free simulation has
   at that amplitude (measured: 0.1 % apart; tolerance 10 %), so the cycle (4.31 mm) lies between;
+* past B (C_L = +0.03, v_B = 1868.44 km/h), at 1.05 v_B from 0.5 mm: the real root (0.382 1/s,
+  sampled 0.389) carries the magnet onto the rail in 7.25 s (sampled 7.12) or onto the stop,
+  within 2 % of the linear runaway ``ln(distance/offset)/root``;
 * bad input: no critical speed A (downward lift), a --png path that is not .png: one line, exit 2.
 """
 
@@ -137,6 +140,17 @@ def test_graph_runs_bracket_the_limit_cycle(tmp_path):
     (low_a, low_rate), (high_a, high_rate) = measured
     assert low_rate > 0 > high_rate
     assert low_a < orbit.amplitude < high_a
+
+
+@pytest.mark.parametrize('control_rate', [None, 1000.0])
+def test_past_b_the_magnet_runs_away_exponentially_to_a_limit(control_rate):
+    q = P.with_(lift_coefficient=0.03)
+    vb = 1868.44 / 3.6
+    r = hopf.runaway(q, 1.05 * vb, [-5e-4, 5e-4], control_rate=control_rate, duration=30.0)
+    assert r.limit == ['rail', 'stop']  # a smaller gap ends on the rail, a larger on the stop
+    assert r.growth_rate == pytest.approx(0.382 if control_rate is None else 0.389, abs=0.003)
+    assert np.allclose(r.time, r.predicted_time, rtol=0.02)  # ln(distance/offset)/root
+    assert r.time[0] == pytest.approx(7.25 if control_rate is None else 7.12, abs=0.1)
 
 
 def test_report_keys_and_types():

@@ -175,6 +175,7 @@ def hopf_report(
                 'amplitude_coefficient_m': nf.amplitude_coefficient,
             }
         )
+    past_b = _past_b(p, rate, delay, say)
     return {
         'hopf_type': cont['hopf_type'],
         'first_lyapunov_coefficient': cont['first_lyapunov_coefficient'],
@@ -187,6 +188,47 @@ def hopf_report(
         'continuous': cont,
         'sampled': samp,
         'across_lift': across,
+        'past_B': past_b,
+    }
+
+
+B_RATIOS = (1.01, 1.05, 1.2)
+B_OFFSET = 5e-4
+
+
+def _past_b(p: ph.MaglevParams, rate: float, delay: int, say) -> dict[str, Any] | None:
+    """Simulate the static bifurcation with the lift mirrored downward: runaways from +-0.5 mm."""
+    q = p.with_(lift_coefficient=abs(float(p.lift_coefficient)))
+    vb = ph.critical_speeds(q)['B'].speed
+    if vb is None:
+        return None
+    rows = []
+    for name, control_rate in (('continuous', None), ('sampled', rate)):
+        for ratio in B_RATIOS:
+            r = hopf.runaway(
+                q, ratio * vb, [-B_OFFSET, B_OFFSET], control_rate=control_rate,
+                delay_steps=delay if control_rate else 0, duration=200.0,
+            )
+            rows.append(
+                {
+                    'loop': name,
+                    'ratio': ratio,
+                    'speed_kmh': ratio * vb * KMH,
+                    'growth_rate': r.growth_rate,
+                    'rail_time_s': None if math.isnan(r.time[0]) else float(r.time[0]),
+                    'rail_limit': r.limit[0],
+                    'stop_time_s': None if math.isnan(r.time[1]) else float(r.time[1]),
+                    'stop_limit': r.limit[1],
+                    'predicted_rail_time_s': float(r.predicted_time[0]),
+                    'predicted_stop_time_s': float(r.predicted_time[1]),
+                }
+            )
+            say(f'  past B, {name}: {ratio:g} v_B: real root {r.growth_rate:+.3f} 1/s')
+    return {
+        'lift_coefficient': float(q.lift_coefficient),
+        'critical_speed_B_kmh': vb * KMH,
+        'offset_m': B_OFFSET,
+        'rows': rows,
     }
 
 
@@ -250,6 +292,27 @@ def format_hopf(report: Mapping[str, Any]) -> str:
         if pred:
             text += f' (predicted: {pred:.1f} km/h)'
         lines.append(f'{name} loop: the oscillation reaches the rail {text}')
+    b = report.get('past_B')
+    if b:
+        lines += [
+            '',
+            f"past critical speed B (C_L = {b['lift_coefficient']:+g}, v_B = "
+            f"{b['critical_speed_B_kmh']:.1f} km/h; sampled loop: the same v_B): from "
+            f"{b['offset_m'] * 1e3:g} mm smaller / larger gap",
+            f"{'loop':<12} {'v/v_B':>6} {'km/h':>8} {'root 1/s':>9}  {'to the rail, s':>16}  "
+            f"{'to the stop, s':>16}  (linear: ln(distance/offset)/root)",
+        ]
+
+        def when(t, pred):
+            return ('-' if t is None else f'{t:.2f}') + f' ({pred:.2f})'
+
+        for r in b['rows']:
+            lines.append(
+                f"{r['loop']:<12} {r['ratio']:>6.2f} {r['speed_kmh']:>8.1f} "
+                f"{r['growth_rate']:>+9.3f}  "
+                f"{when(r['rail_time_s'], r['predicted_rail_time_s']):>16}  "
+                f"{when(r['stop_time_s'], r['predicted_stop_time_s']):>16}"
+            )
     lines += ['', 'normal form across the study cases (continuous loop):']
     lines.append(f"{'C_L':>6} {'ka':>4} {'v_A km/h':>9} {'l1':>9}  type           mm*sqrt")
     for r in report['across_lift']:
@@ -283,7 +346,7 @@ def write_hopf_figure(report: Mapping[str, Any], path) -> None:
                 va * ratio,
                 coef * np.sqrt(ratio - 1) * 1e3,
                 color=colour,
-                label=f'{name}: normal form, {coef * 1e3:.1f} mm * sqrt(v/v_A - 1)',
+                label=f'{name}: predicted, {coef * 1e3:.1f} mm * sqrt(v/v_A - 1)',
             )
         pts = [
             (r['speed_kmh'], r['simulated_amplitude_m'])

@@ -52,6 +52,8 @@ __all__ = [
     'touch_speed',
     'amplitude_coefficient_fit',
     'linear_growth_rate',
+    'Runaway',
+    'runaway',
 ]
 
 
@@ -294,14 +296,24 @@ def effective_critical_speed_A(p: MaglevParams, control_rate: float | None, dela
     return sp.sampled_critical_speeds(p, control_rate, delay_steps).A.speed
 
 
-def _mode_shape(p: MaglevParams, speed: float) -> tuple[np.ndarray, float]:
-    """Real start direction along the oscillatory mode (gap component 1) and its period (s)."""
+def _mode_shape(
+    p: MaglevParams, speed: float, mode: str = 'oscillatory'
+) -> tuple[np.ndarray, float]:
+    """
+    Real start direction along a mode (gap component 1) and the cycle length (s).
+
+    ``mode='oscillatory'``: the complex pair, its period. ``'static'``: the real root, and the
+    pair's period (cycles then only pace the peak bookkeeping).
+    """
     _, x0 = loop_rhs(p, speed)
     a, b, k = ph.state_space(p, x0[2])
     lam, vec = np.linalg.eig(a + b[:, None] * k[None, :])
     j = int(np.argmax(lam.imag))
+    period = 2.0 * math.pi / float(lam[j].imag) if lam[j].imag > 0 else 1.0
+    if mode == 'static':
+        j = int(np.argmin(np.abs(lam.imag) + 1e9 * (np.abs(lam.imag) > 1e-9)))
     q = vec[:, j] / vec[0, j]
-    return q.real, 2.0 * math.pi / float(lam[j].imag)
+    return q.real, period
 
 
 def _simulate_peaks(
@@ -314,18 +326,24 @@ def _simulate_peaks(
     delay_steps: int,
     dt: float,
     substeps: int,
+    signs=None,
+    mode: str = 'oscillatory',
+    touch_out: list | None = None,
 ):
     """Per-cycle peak |Z - delta0| of runs started at ``starts`` (m); and which touched a limit."""
     g, fc, m, r, d0, kp, kd, ka, lift, v0, i0 = _constants(p, speed)
-    shape, period = _mode_shape(p, speed)
+    shape, period = _mode_shape(p, speed, mode)
     n = starts.size
-    z = d0 + starts * shape[0]
-    w = starts * shape[1]
-    i = i0 + starts * shape[2]
+    amp = starts if signs is None else starts * signs
+    z = d0 + amp * shape[0]
+    w = amp * shape[1]
+    i = i0 + amp * shape[2]
     vlim = limits.voltage_limit
     lift_acc = lift / m
     two_fc = 2.0 * fc
     touched = np.zeros(n, dtype=bool)
+    touch_time = np.full(n, np.nan)
+    touch_kind = np.zeros(n, dtype=int)  # 1 rail contact, 2 lower stop
     steps = int(round(duration / dt))
     cycle = max(1, int(round(period / dt)))
     cycles = steps // cycle
@@ -366,18 +384,97 @@ def _simulate_peaks(
             low = z <= limits.contact_gap
             high = z >= limits.stop_gap
             if low.any() or high.any():
+                first_touch = (low | high) & ~touched
+                if first_touch.any():
+                    touch_time[first_touch] = (k + 1) * dt
+                    touch_kind[first_touch & low] = 1
+                    touch_kind[first_touch & high] = 2
                 touched |= low | high
                 z = np.clip(z, limits.contact_gap, limits.stop_gap)
                 w = np.where(low, np.maximum(w, 0.0), np.where(high, np.minimum(w, 0.0), w))
             if limits.unipolar_current:
                 i = np.maximum(i, 0.0)
+        if mode == 'static' and touched.all():
+            break  # every runaway has ended at a limit
         running = np.maximum(running, np.abs(z - d0))
         if (k + 1) % cycle == 0:
             j = (k + 1) // cycle - 1
             if j < cycles:
                 peaks[j] = running
             running = np.zeros(n)
+    if touch_out is not None:
+        touch_out.extend([touch_time, touch_kind])
     return peaks, touched, cycle * dt
+
+
+class Runaway(NamedTuple):
+    """
+    Past critical speed B: where each start ends and when.
+
+    Attributes
+    ----------
+    offsets : ndarray, m
+        Starting gap offsets along the static mode (> 0: gap larger, magnet lower).
+    time : ndarray, s
+        First time at the rail or the stop (NaN: neither within the run).
+    limit : list of str
+        ``'rail'``, ``'stop'`` or ``'none'`` per start.
+    growth_rate : float, 1/s
+        The linearised loop's real root at that speed (its e-folding rate).
+    predicted_time : ndarray, s
+        ``ln(distance to the limit / |offset|) / growth_rate`` (the linear runaway).
+
+    """
+
+    offsets: np.ndarray
+    time: np.ndarray
+    limit: list
+    growth_rate: float
+    predicted_time: np.ndarray
+
+
+def runaway(
+    p: MaglevParams,
+    speed: float,
+    offsets: Sequence[float],
+    *,
+    duration: float = 120.0,
+    control_rate: float | None = None,
+    delay_steps: int = 0,
+    limits: PlantLimits | None = None,
+) -> Runaway:
+    """
+    Simulate the loop past critical speed B (a positive real root) from small gap offsets.
+
+    Past B no other equilibrium exists (with the feed-forward bias the only one is the nominal
+    gap: ``(Z - delta0)*(kp - R*I0/delta0) = 0``), so a start on either side drifts away until a
+    limit stops it: a larger gap drifts to the lower stop, a smaller one onto the rail.
+    """
+    limits = PlantLimits() if limits is None else limits
+    offsets = np.asarray(offsets, dtype=float)
+    if control_rate is None:
+        dt, sub = 1e-3, 4
+        eig = ph.closed_loop_eigenvalues(p, speed)
+        rate = float(np.where(np.abs(eig.imag) < 1e-9, eig.real, -np.inf).max())
+    else:
+        dt, sub = 1.0 / control_rate, 2
+        mu = sp.sampled_eigenvalues(p, speed, control_rate, delay_steps)
+        s = sp.s_plane(mu, control_rate)
+        rate = float(np.where(np.abs(s.imag) < 1e-9, s.real, -np.inf).max())
+    touch: list = []
+    _simulate_peaks(
+        p, limits, speed, np.abs(offsets), duration, control_rate, delay_steps, dt, sub,
+        signs=np.sign(offsets), mode='static', touch_out=touch,
+    )
+    time_, kind = touch
+    d0 = float(p.nominal_gap)
+    distance = np.where(offsets > 0, limits.stop_gap - d0, d0 - limits.contact_gap)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        predicted = np.log(distance / np.abs(offsets)) / rate if rate > 0 else np.full_like(
+            offsets, np.inf
+        )
+    names = ['none', 'rail', 'stop']
+    return Runaway(offsets, time_, [names[k] for k in kind], rate, predicted)
 
 
 def envelope_growth(
