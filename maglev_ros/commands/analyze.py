@@ -398,6 +398,24 @@ class _Parser(argparse.ArgumentParser):
         raise ConfigError(f'{message} (see: {self.prog} --help)')
 
 
+def _add_config_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--config``, ``--scenario`` and ``--set`` (one parameter set, as ``maglev run``)."""
+    parser.add_argument(
+        '--config', metavar='FILE', help='ROS parameter file (default: msg_config/params.yaml)'
+    )
+    parser.add_argument(
+        '--scenario', metavar='FILE', help='scenario parameter file (layered over --config)'
+    )
+    parser.add_argument(
+        '--set',
+        dest='overrides',
+        metavar='NAME=VALUE',
+        action='append',
+        default=[],
+        help='override one parameter (repeatable)',
+    )
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog='maglev analyze',
@@ -432,20 +450,7 @@ def _build_parser() -> argparse.ArgumentParser:
         'B (static), hold (the lift exceeds the weight first: the magnet cannot be '
         'held beyond that speed), null (stable up to --max-speed).',
     )
-    crit.add_argument(
-        '--config', metavar='FILE', help='ROS parameter file (default: msg_config/params.yaml)'
-    )
-    crit.add_argument(
-        '--scenario', metavar='FILE', help='scenario parameter file (layered over --config)'
-    )
-    crit.add_argument(
-        '--set',
-        dest='overrides',
-        metavar='NAME=VALUE',
-        action='append',
-        default=[],
-        help='override one parameter (repeatable)',
-    )
+    _add_config_options(crit)
     crit.add_argument(
         '--max-speed',
         dest='max_speed_kmh',
@@ -473,16 +478,7 @@ def _build_parser() -> argparse.ArgumentParser:
         'the speed above which the oscillation reaches the rail (docs/analysis.md). Takes a '
         'few minutes: progress on stderr.',
     )
-    hop.add_argument('--config', metavar='FILE', help='ROS parameter file')
-    hop.add_argument('--scenario', metavar='FILE', help='scenario parameter file')
-    hop.add_argument(
-        '--set',
-        dest='overrides',
-        metavar='NAME=VALUE',
-        action='append',
-        default=[],
-        help='override one parameter (repeatable)',
-    )
+    _add_config_options(hop)
     hop.add_argument('--png', metavar='OUT.png', help='write the amplitude-vs-speed figure')
     hop.add_argument(
         '--no-touch', action='store_true', help='skip the search for the touch speed'
@@ -508,12 +504,7 @@ def _build_parser() -> argparse.ArgumentParser:
         '--lift-coefficient-range', metavar='LOW,HIGH', default=None,
         help='lift coefficients to cover (default: the configured lift_coefficient)',
     )
-    des.add_argument('--config', metavar='FILE', help='ROS parameter file')
-    des.add_argument('--scenario', metavar='FILE', help='scenario parameter file')
-    des.add_argument(
-        '--set', dest='overrides', metavar='NAME=VALUE', action='append', default=[],
-        help='override one parameter (repeatable)',
-    )
+    _add_config_options(des)
     des.add_argument('--png', metavar='OUT.png', help='write the feasible-region figure')
     des.add_argument('--json', action='store_true', help='print one JSON object instead of text')
     sub.add_parser(
