@@ -8,7 +8,7 @@ export FASTDDS_BUILTIN_TRANSPORTS ?= SHM
 # One BLAS thread: batched 3x3 matrix exponentials are 30x slower with thread oversubscription.
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup demo test bench clean
+.PHONY: setup vulkan demo test bench clean
 
 $(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,17 @@ $(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml
 	touch $@
 
 setup: $(VENV)/.installed
+
+# rerun's headless viewer (screenshot tests and `maglev view --screenshot`) renders with Vulkan;
+# Debian's software driver (llvmpipe) is enough. Installed where we are root with apt, best effort:
+# without it the screenshot tests skip and say why.
+vulkan:
+	@if ! ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] \
+	    && command -v apt-get >/dev/null 2>&1; then \
+	  (apt-get install -y -q mesa-vulkan-drivers >/dev/null 2>&1 \
+	   || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q mesa-vulkan-drivers >/dev/null 2>&1)) \
+	  || echo "mesa-vulkan-drivers not installed: the rerun screenshot tests will skip"; \
+	fi
 
 # The main job: the study reproduced, then the ROS graph driven through the 1 kHz loop's critical
 # speed A (every node its own process), recorded to MCAP, viewed in rerun, and re-analysed offline.
@@ -30,7 +41,7 @@ demo: setup
 	$(BIN)/maglev analyze log out/demo/ramp_A.mcap --out out/demo
 	@echo "demo outputs: out/figures/*.png, out/demo/ (MCAP log, rerun .rrd, summary, eigenvalues-vs-speed PNG)"
 
-test: setup
+test: setup vulkan
 	$(BIN)/python -m pytest -q tests
 
 bench: setup

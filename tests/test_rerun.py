@@ -157,7 +157,7 @@ def rows(rrd: Path) -> tuple[dict[str, int], dict[str, list[int]]]:
 def test_log_to_rrd(tmp_path, log, maglev_cmd):
     out = tmp_path / 'log.rrd'
     r = subprocess.run(
-        maglev_cmd + ['view', str(log), '--rrd', str(out)],
+        maglev_cmd + ['view', str(log), '--rrd', str(out), '--view-rate', '0'],
         capture_output=True,
         text=True,
         timeout=120,
@@ -191,7 +191,7 @@ def test_points_are_the_eigenvalues(tmp_path, log):
     from maglev_ros.io.rerun_view import convert_mcap
 
     out = tmp_path / 'b.rrd'
-    counts, report = convert_mcap(log, out)
+    counts, report = convert_mcap(log, out, view_rate=0.0)
     assert report.complete and counts['plant/gap'] == N
     for chunk in RrdReader(out).stream():
         if chunk.entity_path == '/monitor/eigenvalues/model' and not chunk.is_static:
@@ -208,7 +208,7 @@ def test_points_are_the_eigenvalues(tmp_path, log):
 def test_live_bridge_to_rrd(ros_env, tmp_path, maglev_cmd):
     out = tmp_path / 'live.rrd'
     view = subprocess.Popen(
-        maglev_cmd + ['view', '--rrd', str(out)],
+        maglev_cmd + ['view', '--rrd', str(out), '--view-rate', '0'],
         env=ros_env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -259,5 +259,109 @@ def test_spawn_gives_the_viewer_path_to_the_spawn_only(monkeypatch):
     monkeypatch.setenv('PATH', '/usr/bin:/bin')
     venv_viewer = str(Path(sys.executable).parent / 'rerun')
     with rerun_view.RerunView('spawn') as view:
-        assert spawns == [{'recording': view.rec, 'executable_path': venv_viewer}]
+        assert len(spawns) == 1
+        assert spawns[0]['recording'] is view.rec
+        assert spawns[0]['executable_path'] == venv_viewer
+        assert spawns[0]['default_blueprint'] is not None  # the layout goes with the stream
     assert os.environ['PATH'] == '/usr/bin:/bin'
+
+
+# --- the layout (blueprint), the view rate, size ------------------------------------------------
+
+
+def test_default_view_rate_keeps_every_tenth_1khz_sample(tmp_path, log):
+    from maglev_ros.io.rerun_view import convert_mcap
+
+    out = tmp_path / 'rate.rrd'
+    convert_mcap(log, out)  # default 100 Hz
+    counts, times = rows(out)
+    assert counts['/plant/gap'] == N // 10
+    assert sorted(times['/plant/gap']) == [T.stamp_of_step(k, 1000.0) for k in range(0, N, 10)]
+    assert counts['/gap/gap_mm'] == N // 10
+    n_mon = N // MONITOR_EVERY
+    assert counts['/monitor/eig/model_pair_real'] == n_mon  # 10 Hz series are kept whole
+    assert counts['/real_parts/pair/sampled_model'] == n_mon
+
+
+def test_story_series_are_in_display_units(tmp_path, log):
+    from maglev_ros.io.rerun_view import convert_mcap
+
+    out = tmp_path / 'units.rrd'
+    convert_mcap(log, out, view_rate=0.0)
+    mcap = {m.topic: m for m in mcap_io.McapRecordingReader(log).messages([T.PLANT_STATE])}
+    assert mcap
+    first = {}
+    for chunk in RrdReader(out).stream():
+        if chunk.is_static or chunk.entity_path not in ('/gap/gap_mm', '/plant/gap'):
+            continue
+        batch = chunk.to_record_batch()
+        col = next(c for c in batch.schema.names if 'scalars' in c.lower())
+        first.setdefault(chunk.entity_path, batch.column(col)[0].as_py()[0])
+    assert first['/gap/gap_mm'] == pytest.approx(1e3 * first['/plant/gap'], rel=1e-12)
+
+
+def _blueprint_views(rrd: Path) -> dict[str, tuple[str, str]]:
+    reader = RrdReader(rrd)
+    stores = reader.blueprints()
+    assert stores, 'no blueprint in the .rrd'
+    views = {}
+    for chunk in reader.stream(store=stores[0]):
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if 'ViewBlueprint:display_name' in names:
+            name = batch.column('ViewBlueprint:display_name').to_pylist()[0][0]
+            kind = batch.column('ViewBlueprint:class_identifier').to_pylist()[0][0]
+            origin = batch.column('ViewBlueprint:space_origin').to_pylist()[0][0]
+            views[name] = (kind, origin)
+    return views
+
+
+def test_every_rrd_carries_the_layout(tmp_path, log, ros_env, maglev_cmd):
+    from maglev_ros.io.rerun_blueprint import S_PLANE, VIEWS
+    from maglev_ros.io.rerun_view import convert_mcap
+
+    out = tmp_path / 'layout.rrd'
+    convert_mcap(log, out)
+    views = _blueprint_views(out)
+    assert {name: origin for name, (_, origin) in views.items()} == {
+        name: f'/{origin}' for name, origin in VIEWS.items()
+    }
+    assert views['s-plane (1/s)'][0] == '2D' and views['Diagnostics'][0] == 'TextLog'
+    assert views['Gap (mm)'] == ('TimeSeries', '/gap')
+    assert S_PLANE == 'monitor/eigenvalues'
+    # the live bridge's file too
+    live = tmp_path / 'live_layout.rrd'
+    view = subprocess.Popen(
+        maglev_cmd + ['view', '--rrd', str(live)],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        pub = subprocess.run(
+            [sys.executable, str(HELPERS / 'fake_publisher.py'), '200', '1000', 'nowait=/clock'],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=90,
+        )
+        assert pub.returncode == 0, pub.stderr
+        view.send_signal(signal.SIGINT)
+        view.communicate(timeout=30)
+    finally:
+        if view.poll() is None:
+            view.kill()
+    assert set(_blueprint_views(live)) == set(VIEWS)
+
+
+def test_bad_view_rate_is_one_line_exit_2(tmp_path, log, maglev_cmd):
+    out = tmp_path / 'bad.rrd'
+    r = subprocess.run(
+        maglev_cmd + ['view', str(log), '--rrd', str(out), '--view-rate', '-1'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "'--view-rate'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()

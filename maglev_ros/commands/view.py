@@ -12,6 +12,7 @@ Timeline ``sim_time`` from the message stamps; entity tree in :mod:`maglev_ros.i
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 import sys
 
@@ -35,6 +36,21 @@ def build_parser() -> argparse.ArgumentParser:
         '--topics', nargs='+', metavar='TOPIC', help='only these topics (log conversion)'
     )
     p.add_argument('--duration', type=float, help='live mode: stop after S seconds')
+    p.add_argument(
+        '--screenshot',
+        metavar='OUT.png',
+        help='with --rrd: also save a screenshot of the layout (headless viewer, needs Vulkan)',
+    )
+    p.add_argument(
+        '--at', type=float, metavar='S', help='time cursor of --screenshot (s of stamps)'
+    )
+    p.add_argument(
+        '--view-rate',
+        type=float,
+        metavar='HZ',
+        default=None,
+        help='rate at which the 1 kHz series are kept (default 100; 0: every sample)',
+    )
     return p
 
 
@@ -48,11 +64,24 @@ def main(argv: list[str]) -> int:
         print(f'maglev view: error: {exc}', file=sys.stderr)
         return 2
     sink = 'rrd' if args.rrd else 'spawn' if args.spawn else 'connect'
+    rate = rerun_view.VIEW_RATE if args.view_rate is None else args.view_rate
+    if not (rate >= 0 and math.isfinite(rate)):
+        raise ConfigError(
+            f"invalid value for '--view-rate': {args.view_rate!r}; allowed: a number >= 0 (Hz; "
+            '0: every sample)'
+        )
+    if args.screenshot and not (args.rrd and args.path):
+        raise ConfigError("'--screenshot' needs a log and --rrd OUT.rrd (it shoots that file)")
+    if args.screenshot and not str(args.screenshot).endswith('.png'):
+        raise ConfigError(
+            f"invalid value for '--screenshot': {args.screenshot!r}; allowed: a path ending in "
+            '.png'
+        )
     if args.path is None:
         from maglev_ros.ros.nodes.rerun_bridge_node import run
 
         return run(
-            {'sink': sink, 'rrd_path': args.rrd, 'url': args.connect or None},
+            {'sink': sink, 'rrd_path': args.rrd, 'url': args.connect or None, 'view_rate': rate},
             duration=args.duration,
         )
     path = Path(args.path)
@@ -62,9 +91,11 @@ def main(argv: list[str]) -> int:
 
     try:
         if sink == 'rrd':
-            counts, report = rerun_view.convert_mcap(path, args.rrd, topics=args.topics)
+            counts, report = rerun_view.convert_mcap(
+                path, args.rrd, topics=args.topics, view_rate=rate
+            )
         else:
-            counts, report = _show(path, sink, args.connect, args.topics)
+            counts, report = _show(path, sink, args.connect, args.topics, rate)
     except (mcap_io.McapError, rerun_view.RerunSinkError) as exc:
         print(f'maglev view: error: {exc}', file=sys.stderr)
         return 2
@@ -76,14 +107,23 @@ def main(argv: list[str]) -> int:
         )
     where = args.rrd if sink == 'rrd' else 'the viewer'
     print(f'maglev view: {sum(counts.values())} samples in {len(counts)} entities to {where}')
+    if args.screenshot:
+        from maglev_ros.io import rerun_screenshot
+
+        try:
+            rerun_screenshot.screenshot(args.rrd, args.screenshot, args.at)
+        except rerun_screenshot.ScreenshotError as exc:
+            print(f'maglev view: error: {exc}', file=sys.stderr)
+            return 2
+        print(f'maglev view: screenshot {args.screenshot}')
     return 0 if report.complete else 1
 
 
-def _show(path: Path, sink: str, url: str | None, topics):
+def _show(path: Path, sink: str, url: str | None, topics, view_rate: float):
     from maglev_ros.io import mcap_io, rerun_view
 
     reader = mcap_io.McapRecordingReader(path)
-    with rerun_view.RerunView(sink, url=url or None) as view:
+    with rerun_view.RerunView(sink, url=url or None, view_rate=view_rate) as view:
         schema = {}
         for m in reader.messages(topics):
             if m.topic not in schema:

@@ -41,6 +41,16 @@ __all__ = [
 
 INSTALL_HINT = 'rerun-sdk is not installed; install it with: pip install rerun-sdk==0.41.0'
 TIMELINE = 'sim_time'
+KMH = 3.6
+VIEW_RATE = 100.0
+"""Hz: default rate of the viewed 1 kHz series (0: every sample)."""
+REFERENCE_PERIOD_NS = 1_000_000_000
+"""Constant reference lines (nominal gap, limits, zero) are logged once per second of stamps."""
+INTERVAL_SHOWN = 0.2
+"""The data prediction's 90 % interval is drawn while narrower than this fraction of it."""
+TRAIL_PERIOD_NS = 1_000_000_000
+TRAIL_POINTS = 300
+"""The s-plane trail: one data estimate per second of stamps, the last 300 (5 min)."""
 
 _PREFIX = {
     T.PLANT_STATE: 'plant',
@@ -105,6 +115,11 @@ class RerunView:
         Viewer address for ``sink='connect'``.
     flush_samples : int
         Buffered samples per entity before they are sent as one column batch.
+    view_rate : float, Hz
+        Rate at which the 1 kHz series are kept (:data:`VIEW_RATE`; 0: every sample). The
+        10 Hz monitor series are below it and kept whole.
+    nominal_gap, contact_gap, stop_gap : float, m
+        Reference lines of the gap view.
     application_id : str
         rerun application id.
 
@@ -124,46 +139,117 @@ class RerunView:
         flush_samples: int = 2000,
         application_id: str = 'maglev_ros',
         recording_id: str | None = None,
+        view_rate: float = VIEW_RATE,
+        nominal_gap: float = 0.01,
+        contact_gap: float = 0.002,
+        stop_gap: float = 0.03,
     ):
         rr = require_rerun()
         import numpy as np
 
+        from maglev_ros.io import rerun_blueprint
+
+        if not (view_rate >= 0 and math.isfinite(view_rate)):
+            raise ValueError(f'view_rate must be >= 0 Hz (0: full rate), got {view_rate!r}')
         self._rr = rr
         self._np = np
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.sink = sink
+        layout = rerun_blueprint.blueprint(TIMELINE)
         try:
             if sink == 'rrd':
                 if path is None:
                     raise ValueError("sink 'rrd' needs a path")
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
-                self.rec.save(str(path))
+                self.rec.save(str(path), default_blueprint=layout)
             elif sink == 'spawn':
                 # the viewer of the pinned rerun-sdk (next to this interpreter), given to this
                 # spawn only: the process-wide PATH stays as it was (its children inherit it)
-                rr.spawn(recording=self.rec, executable_path=viewer_executable())
+                rr.spawn(
+                    recording=self.rec,
+                    executable_path=viewer_executable(),
+                    default_blueprint=layout,
+                )
             elif sink == 'connect':
-                if url:
-                    self.rec.connect_grpc(url)
-                else:
-                    self.rec.connect_grpc()
+                self.rec.connect_grpc(url or None, default_blueprint=layout)
             elif sink == 'memory':
                 self.memory = self.rec.memory_recording()
+                self.rec.send_blueprint(layout)
             else:
                 raise ValueError(f"sink '{sink}' not one of rrd, spawn, connect, memory")
         except (RuntimeError, OSError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise RerunSinkError(f'rerun {sink}: {first}') from None
         self._flush_samples = int(flush_samples)
+        # 1 kHz series are kept at view_rate: the pair oscillates at ~1 Hz, and 100 samples per
+        # cycle draw its peaks within 0.05 % (1 - cos(pi/100)); the recording keeps full rate
+        self._period_ns = int(round(1e9 / view_rate)) if view_rate > 0 else 0
+        self._last_kept: dict[str, int] = {}
+        self._refs = {
+            'gap/nominal_mm': 1e3 * nominal_gap,
+            'gap/rail_contact_mm': 1e3 * contact_gap,
+            'gap/lower_stop_mm': 1e3 * stop_gap,
+            'real_parts/pair/zero': 0.0,
+        }
+        self._trail: list[tuple[float, float, float]] = []
+        self._last_speed = math.nan
+        self._last_plant_stamp: int | None = None
+        self._trail_stamp = None
         self._buf: dict[str, tuple[list[int], list[float]]] = {}
         self._flags: dict[str, tuple[int, str]] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
         self._decoders: dict[str, object] = {}
+        self._style(rerun_blueprint)
+
+    def _style(self, layout) -> None:
+        """Log the layout's static styles: legend names, colours, widths; the s-plane axes."""
+        rr = self._rr
+        for series in layout.SERIES:
+            rr.log(
+                series.path,
+                rr.SeriesLines(
+                    colors=[layout.COLOURS[series.colour]],
+                    names=[series.name],
+                    widths=[series.width],
+                ),
+                static=True,
+                recording=self.rec,
+            )
+        rr.log(
+            f'{layout.S_PLANE}/axes',
+            rr.LineStrips2D(
+                [[(0.0, -9.0), (0.0, 9.0)], [(-7.0, 0.0), (1.5, 0.0)]],
+                colors=[layout.COLOURS['grey']],
+                radii=0.015,
+                labels=['imaginary axis', 'real axis'],
+            ),
+            static=True,
+            recording=self.rec,
+        )
+        self._point_style = {
+            'model': layout.COLOURS['blue'],
+            'continuous': layout.COLOURS['green'],
+            'data': layout.COLOURS['orange'],
+        }
 
     # -- scalars
-    def scalar(self, entity: str, stamp_ns: int, value: float) -> None:
-        """Buffer one scalar sample of ``entity`` at ``stamp_ns`` (sim time, ns)."""
+    def scalar(
+        self, entity: str, stamp_ns: int, value: float, period_ns: int | None = None
+    ) -> None:
+        """
+        Buffer one scalar sample of ``entity`` at ``stamp_ns`` (sim time, ns).
+
+        Samples closer than ``period_ns`` (default: one view-rate period) to the last one kept
+        of the same entity are dropped.
+        """
+        period = self._period_ns if period_ns is None else period_ns
+        if period:
+            last = self._last_kept.get(entity)
+            # half a 1 kHz step of slack: stamps are whole steps, the period may not be
+            if last is not None and stamp_ns - last < period - 500_000:
+                return
+            self._last_kept[entity] = stamp_ns
         times, values = self._buf.setdefault(entity, ([], []))
         times.append(int(stamp_ns))
         values.append(float(value))
@@ -199,6 +285,7 @@ class RerunView:
         for name, value in values.items():
             if value is not None and math.isfinite(value):
                 self.scalar(f'{prefix}/{name}', stamp_ns, value)
+        self._story(topic, stamp_ns, values)
         if topic == T.MONITOR_EIGENVALUES:
             self._eigenvalues(stamp_ns, values)
             damping = values.get('data_pair_damping')
@@ -208,6 +295,67 @@ class RerunView:
             frac = values.get('speed_margin_fraction')
             if frac is not None and math.isfinite(frac):
                 self.scalar('monitor/margin', stamp_ns, 100.0 * frac)
+
+    def _story(self, topic: str, stamp_ns: int, values: Mapping[str, float]) -> None:
+        """Log the layout's series (display units) from one message's channels."""
+        out: list[tuple[str, float | None]] = []
+        get = values.get
+        if topic == T.PLANT_STATE:
+            self._last_plant_stamp = stamp_ns
+            gap, current = get('gap'), get('current')
+            out += [('gap/gap_mm', None if gap is None else 1e3 * gap)]
+            out += [('electrical/current_A', current)]
+            for ref, value in self._refs.items():
+                if ref.startswith('gap/'):
+                    self.scalar(ref, stamp_ns, value, period_ns=REFERENCE_PERIOD_NS)
+        elif topic == T.CONTROLLER_COMMAND:
+            out += [('electrical/voltage_V', get('voltage'))]
+        elif topic == T.AERO_STATE:
+            speed = get('speed')
+            if speed is not None and math.isfinite(speed):
+                self._last_speed = speed
+            out += [('speed/speed_kmh', None if speed is None else KMH * speed)]
+        elif topic == T.MONITOR_MARGINS:
+            for key, path in (
+                ('critical_speed_A', 'critical_A_sampled'),
+                ('continuous_critical_speed_A', 'critical_A_continuous'),
+                ('critical_speed_B', 'critical_B_sampled'),
+                ('continuous_critical_speed_B', 'critical_B_continuous'),
+                ('data_critical_speed', 'data_prediction'),
+                ('data_critical_speed_low', 'data_prediction_low'),
+                ('data_critical_speed_high', 'data_prediction_high'),
+            ):
+                v = get(key)
+                out.append((f'speed/{path}_kmh', None if v is None else KMH * v))
+            low, high, mid = (
+                get('data_critical_speed_low'), get('data_critical_speed_high'),
+                get('data_critical_speed'),
+            )
+            if None not in (low, high, mid) and not (high - low) <= INTERVAL_SHOWN * mid:
+                # an interval wider than that says nothing and squashes the speed axis
+                out = [o for o in out if not o[0].endswith(('_low_kmh', '_high_kmh'))]
+            out.append(('status/level', get('level')))
+        elif topic == T.MONITOR_EIGENVALUES:
+            out += [
+                ('real_parts/pair/sampled_model', get('model_pair_real')),
+                ('real_parts/pair/continuous_model', get('model_continuous_pair_real')),
+                ('real_parts/root/sampled_model', get('model_real_root')),
+            ]
+            self.scalar('real_parts/pair/zero', stamp_ns, 0.0, period_ns=REFERENCE_PERIOD_NS)
+            if get('data_valid', 1.0):
+                re_, sd = get('data_pair_real'), get('data_pair_real_std')
+                out += [
+                    ('real_parts/pair/data', re_),
+                    ('real_parts/root/data', get('data_real_root')),
+                ]
+                if re_ is not None and sd is not None:
+                    out += [
+                        ('real_parts/pair/data_plus_2sigma', re_ + 2.0 * sd),
+                        ('real_parts/pair/data_minus_2sigma', re_ - 2.0 * sd),
+                    ]
+        for path, value in out:
+            if value is not None and math.isfinite(value):
+                self.scalar(path, stamp_ns, float(value))
 
     def _eigenvalues(self, stamp_ns: int, values: Mapping[str, float]) -> None:
         rr = self._rr
@@ -225,11 +373,50 @@ class RerunView:
                 self.rec.set_time(TIMELINE, duration=self._np.timedelta64(int(stamp_ns), 'ns'))
                 rr.log(
                     f'monitor/eigenvalues/{label}',
-                    rr.Points2D(points, radii=0.05),
+                    rr.Points2D(points, radii=0.12, colors=[self._point_style[label]]),
                     recording=self.rec,
                 )
                 entity = f'monitor/eigenvalues/{label}'
                 self.counts[entity] = self.counts.get(entity, 0) + 1
+                if label == 'data':
+                    self._data_extras(stamp_ns, values, re_, im)
+
+    def _data_extras(self, stamp_ns: int, values: Mapping[str, float], re_, im) -> None:
+        """Log the data pair's +-2 sigma box and the trail of past estimates (colour: speed)."""
+        rr, np = self._rr, self._np
+        if re_ is None or im is None or not (math.isfinite(re_) and math.isfinite(im)):
+            return
+        sd_re = values.get('data_pair_real_std')
+        sd_im = values.get('data_pair_imag_std')
+        if sd_re is not None and sd_im is not None and math.isfinite(sd_re + sd_im):
+            half = (max(2.0 * sd_re, 1e-3), max(2.0 * sd_im, 1e-3))
+            rr.log(
+                'monitor/eigenvalues/data_2sigma',
+                rr.Boxes2D(
+                    centers=[(re_, im), (re_, -im)],
+                    half_sizes=[half, half],
+                    colors=[self._point_style['data']],
+                ),
+                recording=self.rec,
+            )
+        # one trail point per TRAIL_PERIOD of stamps, the last TRAIL_POINTS of them, re-sent as
+        # one batch: the trail shows where the estimate came from without a growing log
+        if self._trail_stamp is not None and stamp_ns - self._trail_stamp < TRAIL_PERIOD_NS:
+            return
+        self._trail_stamp = stamp_ns
+        self._trail.append((re_, im, float(self._last_speed)))
+        del self._trail[:-TRAIL_POINTS]
+        speeds = np.array([t[2] for t in self._trail])
+        lo, hi = float(np.nanmin(speeds)), float(np.nanmax(speeds))
+        frac = (speeds - lo) / (hi - lo) if hi > lo else np.zeros_like(speeds)
+        colours = [(int(40 + 200 * f), int(60 + 60 * (1 - f)), int(220 - 180 * f)) for f in frac]
+        rr.log(
+            'monitor/eigenvalues/trail',
+            rr.Points2D(
+                [(t[0], t[1]) for t in self._trail], radii=0.06, colors=colours
+            ),
+            recording=self.rec,
+        )
 
     def diagnostics(self, stamp_ns: int, statuses: Iterable[tuple[int, str, str]]) -> None:
         """
@@ -287,6 +474,9 @@ class RerunView:
             return
         self._closed = True
         try:
+            if self._last_plant_stamp is not None:  # the reference lines reach the last sample
+                for ref, value in self._refs.items():
+                    self.scalar(ref, self._last_plant_stamp, value, period_ns=0)
             self.flush()
             self.rec.flush(timeout_sec=10.0)
         except RuntimeError as exc:
@@ -306,7 +496,11 @@ class RerunView:
 
 
 def convert_mcap(
-    mcap_path: str | Path, rrd_path: str | Path, *, topics: Iterable[str] | None = None
+    mcap_path: str | Path,
+    rrd_path: str | Path,
+    *,
+    topics: Iterable[str] | None = None,
+    view_rate: float = VIEW_RATE,
 ):
     """
     Convert an MCAP log to an ``.rrd`` file; returns ``(entity counts, read report)``.
@@ -316,7 +510,8 @@ def convert_mcap(
     from maglev_ros.io import mcap_io
 
     reader = mcap_io.McapRecordingReader(mcap_path)
-    with RerunView('rrd', path=rrd_path) as view:
+    # whole-run column batches: a file is loaded, not watched (fewer, larger chunks)
+    with RerunView('rrd', path=rrd_path, view_rate=view_rate, flush_samples=20000) as view:
         schema_by_topic: dict[str, str] = {}
         for m in reader.messages(topics):
             text = schema_by_topic.get(m.topic)

@@ -41,7 +41,11 @@ class RerunBridgeNode(Node):
     """Thin wrapper: topic callbacks -> RerunView."""
 
     def __init__(
-        self, sink: str | None = None, rrd_path: str | None = None, url: str | None = None
+        self,
+        sink: str | None = None,
+        rrd_path: str | None = None,
+        url: str | None = None,
+        view_rate: float | None = None,
     ):
         super().__init__('rerun_bridge')
         self.declare_parameter(
@@ -61,9 +65,20 @@ class RerunBridgeNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
             ),
         )
+        self.declare_parameter(
+            'view_rate',
+            float(view_rate if view_rate is not None else rerun_view.VIEW_RATE),
+            ParameterDescriptor(
+                description='Hz at which the 1 kHz series are viewed (0: every sample)',
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=100000.0)],
+            ),
+        )
         gp = self.get_parameter
         self.view = rerun_view.RerunView(
-            gp('sink').value, path=gp('rrd_path').value or None, url=gp('url').value or None
+            gp('sink').value,
+            path=gp('rrd_path').value or None,
+            url=gp('url').value or None,
+            view_rate=gp('view_rate').value,
         )
         self.malformed = dict.fromkeys(JOINT_STATE_TOPICS, 0)
         for topic in JOINT_STATE_TOPICS:
@@ -78,11 +93,14 @@ class RerunBridgeNode(Node):
         self.create_subscription(
             DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, _qos(T.DIAGNOSTICS)
         )
-        self.create_timer(
-            gp('flush_period').value,
-            self.view.flush,
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
+        if gp('sink').value != 'rrd':
+            # live: send every flush_period; a file is sent in batches of flush_samples (fewer,
+            # larger chunks: rerun loads it faster) and at the end
+            self.create_timer(
+                gp('flush_period').value,
+                self.view.flush,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
         self.get_logger().info(
             f'streaming {len(JOINT_STATE_TOPICS) + 1} topics to rerun ({gp("sink").value})'
         )
