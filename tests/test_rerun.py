@@ -205,10 +205,10 @@ def test_points_are_the_eigenvalues(tmp_path, log):
         pytest.fail('no eigenvalue points')
 
 
-def test_live_bridge_to_rrd(ros_env, tmp_path, maglev_cmd):
-    out = tmp_path / 'live.rrd'
+def _live_bridge_to_rrd(ros_env, maglev_cmd, out: Path, steps: int, extra=()) -> dict:
+    """Run ``maglev view --rrd OUT`` on the fake publisher's ``steps`` steps; its last report."""
     view = subprocess.Popen(
-        maglev_cmd + ['view', '--rrd', str(out), '--view-rate', '0'],
+        maglev_cmd + ['view', '--rrd', str(out), *extra],
         env=ros_env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -216,20 +216,27 @@ def test_live_bridge_to_rrd(ros_env, tmp_path, maglev_cmd):
     )
     try:
         pub = subprocess.run(
-            [sys.executable, str(HELPERS / 'fake_publisher.py'), '500', '1000', 'nowait=/clock'],
+            [sys.executable, str(HELPERS / 'fake_publisher.py'), str(steps), '1000']
+            + ['nowait=/clock'],
             env=ros_env,
             capture_output=True,
             text=True,
             timeout=90,
         )
         assert pub.returncode == 0, pub.stderr
-        assert json.loads(pub.stdout.strip().splitlines()[-1])['sent'][T.PLANT_STATE] == 500
         view.send_signal(signal.SIGINT)
         log_text, _ = view.communicate(timeout=30)
     finally:
         if view.poll() is None:
             view.kill()
     assert view.returncode == 0, log_text
+    return json.loads(pub.stdout.strip().splitlines()[-1])
+
+
+def test_live_bridge_to_rrd(ros_env, tmp_path, maglev_cmd):
+    out = tmp_path / 'live.rrd'
+    report = _live_bridge_to_rrd(ros_env, maglev_cmd, out, 500, ['--view-rate', '0'])
+    assert report['sent'][T.PLANT_STATE] == 500
     counts, times = rows(out)
     assert counts['/plant/gap'] == 500 and counts['/plant/current'] == 500
     assert sorted(times['/plant/gap']) == [k * 1_000_000 for k in range(500)]
@@ -331,27 +338,7 @@ def test_every_rrd_carries_the_layout(tmp_path, log, ros_env, maglev_cmd):
     assert S_PLANE == 'monitor/eigenvalues'
     # the live bridge's file too
     live = tmp_path / 'live_layout.rrd'
-    view = subprocess.Popen(
-        maglev_cmd + ['view', '--rrd', str(live)],
-        env=ros_env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
-        pub = subprocess.run(
-            [sys.executable, str(HELPERS / 'fake_publisher.py'), '200', '1000', 'nowait=/clock'],
-            env=ros_env,
-            capture_output=True,
-            text=True,
-            timeout=90,
-        )
-        assert pub.returncode == 0, pub.stderr
-        view.send_signal(signal.SIGINT)
-        view.communicate(timeout=30)
-    finally:
-        if view.poll() is None:
-            view.kill()
+    _live_bridge_to_rrd(ros_env, maglev_cmd, live, 200)
     assert set(_blueprint_views(live)) == set(VIEWS)
 
 
