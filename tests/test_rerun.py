@@ -352,3 +352,25 @@ def test_bad_view_rate_is_one_line_exit_2(tmp_path, log, maglev_cmd):
     )
     assert r.returncode == 2 and "'--view-rate'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+@pytest.mark.parametrize('case', ['missing', 'truncated', 'not_mcap', 'zero_length'])
+def test_bad_log_is_one_line_exit_2_and_nothing_written(tmp_path, log, maglev_cmd, case):
+    src = tmp_path / f'{case}.mcap'
+    if case == 'truncated':
+        src.write_bytes(log.read_bytes()[: len(log.read_bytes()) // 2])
+    elif case == 'not_mcap':
+        src.write_bytes(b'this is not an mcap file\n' * 10)
+    elif case == 'zero_length':
+        src.write_bytes(b'')
+    out = tmp_path / 'out' / 'bad.rrd'
+    r = subprocess.run(
+        maglev_cmd + ['view', str(src), '--rrd', str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert len(r.stderr.strip().splitlines()) == 1 and 'Traceback' not in r.stderr
+    assert not out.exists()
+    assert not out.parent.exists() or not list(out.parent.iterdir())  # no partial file either

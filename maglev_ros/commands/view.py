@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 import sys
 
@@ -89,16 +90,33 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f'{path}: no such file')
     from maglev_ros.io import mcap_io
 
+    # a file is written under a temporary name and renamed when complete: a failed or damaged
+    # conversion leaves nothing behind under the name asked for
+    target = Path(args.rrd) if sink == 'rrd' else None
+    partial = target.with_name(f'.{target.name}.partial') if target else None
     try:
         if sink == 'rrd':
             counts, report = rerun_view.convert_mcap(
-                path, args.rrd, topics=args.topics, view_rate=rate
+                path, partial, topics=args.topics, view_rate=rate
             )
         else:
             counts, report = _show(path, sink, args.connect, args.topics, rate)
     except (mcap_io.McapError, rerun_view.RerunSinkError) as exc:
+        if partial is not None:
+            partial.unlink(missing_ok=True)
         print(f'maglev view: error: {exc}', file=sys.stderr)
         return 2
+    if partial is not None:
+        if not report.complete:
+            partial.unlink(missing_ok=True)
+            print(
+                f'maglev view: error: {path} is damaged ({"; ".join(report.errors)}); nothing '
+                f'written: salvage it with `maglev replay --recover {path} -o FIXED.mcap` and '
+                'view that',
+                file=sys.stderr,
+            )
+            return 2
+        os.replace(partial, target)
     if not report.complete:
         print(
             f'maglev view: error: {path} is damaged ({"; ".join(report.errors)}); converted the '
