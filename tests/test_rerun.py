@@ -374,3 +374,19 @@ def test_bad_log_is_one_line_exit_2_and_nothing_written(tmp_path, log, maglev_cm
     assert len(r.stderr.strip().splitlines()) == 1 and 'Traceback' not in r.stderr
     assert not out.exists()
     assert not out.parent.exists() or not list(out.parent.iterdir())  # no partial file either
+
+
+def test_wall_time_beside_the_stamps(tmp_path, log):
+    from maglev_ros.io.rerun_view import convert_mcap
+
+    out = tmp_path / 'wall.rrd'
+    convert_mcap(log, out, view_rate=0.0)
+    logged = sorted(
+        m.log_time for m in mcap_io.McapRecordingReader(log).messages([T.PLANT_STATE])
+    )
+    walls = []
+    for chunk in RrdReader(out).stream():
+        if chunk.entity_path == '/plant/gap' and not chunk.is_static:
+            assert 'wall_time' in chunk.timeline_names and 'sim_time' in chunk.timeline_names
+            walls += chunk.to_record_batch().column('wall_time').cast('int64').to_pylist()
+    assert sorted(walls) == logged  # the MCAP log time of every sample

@@ -153,5 +153,5 @@ def _show(path: Path, sink: str, url: str | None, topics, view_rate: float):
                     ),
                     '',
                 )
-            view.cdr(m.topic, m.type, schema[m.topic], m.data)
+            view.cdr(m.topic, m.type, schema[m.topic], m.data, m.log_time)
     return dict(view.counts), reader.report

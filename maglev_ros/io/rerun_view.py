@@ -1,7 +1,8 @@
 """
 Log testbed data to rerun (rerun-sdk 0.41), without rclpy.
 
-Entity tree (one timeline, ``sim_time``, a duration taken from the message stamps):
+Entity tree (timeline ``sim_time``, a duration taken from the message stamps; beside it
+``wall_time``, when each message was recorded or, live, received):
 
 * ``plant/<field>``, ``aero/<field>``, ``sensor/<field>``, ``controller/<field>`` — scalars of the
   JointState topics (``plant/gap`` m, ``plant/current`` A, ``controller/voltage`` V,
@@ -41,6 +42,8 @@ __all__ = [
 
 INSTALL_HINT = 'rerun-sdk is not installed; install it with: pip install rerun-sdk==0.41.0'
 TIMELINE = 'sim_time'
+WALL_TIMELINE = 'wall_time'
+"""Beside the stamps: when the message was recorded (MCAP log time) or received (live)."""
 KMH = 3.6
 VIEW_RATE = 100.0
 """Hz: default rate of the viewed 1 kHz series (0: every sample)."""
@@ -195,7 +198,8 @@ class RerunView:
         self._last_speed = math.nan
         self._last_plant_stamp: int | None = None
         self._trail_stamp = None
-        self._buf: dict[str, tuple[list[int], list[float]]] = {}
+        self._buf: dict[str, tuple[list[int], list[float], list[int]]] = {}
+        self._wall_ns: int | None = None
         self._flags: dict[str, tuple[int, str]] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
@@ -250,25 +254,35 @@ class RerunView:
             if last is not None and stamp_ns - last < period - 500_000:
                 return
             self._last_kept[entity] = stamp_ns
-        times, values = self._buf.setdefault(entity, ([], []))
+        times, values, walls = self._buf.setdefault(entity, ([], [], []))
         times.append(int(stamp_ns))
         values.append(float(value))
+        walls.append(-1 if self._wall_ns is None else self._wall_ns)
         self.counts[entity] = self.counts.get(entity, 0) + 1
         if len(times) >= self._flush_samples:
             self._send(entity)
 
+    def at_wall_time(self, wall_ns: int | None) -> None:
+        """Wall-clock time (ns since the epoch) of the samples that follow (``wall_time``)."""
+        self._wall_ns = None if wall_ns is None else int(wall_ns)
+
     def _send(self, entity: str) -> None:
-        times, values = self._buf.get(entity, ([], []))
+        times, values, walls = self._buf.get(entity, ([], [], []))
         if not times:
             return
         rr, np = self._rr, self._np
+        indexes = [rr.TimeColumn(TIMELINE, duration=np.asarray(times, dtype='timedelta64[ns]'))]
+        if min(walls) >= 0:  # every sample has its wall time
+            indexes.append(
+                rr.TimeColumn(WALL_TIMELINE, timestamp=np.asarray(walls, dtype='datetime64[ns]'))
+            )
         rr.send_columns(
             entity,
-            indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times, dtype='timedelta64[ns]'))],
+            indexes=indexes,
             columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
             recording=self.rec,
         )
-        self._buf[entity] = ([], [])
+        self._buf[entity] = ([], [], [])
 
     def flush(self) -> None:
         """Send every buffered sample."""
@@ -370,7 +384,7 @@ class RerunView:
             if root is not None and math.isfinite(root):
                 points.append((root, 0.0))
             if points:
-                self.rec.set_time(TIMELINE, duration=self._np.timedelta64(int(stamp_ns), 'ns'))
+                self._set_times(stamp_ns)
                 rr.log(
                     f'monitor/eigenvalues/{label}',
                     rr.Points2D(points, radii=0.12, colors=[self._point_style[label]]),
@@ -380,6 +394,13 @@ class RerunView:
                 self.counts[entity] = self.counts.get(entity, 0) + 1
                 if label == 'data':
                     self._data_extras(stamp_ns, values, re_, im)
+
+    def _set_times(self, stamp_ns: int) -> None:
+        self.rec.set_time(TIMELINE, duration=self._np.timedelta64(int(stamp_ns), 'ns'))
+        if self._wall_ns is not None:
+            self.rec.set_time(
+                WALL_TIMELINE, timestamp=self._np.datetime64(int(self._wall_ns), 'ns')
+            )
 
     def _data_extras(self, stamp_ns: int, values: Mapping[str, float], re_, im) -> None:
         """Log the data pair's +-2 sigma box and the trail of past estimates (colour: speed)."""
@@ -433,7 +454,7 @@ class RerunView:
             if prev is not None and prev[0] == level and (level == 0 or prev[1] == message):
                 continue
             self._flags[name] = (level, message)
-            self.rec.set_time(TIMELINE, duration=self._np.timedelta64(int(stamp_ns), 'ns'))
+            self._set_times(stamp_ns)
             rr.log(
                 'monitor/flags',
                 rr.TextLog(f'{name}: {message}', level=levels.get(level, 'INFO')),
@@ -442,8 +463,17 @@ class RerunView:
             self.counts['monitor/flags'] = self.counts.get('monitor/flags', 0) + 1
 
     # -- serialized input (offline)
-    def cdr(self, topic: str, type_name: str, schema_text: str, data: bytes) -> None:
-        """One recorded message (CDR bytes) with its ``ros2msg`` schema text."""
+    def cdr(
+        self,
+        topic: str,
+        type_name: str,
+        schema_text: str,
+        data: bytes,
+        log_time_ns: int | None = None,
+    ) -> None:
+        """One recorded message (CDR bytes) with its ``ros2msg`` schema text and log time."""
+        if log_time_ns is not None:
+            self.at_wall_time(log_time_ns)
         if type_name not in ('sensor_msgs/msg/JointState', 'diagnostic_msgs/msg/DiagnosticArray'):
             return
         decode = self._decoders.get(type_name)
@@ -520,5 +550,5 @@ def convert_mcap(
                     if topic == m.topic:
                         text = reader.schemas[sid][2].decode()
                 schema_by_topic[m.topic] = text or ''
-            view.cdr(m.topic, m.type, text, m.data)
+            view.cdr(m.topic, m.type, text, m.data, m.log_time)
     return dict(view.counts), reader.report

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from maglev_ros.io import cdr, rerun_view
@@ -110,6 +111,7 @@ class RerunBridgeNode(Node):
         return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
     def _joint_state(self, topic: str, reader: cdr.JointStateReader, data: bytes) -> None:
+        self.view.at_wall_time(time.time_ns())
         try:
             stamp, names, values = reader.read(data)
         except cdr.CdrError:
@@ -118,6 +120,7 @@ class RerunBridgeNode(Node):
         self.view.joint_state(topic, stamp, names, values)
 
     def _diagnostics(self, msg: DiagnosticArray) -> None:
+        self.view.at_wall_time(time.time_ns())
         self.view.diagnostics(
             self._stamp(msg),
             [
