@@ -139,3 +139,28 @@ def test_recorded_values_are_consistent(run):
         # lockstep, no delay: the command of step k is the voltage applied over [t_k, t_k+1)
         if k + 1 < len(plant):
             assert plant[k + 1]['voltage'] == pytest.approx(c['voltage'], abs=1e-12), k
+
+
+def test_the_end_of_the_run_is_announced_and_nothing_raises_error(run):
+    # the plant announces the end on /diagnostics before its summary work; the controller takes
+    # the silence that follows for the end of the run, not for stale inputs (issue 9: an ERROR at
+    # the end of every healthy recording)
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    rec, _ = run
+    statuses = []
+    with open(rec, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _s, _c, _m, msg in reader.iter_decoded_messages(topics=[T.DIAGNOSTICS]):
+            for st in msg.status:
+                level = st.level if isinstance(st.level, int) else ord(st.level)
+                values = {kv.key: kv.value for kv in st.values}
+                statuses.append((st.name, level, st.message, values))
+    assert [s for s in statuses if s[1] >= 2] == []
+    plant = [s for s in statuses if s[0] == 'maglev/plant']
+    assert plant[-1][3].get('run_complete') == 'true'
+    assert plant[-1][2] == f'run complete: {int(DURATION * RATE)} steps'
+    assert sum(s[3].get('run_complete') == 'true' for s in plant) == 1
+    controller = [s for s in statuses if s[0] == 'maglev/controller']
+    assert controller[-1][2].startswith('run complete:') and controller[-1][1] == 0

@@ -116,3 +116,26 @@ def test_rerun_of_the_scenario_reproduces_the_shipped_bag(
         f'\n[{bag}] {total} messages over {seconds:g} s equal to the shipped bag, {identical} '
         'byte-identical'
     )
+
+
+@pytest.mark.parametrize('bag', ['ramp_A.mcap', 'ramp_B.mcap'])
+def test_shipped_bag_ends_without_a_shutdown_error(bag):
+    # the end of the run is announced by the plant (run_complete on its /diagnostics status) and
+    # the controller and the monitor's input check stop on it without raising ERROR; the ERRORs
+    # left in a bag are the physics' (the monitor's critical_speed, the plant's limits)
+    msgs, _ = mcap_io.read_messages(REPO / 'bags' / bag, [T.DIAGNOSTICS], strict=True)
+    statuses = []
+    for m in msgs:
+        arr = TS.deserialize_cdr(m.data, 'diagnostic_msgs/msg/DiagnosticArray')
+        stamp = arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec
+        for st in arr.status:
+            values = {kv.key: kv.value for kv in st.values}
+            statuses.append((stamp, st.name, int(st.level), st.message, values))
+    plant = [s for s in statuses if s[1] == 'maglev/plant']
+    assert plant[-1][4].get('run_complete') == 'true', plant[-1]
+    end = plant[-1][0]
+    for name in ('maglev/controller', 'maglev monitor: inputs'):
+        # after the first second (the monitor's watchdog reports before the first measurement)
+        late = [s for s in statuses if s[1] == name and s[0] > 10**9]
+        assert late and all(s[2] < 2 for s in late), [s for s in late if s[2] >= 2][:3]
+    assert max(s[0] for s in statuses) <= end  # nothing stamped after the end of the run

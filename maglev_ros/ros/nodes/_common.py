@@ -79,6 +79,24 @@ def diagnostic_level(level: int) -> bytes:
     return _LEVEL_BYTES[level]
 
 
+PLANT_STATUS = 'maglev/plant'
+"""``DiagnosticStatus.name`` of the plant's status."""
+RUN_COMPLETE_KEY = 'run_complete'
+"""Key of the plant's status that announces the end of a run (value ``'true'``): published once,
+when the last step is done, so that the controller and the monitor know that their inputs end
+because the run did, and stop without raising a stale-input ERROR."""
+
+
+def announces_run_complete(msg) -> bool:
+    """Whether a ``DiagnosticArray`` holds the plant's end-of-run announcement."""
+    for st in msg.status:
+        if st.name == PLANT_STATUS and any(
+            kv.key == RUN_COMPLETE_KEY and kv.value == 'true' for kv in st.values
+        ):
+            return True
+    return False
+
+
 def diagnostic(
     stamp_ns_: int,
     name: str,

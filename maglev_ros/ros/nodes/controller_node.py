@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from maglev_ros import params
 from maglev_ros.diagnostic_levels import ERROR, OK, WARN
 from maglev_ros.io import cdr
@@ -29,7 +30,7 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic, run_main, wait_matched
+from ._common import announces_run_complete, diagnostic, run_main, wait_matched
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',
@@ -95,10 +96,21 @@ class ControllerNode(Node):
             not self.realtime
         ):  # the lift is taken with the measurement; waited for only when missing
             self.lazy_subscriptions = [(self.sub_aero, lambda: self.pending is not None)]
+        # the plant announces the end of the run on /diagnostics: the silence after it is not a
+        # stale input
+        self.run_complete = False
+        self.sub_end = self.create_subscription(
+            DiagnosticArray, T.DIAGNOSTICS, self.on_diagnostics, qos.DIAGNOSTICS
+        )
         # a steady (wall) clock: with use_sim_time the node's clock stops when the graph stops
         self.timer = self.create_timer(
             CHECK_PERIOD, self.on_check, clock=RclClock(clock_type=ClockType.STEADY_TIME)
         )
+
+    def on_diagnostics(self, msg) -> None:
+        if not self.run_complete and announces_run_complete(msg):
+            self.run_complete = True
+            self.report(OK, f'run complete: {self.commands} commands; inputs ended with the run')
 
     def on_aero(self, data: bytes) -> None:
         ns, _, (lift,) = self.aero_in.read(data)
@@ -168,6 +180,8 @@ class ControllerNode(Node):
         )
 
     def on_check(self) -> None:
+        if self.run_complete:
+            return  # the run is over: no input is expected any more
         now = time.monotonic()
         if self.pending is not None and now - self.pending_since > self.timeout:
             stamp, meas = self.pending

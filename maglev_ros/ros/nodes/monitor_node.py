@@ -40,7 +40,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic_level, run_main, set_stamp
+from ._common import announces_run_complete, diagnostic_level, run_main, set_stamp
 
 # physics, gains, loop, the monitor group, and what control.LoopModel needs for monitor_model=loop
 _LOOP_KEYS = tuple(
@@ -123,6 +123,12 @@ class MonitorNode(Node):
             self.create_subscription(
                 JointState, topic, callback, qos.qos_for_topic(topic), raw=True
             )
+        # the plant's end-of-run announcement: the silence after it is the run's end, not a
+        # dead sensor (the watchdog says so once, at OK, instead of raising ERROR)
+        self.run_complete = False
+        self.create_subscription(
+            DiagnosticArray, T.DIAGNOSTICS, self._on_diagnostics, qos.qos_for_topic(T.DIAGNOSTICS)
+        )
         self._eig = JointState(name=list(MONITOR_EIGENVALUE_FIELDS))
         self._mar = JointState(name=list(MONITOR_MARGIN_FIELDS))
         self._last_publish_wall = time.monotonic()
@@ -258,12 +264,29 @@ class MonitorNode(Node):
                 pub.publish(msg)
             self._last_publish_wall = time.monotonic()
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        if not self.run_complete and announces_run_complete(msg):
+            self.run_complete = True
+            self._ended_reported = False
+
     def _on_watchdog(self) -> None:
         """No update for > 1 s wall (no measurements arrive): publish the inputs status alone."""
         wall = time.monotonic()
         if wall - self._last_publish_wall < 1.0:
             return
         st = self.feed.input_status(wall)  # a read: the next update's report is unchanged
+        if self.run_complete:
+            if not self._ended_reported:
+                self._ended_reported = True
+                arr = DiagnosticArray()
+                set_stamp(arr, self.get_clock().now().nanoseconds)
+                arr.status = [
+                    self._status(
+                        st._replace(level=0, message='run complete: inputs ended with the run')
+                    )
+                ]
+                self.pub_diag.publish(arr)
+            return
         arr = DiagnosticArray()
         set_stamp(arr, self.get_clock().now().nanoseconds)
         st = st._replace(

@@ -57,7 +57,15 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic, make_dispatch_loop, missing_subscribers, run_main, wait_matched
+from ._common import (
+    diagnostic,
+    make_dispatch_loop,
+    missing_subscribers,
+    PLANT_STATUS,
+    RUN_COMPLETE_KEY,
+    run_main,
+    wait_matched,
+)
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',
@@ -617,7 +625,7 @@ class PlantNode(Node):
             self.last_print = now
             self.progress()
             return False
-        if now - self.last_diag > DIAG_PERIOD:
+        if now - self.last_diag > DIAG_PERIOD and not self.done:  # done: the end is announced
             self.last_diag = now
             self.publish_diagnostics()
             return False
@@ -668,7 +676,7 @@ class PlantNode(Node):
             flush=True,
         )
 
-    def publish_diagnostics(self) -> None:
+    def publish_diagnostics(self, run_complete: bool = False) -> None:
         k = max(self.published, 0)
         bad = [n for n in ('rail_contact', 'gap_stop', 'lift_exceeds_weight') if self.counts[n]]
         level = (
@@ -682,15 +690,11 @@ class PlantNode(Node):
         values.update({f'{n}_steps': c for n, c in self.counts.items()})
         if self.mode == 'realtime':
             values['deadline_misses'] = self.rt_misses
-        self.pub_diag.publish(
-            diagnostic(
-                self.stamps[k],
-                'maglev/plant',
-                level,
-                'limits hit: ' + ', '.join(bad) if bad else 'running',
-                values,
-            )
-        )
+        message = 'limits hit: ' + ', '.join(bad) if bad else 'running'
+        if run_complete:
+            values[RUN_COMPLETE_KEY] = 'true'
+            message = f'run complete: {self.n_steps} steps' + (f'; {message}' if bad else '')
+        self.pub_diag.publish(diagnostic(self.stamps[k], PLANT_STATUS, level, message, values))
 
     def summary(self) -> dict:
         wall = time.perf_counter() - self.started_wall if self.started_wall is not None else 0.0
@@ -780,6 +784,12 @@ class PlantNode(Node):
         if self.done:
             return
         self.done = True
+        completed = self.k >= self.n_steps and not self.aborted and not self.interrupted
+        if completed:
+            # the end is announced before the summary work: the controller and the monitor
+            # would otherwise read the silence that follows as stale inputs (an ERROR at the end
+            # of every healthy recording)
+            self.publish_diagnostics(run_complete=True)
         if self.mode == 'realtime':
             # the run is over: the analysis and the shutdown run with the normal scheduler (the
             # middleware's teardown has waits that a SCHED_FIFO thread can starve)
@@ -808,10 +818,11 @@ class PlantNode(Node):
                 command=self.cmd[:n],
                 control_rate=self.rate,
             )
-        try:
-            self.publish_diagnostics()
-        except Exception:  # context already shut down (interrupt)
-            pass
+        if not completed:  # a completed run's last status is the announcement above
+            try:
+                self.publish_diagnostics()
+            except Exception:  # context already shut down (interrupt)
+                pass
 
 
 def main(args=None) -> int:
