@@ -4,10 +4,14 @@ Replay a recorded run into a fresh monitor process and compare with the live run
 Compare its critical-speed flags with the live run's (both in ``bags/ramp_A.mcap``: the live
 monitor's ``/diagnostics`` are recorded).
 
-Only the inputs of the monitor are replayed (``/clock``, sensor, controller, aero), at RATE
-times the recorded pace (the live lockstep run went at about half real time, so 2x is about
-real time and 4x is twice as fast as the live graph fed the monitor), with the run's own
-parameters (the ``maglev_run`` metadata record). The monitor updates on the multiples of
+Only the inputs of the monitor are replayed (``/clock``, sensor, controller, aero), at a pace
+given in simulated time per wall second (1.4x and 2.8x real time, i.e. 1,400 and 2,800
+measurements a second): ``--rate`` is that pace divided by the pace at which the bag was
+recorded (its stamps' span over its log times' span), so the load on the monitor does not depend
+on how fast the machine that made the bag ran (the bag of 2026-12-15 was recorded at 0.69x real
+time, where ``--rate 2`` and ``4`` were these paces; the re-recorded one at 3.4x, where
+``--rate 4`` fed 13,600 measurements a second and the monitor's 5 s queues overflowed), with the
+run's own parameters (the ``maglev_run`` metadata record). The monitor updates on the multiples of
 0.1 s of the message stamps, pairing each measurement with the aero state of its stamp
 (:class:`maglev_ros.monitor.monitor.StampedMonitor`), so its reports depend on the data only, not
 on the transport or on how far it lags: the replayed flags must equal the live ones at *every*
@@ -62,10 +66,19 @@ def critical_statuses(arrays) -> dict[int, tuple[int, str]]:
 
 
 @pytest.mark.skipif(not BAG.exists(), reason='bags/ramp_A.mcap not present')
-@pytest.mark.parametrize('rate', [2, 4])
+def recorded_pace(path: Path) -> float:
+    """Return the simulated seconds per wall second at which ``path`` was recorded."""
+    msgs = mcap_io.read_messages(path, [T.SENSOR_MEASUREMENT])[0]
+    stamps = [m.publish_time for m in msgs]
+    logs = [m.log_time for m in msgs]
+    return (max(stamps) - min(stamps)) / (max(logs) - min(logs))
+
+
+@pytest.mark.parametrize('pace', [1.4, 2.8])
 def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(
-    ros_env, tmp_path, maglev_cmd, rate
+    ros_env, tmp_path, maglev_cmd, pace
 ):
+    rate = pace / recorded_pace(BAG)
     msgs, _report = mcap_io.read_messages(BAG, [T.DIAGNOSTICS])
     live = critical_statuses(diagnostics_of(m.data for m in msgs))
     live_levels = {ns: lv for ns, (lv, _m) in live.items()}
@@ -118,7 +131,7 @@ def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(
                 '--topics',
                 *INPUTS,
                 '--rate',
-                str(rate),
+                f'{rate:.6g}',
                 '--wait-subscribers',
                 '30',
                 '--start-delay',
@@ -152,7 +165,8 @@ def test_replayed_monitor_raises_the_same_flags_at_the_same_stamps(
     # stamped up to it: were they all received?
     n_sensor = sum(1 for ns in sensor_stamps if ns <= max(live))
     print(
-        f'\nrate {rate}: {len(replayed)} of {len(live)} updates replayed, sensor received '
+        f'\npace {pace} (rate {rate:.3g}): {len(replayed)} of {len(live)} updates replayed, '
+        'sensor received '
         f"{last_inputs['sensor received']} of {n_sensor} by the last update"
     )
     for level in (1, 2):
