@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 from _ros_env import ros_env
+from maglev_ros.io import topics as T
 import numpy as np
 
 BIN = Path(sys.executable).parent
@@ -16,6 +17,19 @@ MAGLEV = (
     if (BIN / 'maglev').exists()
     else [sys.executable, '-m', 'maglev_ros.cli']
 )
+
+
+RECORDED_OUTPUTS = [
+    T.CLOCK,
+    T.PLANT_STATE,
+    T.AERO_STATE,
+    T.SENSOR_MEASUREMENT,
+    T.CONTROLLER_COMMAND,
+    T.MONITOR_EIGENVALUES,
+    T.MONITOR_MARGINS,
+]
+"""The loop topics and the monitor's outputs: what a deterministic run must reproduce byte for byte
+(the sample bags, the fault campaign)."""
 
 
 def private_env() -> dict[str, str]:

@@ -24,7 +24,7 @@ import signal
 import subprocess
 import time
 
-from _testbed import MAGLEV, private_env
+from _testbed import MAGLEV, private_env, RECORDED_OUTPUTS
 from maglev_ros.io import mcap_io
 from maglev_ros.io import topics as T
 import numpy as np
@@ -33,16 +33,7 @@ import pytest
 
 DURATION = 12.0
 FREEZE_S = 1.0
-COMPARED = [
-    T.CLOCK,
-    T.PLANT_STATE,
-    T.AERO_STATE,
-    T.SENSOR_MEASUREMENT,
-    T.CONTROLLER_COMMAND,
-    T.PLANT_TIMING,
-    T.MONITOR_EIGENVALUES,
-    T.MONITOR_MARGINS,
-]
+COMPARED = [*RECORDED_OUTPUTS, T.PLANT_TIMING]
 
 
 @pytest.fixture(scope='module')

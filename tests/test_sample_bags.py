@@ -19,6 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 import subprocess
 
+from _testbed import RECORDED_OUTPUTS
 from maglev_ros.io import mcap_io
 from maglev_ros.io import topics as T
 import numpy as np
@@ -27,15 +28,7 @@ from rosbags.typesys import get_typestore, Stores
 
 REPO = Path(__file__).resolve().parent.parent
 TS = get_typestore(Stores.ROS2_JAZZY)
-COMPARED = [
-    T.CLOCK,
-    T.PLANT_STATE,
-    T.AERO_STATE,
-    T.SENSOR_MEASUREMENT,
-    T.CONTROLLER_COMMAND,
-    T.MONITOR_EIGENVALUES,
-    T.MONITOR_MARGINS,
-]
+COMPARED = RECORDED_OUTPUTS
 
 
 def _by_topic(path: Path, until_ns: int) -> dict[str, list[tuple[int, bytes]]]:
