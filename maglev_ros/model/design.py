@@ -141,8 +141,8 @@ def worst_abscissa(
     """
     kp, kd, ka = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (kp, kd, ka)))
     out = np.empty(kp.shape + (len(currents),))
+    q = p.with_(kp=kp, kd=kd, ka=ka)
     for j, current in enumerate(currents):
-        q = p.with_(kp=kp, kd=kd, ka=ka)
         m = sp.closed_loop_matrix(q, float(current), control_rate, delay_steps)
         mu = np.linalg.eigvals(m)
         with np.errstate(divide='ignore'):

@@ -126,6 +126,7 @@ class MonitorNode(Node):
         # the plant's end-of-run announcement: the silence after it is the run's end, not a
         # dead sensor (the watchdog says so once, at OK, instead of raising ERROR)
         self.run_complete = False
+        self._ended_reported = False
         self.create_subscription(
             DiagnosticArray, T.DIAGNOSTICS, self._on_diagnostics, qos.qos_for_topic(T.DIAGNOSTICS)
         )
@@ -267,7 +268,6 @@ class MonitorNode(Node):
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         if not self.run_complete and announces_run_complete(msg):
             self.run_complete = True
-            self._ended_reported = False
 
     def _on_watchdog(self) -> None:
         """No update for > 1 s wall (no measurements arrive): publish the inputs status alone."""
