@@ -240,14 +240,22 @@ per node 0.81x), found with `perf record -g` on the composed loop process during
   on the other): real-time factor 3.01 / 2.91 / 3.23 unpinned -> 3.44 / 3.25 / 3.56 pinned in 3
   pairs (+10 to +14 %).
 
-Per node is still below the chain (about 0.9x). There the six processes share 2 cores and the
-step's work is mostly the middleware's: 17 deliveries to another process per step (`/clock` alone
-to five: aero, sensor, controller, monitor, recorder), each waking a thread there. CPU per step,
-10 s run: plant 0.32 ms, controller 0.24, monitor 0.21, aero 0.20, sensor 0.19, recorder 0.16
-(1.3 ms in all: at the chain's 1,430 steps/s that is 1.9 of the 2 cores). Tried and not kept:
-sensor and controller without `use_sim_time` (they never read their clock; two deliveries fewer
-per step): +5 to +11 % in 3 pairs, but a node of a simulated-time graph whose clock is the wall's
-is a trap for whoever extends it.
+Per node, the loop at `SCHED_FIFO` in lockstep too (2026-12-18; before: 0.89x the chain). The six
+processes share 2 cores and the step's work is mostly the middleware's: 17 deliveries to another
+process per step (`/clock` alone to five: aero, sensor, controller, monitor, recorder), each waking
+a thread there. A system-wide `perf` profile of 5 s of stepping showed both CPUs 39 % idle, so the
+loop was not short of CPU but of latency: the observers' middleware threads, woken 9 times per
+step, preempted the loop process whose message was on the critical path (the normal scheduler
+lets a freshly woken thread run first). With the loop's processes at `SCHED_FIFO` 50
+(`realtime_priority`, which lockstep now applies to an unpinned loop) they run first and the
+observers take what is left; the plant still holds a step for the monitor when it falls behind
+(`observer_max_lag`; 0 steps held in these runs, recordings complete). Rows above: 1.17x
+(1.14-1.29) with the priority, 0.74x (0.59-0.85) without, same rounds. A pinned loop (composed, the
+default) is not given it: there it cost speed, 2.02x (1.62-2.30) with against 2.31x (2.12-2.48)
+without in 3 other interleaved rounds the same hour. Tried and not kept earlier: sensor and
+controller without `use_sim_time` (they never read their clock; two deliveries fewer per step):
++5 to +11 % in 3 pairs, but a node of a simulated-time graph whose clock is the wall's is a trap
+for whoever extends it.
 
 One lockstep step is three message hops on the critical path (plant -> sensor -> controller ->
 plant) plus the clock -> aero hop beside it, i.e. at least 1.5 ping-pong round trips, and every

@@ -286,8 +286,8 @@ _PARAMS: tuple[Param, ...] = (
         'realtime_priority',
         50,
         '',
-        'realtime mode: SCHED_FIFO priority of the loop processes (every thread); '
-        '0: normal scheduler',
+        'SCHED_FIFO priority of the loop processes (every thread): in realtime (deadlines) and, '
+        'for an unpinned loop, in lockstep (steps/s); 0: normal scheduler',
         0,
         98,
         group='realtime',

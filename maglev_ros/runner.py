@@ -398,11 +398,16 @@ class Runner:
 
     def _read_policies(self) -> None:
         """Read what each process runs with from the kernel, once the run has started."""
-        from maglev_ros.testbed.realtime import read_policy
+        from maglev_ros.testbed.realtime import LOOP_NODES, policy_for, read_policy
 
+        nodes = dict(self.plan.processes)
         for name, proc in self.procs.items():
             if proc.poll() is None:
-                self.policies[name] = read_policy(proc.pid).as_dict()
+                applied = read_policy(proc.pid)
+                # not an OS setting, so not in /proc: the process's dispatch loop applies it
+                role = 'loop' if set(nodes.get(name, ())) & set(LOOP_NODES) else 'observer'
+                applied.dispatch_period = policy_for(role, self.plan.config).dispatch_period
+                self.policies[name] = applied.as_dict()
 
     # -- processes --------------------------------------------------------------------------------
     def start(self) -> None:

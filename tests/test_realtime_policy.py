@@ -3,8 +3,9 @@ The real-time process policy (maglev_ros/testbed/realtime.py) and its parameters
 
 * parse_cpus: '' / 'auto' (one and two CPUs available) / lists and ranges; bad strings and CPUs
   this process may not use raise ValueError.
-* policy_for: lockstep gives CPU affinity only (loop_cpus), for every role; realtime gives the
-  loop priority, loop_cpus and lock_memory, the observers the complement of loop_cpus and
+* policy_for: lockstep gives the loop CPU affinity (loop_cpus) and, unpinned, its priority (a
+  refusal only a note), the observers the complement, nothing else; realtime gives the loop
+  priority, loop_cpus and lock_memory, the observers the complement of loop_cpus and
   observer_nice.
 * next_deadline: an absolute grid ``start + j * period``; a late ``now`` skips to the next
   future tick; 1e6 periods of late wake-ups do not drift the grid (exact: the deadline is
@@ -14,7 +15,8 @@ The real-time process policy (maglev_ros/testbed/realtime.py) and its parameters
 * apply_policy in a child process (so that the test process never runs SCHED_FIFO): as root,
   FIFO priority 10 + the last CPU + mlockall, read back from the kernel for every thread; and a
   child that may not use SCHED_FIFO (RLIMIT_RTPRIO 0, uid 65534): one warning line naming
-  SCHED_FIFO, normal scheduler, no exception.
+  SCHED_FIFO, normal scheduler, no exception; with the lockstep policy the same refusal is one
+  note line instead, and no warning.
 * params: bad process_layout / realtime_priority / loop_cpus raise ConfigError naming the key,
   the value and the allowed range.
 
@@ -111,13 +113,20 @@ def four_cpus(monkeypatch):
         ('per_node', '1', (1,), (0, 2, 3)),
     ],
 )
-def test_policy_lockstep_is_cpu_affinity_only(four_cpus, layout, loop_cpus, loop, observers):
-    # no priority, locked memory, niceness or keepers in lockstep, whatever the settings say
+def test_policy_lockstep_is_priority_and_affinity(four_cpus, layout, loop_cpus, loop, observers):
+    # no locked memory, niceness or keepers in lockstep, whatever the settings say; the loop's
+    # priority (throughput), optional: refused, it is a note
     cfg = dict(RT, clock_mode='lockstep', loop_cpus=loop_cpus, process_layout=layout,
                keep_cpu_awake=True)
-    assert policy_for('loop', cfg) == ProcessPolicy(cpus=loop)
+    # priority for an unpinned loop only (sharing its CPUs with the observers)
+    priority = 50 if loop is None else 0
+    assert policy_for('loop', cfg) == ProcessPolicy(
+        priority=priority, cpus=loop, priority_optional=True
+    )
     assert policy_for('observer', cfg) == ProcessPolicy(cpus=observers)
-    assert policy_for('loop', cfg).empty == (loop is None)
+    assert not policy_for('loop', cfg).empty
+    off = policy_for('loop', dict(cfg, realtime_priority=0))
+    assert off.priority == 0 and off.empty == (loop is None)
 
 
 @pytest.mark.parametrize(
@@ -136,6 +145,7 @@ def test_policy_realtime_roles(four_cpus, layout, loop_cpus, loop, observers):
     cfg = dict(RT, loop_cpus=loop_cpus, process_layout=layout)
     lp = policy_for('loop', cfg)
     assert lp == ProcessPolicy(priority=50, cpus=loop, nice=0, lock_memory=True)
+    assert not lp.priority_optional  # refused in realtime: a warning
     ob = policy_for('observer', cfg)
     assert ob == ProcessPolicy(priority=0, cpus=observers, nice=5, lock_memory=False)
     if loop and observers:
@@ -513,7 +523,8 @@ CHILD_REFUSED = textwrap.dedent("""
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         print(json.dumps({'skip': 'SCHED_FIFO is still allowed after dropping privileges'}))
         sys.exit(0)
-    pol = realtime.ProcessPolicy(priority=10, lock_memory=lock)
+    pol = realtime.ProcessPolicy(priority=10, lock_memory=lock,
+                                 priority_optional=sys.argv[2] == 'optional')
     applied = realtime.apply_policy(pol)   # must not raise
     print(json.dumps({'applied': applied.as_dict(), 'sched': os.sched_getscheduler(0),
                       'OTHER': os.SCHED_OTHER, 'uid': os.getuid()}))
@@ -524,8 +535,32 @@ CHILD_REFUSED = textwrap.dedent("""
     'lock,expected', [('nolock', ['SCHED_FIFO']), ('lock', ['SCHED_FIFO', 'mlockall'])]
 )
 def test_apply_policy_refused_warns_and_goes_on(lock, expected):
+    out = _refused(lock, 'required')
+    a = out['applied']
+    print('refused:', a['warnings'])
+    assert len(a['warnings']) == len(expected)  # one line per refused setting
+    for line, word in zip(a['warnings'], expected):
+        assert word in line and '\n' not in line
+    assert 'priority 10' in a['warnings'][0]
+    assert a['notes'] == []
+    assert a['scheduler'] == 'other' and a['threads_fifo'] == 0 and a['priority'] == 0
+    assert out['sched'] == out['OTHER']
+    assert a['memory_locked'] is False
+
+
+def test_apply_policy_refused_optional_priority_is_a_note():
+    # lockstep: a refused priority changes the speed only, so it is a note (INFO), not a WARN
+    out = _refused('nolock', 'optional')
+    a = out['applied']
+    assert a['warnings'] == []
+    assert len(a['notes']) == 1 and 'SCHED_FIFO priority 10' in a['notes'][0]
+    assert 'lockstep: the same results' in a['notes'][0] and '\n' not in a['notes'][0]
+    assert a['scheduler'] == 'other' and out['sched'] == out['OTHER']
+
+
+def _refused(lock: str, priority: str) -> dict:
     proc = subprocess.run(
-        [sys.executable, '-c', CHILD_REFUSED, lock],
+        [sys.executable, '-c', CHILD_REFUSED, lock, priority],
         capture_output=True,
         text=True,
         timeout=60,
@@ -535,15 +570,7 @@ def test_apply_policy_refused_warns_and_goes_on(lock, expected):
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     if 'skip' in out:
         pytest.skip(out['skip'])
-    a = out['applied']
-    print('refused:', a['warnings'])
-    assert len(a['warnings']) == len(expected)  # one line per refused setting
-    for line, word in zip(a['warnings'], expected):
-        assert word in line and '\n' not in line
-    assert 'priority 10' in a['warnings'][0]
-    assert a['scheduler'] == 'other' and a['threads_fifo'] == 0 and a['priority'] == 0
-    assert out['sched'] == out['OTHER']
-    assert a['memory_locked'] is False
+    return out
 
 
 # --- parameters --------------------------------------------------------------------------------

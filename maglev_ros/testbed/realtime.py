@@ -7,7 +7,11 @@ else on the machine. What real-time ROS 2 systems do, and what this module gives
 * **priority** -- ``SCHED_FIFO`` at ``realtime_priority`` for the loop's processes (plant, aero,
   sensor, controller), applied to *every thread* of the process (the middleware's receive and
   event threads carry the messages, so a FIFO main thread alone does not help) but the
-  middleware's asynchronous sender (:data:`NORMAL_SCHEDULER_THREADS`);
+  middleware's asynchronous sender (:data:`NORMAL_SCHEDULER_THREADS`). In realtime for the
+  deadlines; in lockstep, for an unpinned loop, for throughput: it changes no result but keeps
+  the observers' wake-ups off the loop's critical path (``per_node``: the default graph stepped
+  1.6-1.9 times as fast, :func:`policy_for`). Refused by the OS, it is a warning in realtime and a
+  note in lockstep (the same results, fewer steps/s);
 * **CPU affinity** -- the loop on ``loop_cpus``, the observers (monitor, recorder, rerun bridge)
   on the other CPUs, so that an observer busy with an estimate never shares a core with the loop;
 * **locked memory** -- ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the tick;
@@ -134,6 +138,8 @@ class ProcessPolicy:
     keep_awake : bool
         Loop: keep the loop's CPUs from idling (:class:`KeepAwake`), started by the process
         that holds the plant.
+    priority_optional : bool
+        A refused ``priority`` is a note, not a warning (lockstep: it changes the speed only).
 
     """
 
@@ -143,6 +149,7 @@ class ProcessPolicy:
     lock_memory: bool = False
     dispatch_period: float = 0.0
     keep_awake: bool = False
+    priority_optional: bool = False
 
     @property
     def empty(self) -> bool:
@@ -154,11 +161,24 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
     Return the policy of a process holding ``role`` nodes (``'loop'`` or ``'observer'``) in a run.
 
     CPU affinity (``loop_cpus``: the loop on its CPUs, observers on the others) applies in both
-    clock modes; priority, locked memory, niceness and keeping CPUs awake in ``clock_mode =
-    realtime`` only. In lockstep no wall clock is involved and results do not depend on
-    scheduling, a FIFO process would only take the machine from the observers that must keep up
-    with it -- but the loop kept apart from the observers' threads is faster: the composed loop
-    with the default graph stepped 10-14 % faster pinned than unpinned (docs/benchmarks.md).
+    clock modes; the loop's ``SCHED_FIFO`` priority in realtime, and in lockstep when the loop is
+    not pinned; locked memory, niceness and keeping CPUs awake in realtime only (they serve
+    wall-clock deadlines).
+
+    In lockstep no wall clock is involved and results do not depend on scheduling, but the speed
+    does. An unpinned loop (``per_node``: six processes on the machine's CPUs) shares its CPUs
+    with the observers, and 17 deliveries per step wake the observers' middleware threads: at the
+    normal scheduler each wake-up could preempt the loop process whose message is on the critical
+    path; at ``SCHED_FIFO`` the loop's threads run first and the observers take the CPU the loop
+    leaves. Measured (``bench_lockstep.py``, 3 interleaved rounds, default graph, per node): 1.17
+    (1.14-1.29) x the raw 3-process chain with the priority, 0.74 (0.59-0.85) x without (another 3
+    rounds: 1.35 against 0.72). The
+    observers still keep up: the plant holds a step for the monitor (``observer_max_lag``). A
+    pinned loop (``composed`` with ``loop_cpus = auto``) has its CPU to itself, and there the
+    priority cost speed instead, 2.02 (1.62-2.30) x against 2.31 (2.12-2.48) x in the same rounds
+    (its threads at one FIFO priority on one CPU wait for each other instead of sharing it).
+    Pinned, the loop kept apart from the observers' threads is faster: the composed loop with the
+    default graph stepped 10-14 % faster pinned than unpinned (docs/benchmarks.md).
     """
     # Observers take their messages in batches, in both clock modes: woken for every message
     # (about 2,000 a second for the monitor, 5,000 for the recorder) they spent more CPU in
@@ -172,10 +192,15 @@ def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:
         cpus_text = ''
     loop_cpus = parse_cpus(cpus_text)
     if role == 'loop':
+        priority = int(cfg.get('realtime_priority', 0))
         if not realtime_mode:
-            return ProcessPolicy(cpus=loop_cpus)
+            return ProcessPolicy(
+                priority=priority if loop_cpus is None else 0,
+                cpus=loop_cpus,
+                priority_optional=True,
+            )
         return ProcessPolicy(
-            priority=int(cfg.get('realtime_priority', 0)),
+            priority=priority,
             cpus=loop_cpus,
             lock_memory=bool(cfg.get('lock_memory', False)),
             keep_awake=bool(cfg.get('keep_cpu_awake', False)),
@@ -204,6 +229,7 @@ class AppliedPolicy:
     dispatch_period: float = 0.0
     awake_cpus: tuple[int, ...] = ()
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # refusals that change no result
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -217,6 +243,7 @@ class AppliedPolicy:
             'dispatch_period': self.dispatch_period,
             'awake_cpus': list(self.awake_cpus),
             'warnings': list(self.warnings),
+            'notes': list(self.notes),
         }
 
 
@@ -250,12 +277,13 @@ def _threads(pid: int | None = None) -> list[int]:
 
 def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
     """
-    Apply ``policy`` to every thread of this process; one warning line per refused setting.
+    Apply ``policy`` to every thread of this process; one line per refused setting.
 
     Threads created later inherit the creating thread's policy and affinity (pthreads'
     default), so calling this once after the node and its middleware are up covers the run.
     """
     warnings: list[str] = []
+    notes: list[str] = []
     if policy.cpus is not None:
         for tid in _threads():
             try:
@@ -279,11 +307,17 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
             try:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, param)
             except OSError as exc:
-                warnings.append(
+                line = (
                     f'SCHED_FIFO priority {policy.priority} refused by the OS ({exc.strerror}); '
-                    'running with the normal scheduler (give the user CAP_SYS_NICE or an '
-                    'rtprio limit in /etc/security/limits.conf)'
+                    'running with the normal scheduler'
                 )
+                if policy.priority_optional:
+                    notes.append(f'{line} (lockstep: the same results, fewer steps/s)')
+                else:
+                    warnings.append(
+                        f'{line} (give the user CAP_SYS_NICE or an rtprio limit in '
+                        '/etc/security/limits.conf)'
+                    )
                 break
     locked = False
     if policy.lock_memory:
@@ -299,6 +333,7 @@ def apply_policy(policy: ProcessPolicy) -> AppliedPolicy:
     applied = read_policy()
     applied.memory_locked = applied.memory_locked or locked
     applied.warnings = warnings
+    applied.notes = notes
     return applied
 
 

@@ -581,6 +581,8 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
             _KEEPERS.append(keeper)
     for line in applied.warnings:
         node.get_logger().warning(line)
+    for line in applied.notes:
+        node.get_logger().info(line)
     if applied.awake_cpus:
         node.get_logger().info(f'CPUs {list(applied.awake_cpus)} kept awake (SCHED_IDLE)')
     if not policy.empty:
