@@ -16,9 +16,11 @@ Integration over real node processes: process_layout and the real-time process p
   business and not asserted; the line must agree with the JSON.
 * (d) Realtime with a priority the OS refuses (uid 65534 through setpriv, or else root without
   any capability and RLIMIT_RTPRIO 0): the run goes on, a WARN line names SCHED_FIFO, exit 0.
+  The same refusal in lockstep per node (where an unpinned loop gets the priority for speed):
+  one INFO line per loop process, no WARN, the run complete, the loop at the normal scheduler.
 
 Every ROS process gets FASTDDS_BUILTIN_TRANSPORTS=SHM and a private ROS_DOMAIN_ID (ros_env).
-Four runs, 8 s simulated; about 30 s wall on the shared 2-core machine.
+Five runs, 10 s simulated; about 35 s wall on the shared 2-core machine.
 """
 
 from __future__ import annotations
@@ -269,7 +271,10 @@ def unprivileged_prefix() -> tuple[list[str], int | None, str]:
     )
 
 
-def test_realtime_priority_refused_keeps_going(ros_env):
+@pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
+def test_realtime_priority_refused_keeps_going(ros_env, mode):
+    # realtime: a WARN line (the deadlines need it); lockstep per node (an unpinned loop, given
+    # the priority for speed): one INFO line, no WARN, the same run
     work = Path(tempfile.mkdtemp(prefix='maglev_rt_refused_'))  # not under pytest's 0700 dirs
     try:
         prefix, uid, how = unprivileged_prefix()
@@ -292,7 +297,7 @@ def test_realtime_priority_refused_keeps_going(ros_env):
                 *MAGLEV,
                 'run',
                 '--mode',
-                'realtime',
+                mode,
                 '--duration',
                 '2',
                 '--quiet',
@@ -302,6 +307,7 @@ def test_realtime_priority_refused_keeps_going(ros_env):
                 str(summary),
                 '--set',
                 'realtime_priority=10',
+                *(['--set', 'process_layout=per_node'] if mode == 'lockstep' else []),
             ],
             env=env,
             capture_output=True,
@@ -313,10 +319,19 @@ def test_realtime_priority_refused_keeps_going(ros_env):
         assert proc.returncode == 0, proc.stderr[-3000:]
         text = proc.stdout + proc.stderr
         warn = [ln for ln in text.splitlines() if 'WARN' in ln and 'SCHED_FIFO' in ln]
-        assert warn, text[-3000:]
-        print(warn[0])
         s = json.loads(summary.read_text())
         assert s['completed'] is True and s['steps'] == 2000
+        if mode == 'lockstep':
+            assert not warn, warn
+            info = [ln for ln in text.splitlines() if 'INFO' in ln and 'SCHED_FIFO priority 10' in ln]
+            assert len(info) == 4, text[-3000:]  # one per loop process
+            assert all('lockstep: the same results' in ln for ln in info)
+            print(info[0])
+            pols = s['runner']['process_policies']
+            assert all(pols[n]['scheduler'] == 'other' for n in ('plant', 'sensor')), pols
+            return
+        assert warn, text[-3000:]
+        print(warn[0])
         pol = s['realtime']['process_policy']
         assert pol['scheduler'] == 'other' and pol['threads_fifo'] == 0, pol
         assert any('SCHED_FIFO' in w for w in pol['warnings']), pol
