@@ -323,7 +323,9 @@ def test_realtime_priority_refused_keeps_going(ros_env, mode):
         assert s['completed'] is True and s['steps'] == 2000
         if mode == 'lockstep':
             assert not warn, warn
-            info = [ln for ln in text.splitlines() if 'INFO' in ln and 'SCHED_FIFO priority 10' in ln]
+            info = [
+                ln for ln in text.splitlines() if 'INFO' in ln and 'SCHED_FIFO priority 10' in ln
+            ]
             assert len(info) == 4, text[-3000:]  # one per loop process
             assert all('lockstep: the same results' in ln for ln in info)
             print(info[0])
