@@ -116,8 +116,9 @@ def main(argv=None) -> int:
             )
         log, reps = run(pb, vb, 20.0, seed)
         for r in reps:
-            if r.data.valid and 0.75 * vb < r.data.speed < 0.97 * vb:
-                acc['b_root'].append(r.data.real_root - analytic(pb, r.data.speed)[1])
+            # the real root is identified over the window's latest part, at that part's speed
+            if r.data.valid and 0.75 * vb < r.data.root_speed < 0.97 * vb:
+                acc['b_root'].append(r.data.real_root - analytic(pb, r.data.root_speed)[1])
         r9 = min(reps, key=lambda r: abs(r.margins['speed'] - 0.9 * vb))
         acc['pred_b'].append(r9.prediction.speed / vb - 1)
         acc['warn_b'].append(first(reps, WARN) / vb)

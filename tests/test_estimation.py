@@ -255,20 +255,45 @@ def test_data_only_prediction_of_v_a_eff_at_90_percent(ramp_a, capsys):
 
 
 def test_data_driven_real_root_and_prediction_b(ramp_b, capsys):
+    # the real root is identified over the window's latest root_window (4 s), at that part's speed
     log, reports = ramp_b
-    valid = [r for r in reports if r.data.valid and 0.75 * V_B < r.data.speed < 0.97 * V_B]
-    d = np.array([abs(r.data.real_root - _analytic_root(P_B, r.data.speed)) for r in valid])
+    valid = [r for r in reports if r.data.valid and 0.75 * V_B < r.data.root_speed < 0.97 * V_B]
+    d = np.array([r.data.real_root - _analytic_root(P_B, r.data.root_speed) for r in valid])
+    v = np.array([r.data.root_speed for r in valid]) / V_B
+    upto = v <= 0.9  # what the prediction at 0.9 v_B fits
+    tilt = np.polyfit(v[upto], d[upto], 1)[0] * 0.1  # error drift along the ramp, 1/s per 0.1 v_B
     r = _report_at(reports, 0.9 * V_B)
     err = r.prediction.speed / V_B - 1.0
     with capsys.disabled():
         print(
-            f'\n[data-driven B] real root |d| median {np.median(d):.3f} p90 '
-            f'{np.quantile(d, 0.9):.3f} 1/s; prediction at 0.9 v_B {r.prediction.speed * KMH:.0f} '
-            f'km/h ({100 * err:+.2f} %)'
+            f'\n[data-driven B] real root |d| median {np.median(np.abs(d)):.3f} p90 '
+            f'{np.quantile(np.abs(d), 0.9):.3f} 1/s, drift {tilt:+.3f} 1/s per 0.1 v_B; '
+            f'prediction at 0.9 v_B {r.prediction.speed * KMH:.0f} km/h ({100 * err:+.2f} %)'
         )
-    assert np.median(d) < 0.1 and np.quantile(d, 0.9) < 0.2
+    # measured (seed 4): median 0.042, p90 0.141, drift +0.046 (over 8 s windows: 0.050, 0.142,
+    # -0.060); across seeds the drift is what moved the prediction (docs/monitor.md, section 3)
+    assert np.median(np.abs(d)) < 0.06 and np.quantile(np.abs(d), 0.9) < 0.2
     assert r.prediction.kind == 'B'
-    assert abs(err) <= 0.05
+    assert abs(err) <= 0.03
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2, 3, 5])
+def test_data_only_v_b_prediction_within_3_percent(seed):
+    """
+    Data-only v_B at 0.9 v_B within 3 % on more seeds (seed 4 is the fixture's, above).
+
+    Measured: seeds 0-11 -0.73, -0.82, +0.84, -2.97, -1.03, +0.60, +0.15, -0.28, -0.28, +1.81,
+    +0.37, +1.19 %; with the real root over the whole 8 s window they were -1.46, +4.73, +7.73,
+    -4.45, +0.98, -1.13, -1.39, +16.42, -5.49, -1.76, +0.21, -0.86 % (docs/monitor.md).
+    """
+    dur = 0.35 * V_B / (20 / KMH)
+    log = simulate(P_B, dur, ramp_profile(0.70 * V_B, 20 / KMH), seed=seed)
+    reports = _run(P_B, log)
+    r = _report_at(reports, 0.9 * V_B)
+    err = r.prediction.speed / V_B - 1.0
+    print(f'seed {seed}: {r.prediction.speed * KMH:.1f} km/h ({100 * err:+.2f} %)')
+    assert r.prediction.kind == 'B'
+    assert abs(err) <= 0.03
 
 
 # --- flags on the synthetic ramps ---------------------------------------------------------------

@@ -27,7 +27,9 @@ class DataEstimate(NamedTuple):
     Identified closed-loop eigenvalues over one window (s-plane equivalents, 1/s).
 
     ``pair`` is NaN when the model has no complex pair; ``real_root`` NaN when it has no real
-    pole. Standard deviations from the least-squares covariance (first order).
+    pole. Standard deviations from the least-squares covariance (first order). The pair comes
+    from the whole window (``speed``, ``air_speed_sq``), the real root from its latest part
+    (``root_speed``; see :class:`DataDrivenEstimator`).
     """
 
     valid: bool
@@ -42,6 +44,7 @@ class DataEstimate(NamedTuple):
     air_speed_sq: float  # m^2/s^2, mean of (U + v)^2 over the window
     samples: int
     fit: float  # 1 - residual variance / output variance
+    root_speed: float = math.nan  # m/s, over the real root's (shorter) window
 
 
 _INVALID = DataEstimate(
@@ -56,6 +59,7 @@ _INVALID = DataEstimate(
     math.nan,
     math.nan,
     0,
+    math.nan,
     math.nan,
 )
 
@@ -172,6 +176,15 @@ class DataDrivenEstimator:
     warmup : float, s
         Data dropped at the start (the start-up transient of a run and of the filter: in a live
         realistic-sensor run the first windows read +0.01..+0.06 1/s against a true -0.07).
+    root_window : float, s
+        The real root is identified over the latest ``root_window`` seconds of the window only
+        (the same ARMAX; at most ``window``). Along a speed ramp the loop changes within a
+        window, and the slow real root of B (time constant ~1-3 s near v_B) took that change
+        in as errors that drifted with the ramp: rms 0.05-0.12 1/s over 8 s windows, which
+        tilted the extrapolated crossing by up to +16 % (8 seeds, ramp B at 20 km/h/s). Over
+        the latest 4 s the same seeds gave -2.3..+1.5 % (docs/monitor.md, section 3). The pair
+        (many cycles per window, ~1 Hz) is best over the whole window, where its variance is
+        smallest.
 
     """
 
@@ -182,6 +195,7 @@ class DataDrivenEstimator:
         ident_rate: float = 25.0,
         cutoff: float = 3.0,
         warmup: float = 2.0,
+        root_window: float = 4.0,
     ):
         self.sample_rate = float(sample_rate)
         self.decimation = max(1, int(round(sample_rate / ident_rate)))
@@ -195,6 +209,7 @@ class DataDrivenEstimator:
         self._phase = 0
         n = max(int(round(window * self.ident_rate)), 16)
         self._buf = {k: deque(maxlen=n) for k in ('y', 'u', 'v', 'q')}
+        self._root_n = min(max(int(round(root_window * self.ident_rate)), 16), n)
         self._pending: list[tuple[float, float, float, float]] = []
         self.rejected = 0
         self._skip = int(round(warmup * self.sample_rate))
@@ -273,7 +288,6 @@ class DataDrivenEstimator:
         if not ok.any():
             return _INVALID
         cpx = np.flatnonzero(ok & (s.imag > 1e-9))
-        real = np.flatnonzero(ok & (np.abs(s.imag) <= 1e-9))
         if cpx.size:
             i = cpx[np.argmax(s[cpx].real)]
             pair = complex(s[i])
@@ -281,18 +295,27 @@ class DataDrivenEstimator:
             damping = -pair.real / abs(pair)
         else:
             pair, prs, pis, damping = complex(math.nan, math.nan), math.nan, math.nan, math.nan
-        if real.size:
-            j = real[np.argmax(s[real].real)]
-            root, rs = float(s[j].real), math.sqrt(max(cov_s[j, 0, 0], 0.0))
-        else:
-            root, rs = math.nan, math.nan
         # the least-squares fit weighs each instant by the output's energy, which grows through a
         # window along a ramp towards critical: report the energy-weighted speed, not the mean
         v = np.asarray(self._buf['v'])
         q = np.asarray(self._buf['q'])
-        w = np.square(np.diff(y))
-        w = np.r_[w[0], w] if w.sum() > 0 else np.ones_like(y)
-        w = np.convolve(w, np.ones(25) / 25, mode='same')
+        w = _energy_weights(y)
+        # the real root from the window's latest part (root_window)
+        n = self._root_n
+        root_s, root_cov = s, cov_s
+        if n < len(y):
+            try:
+                root_s, root_cov, _, _ = identify_armax(y[-n:], u[-n:], self.ident_rate)
+            except (ValueError, np.linalg.LinAlgError):
+                root_s = np.full(len(s), complex(math.nan, math.nan))
+        real = np.flatnonzero(
+            np.isfinite(root_s) & (np.abs(root_s.imag) <= 1e-9) & (np.abs(root_s.imag) < 0.5 * nyq)
+        )
+        root, rs = math.nan, math.nan
+        if real.size:
+            j = real[np.argmax(root_s[real].real)]
+            root, rs = float(root_s[j].real), math.sqrt(max(root_cov[j, 0, 0], 0.0))
+        root_speed = float(np.average(v[-n:], weights=_energy_weights(y[-n:])))
         return DataEstimate(
             True,
             s,
@@ -306,4 +329,12 @@ class DataDrivenEstimator:
             float(np.average(q, weights=w)),
             len(y),
             fit,
+            root_speed,
         )
+
+
+def _energy_weights(y: np.ndarray) -> np.ndarray:
+    """Weights of a window's instants in its fit: the differenced output's energy, smoothed."""
+    w = np.square(np.diff(y))
+    w = np.r_[w[0], w] if w.sum() > 0 else np.ones_like(y)
+    return np.convolve(w, np.ones(25) / 25, mode='same')

@@ -89,6 +89,7 @@ class CriticalSpeedPredictor:
                     est.pair_real_std,
                     est.real_root,
                     est.real_root_std,
+                    est.root_speed if math.isfinite(est.root_speed) else est.speed,
                 )
             )
 
@@ -139,9 +140,8 @@ class CriticalSpeedPredictor:
         if len(self._hist) < self.min_points:
             return _NO_PREDICTION
         h = np.asarray(self._hist, dtype=float)
-        v, q = h[:, 0], h[:, 1]
+        v, q, v_root = h[:, 0], h[:, 1], h[:, 6]
         v_now = float(v[-1]) if speed_now is None else float(speed_now)
-        sel = v >= v[-1] * (1.0 - self.span)
         wind = float(np.sqrt(q[-1]) - v[-1])
 
         def from_q(qq):
@@ -149,13 +149,15 @@ class CriticalSpeedPredictor:
 
         best = _NO_PREDICTION
         # A: the pair against q (lift-proportional; the Hopf margin is nearly linear in the load);
-        # B: the real root against v (nearly linear in v near the static crossing)
+        # B: the real root against v (nearly linear in v near the static crossing), each at the
+        # speed of the part of the window it was identified over
         real_now, real_now_std = math.nan, math.nan
-        for kind, ci, si, x, to_speed, to_x, dxdv in (
-            ('A', 2, 3, q, from_q, lambda vv: np.square(wind + vv), lambda vv: 2.0 * (wind + vv)),
-            ('B', 4, 5, v, lambda vv: vv, lambda vv: vv, lambda vv: 1.0),
+        for kind, vv, ci, si, x, to_speed, to_x, dxdv in (
+            ('A', v, 2, 3, q, from_q, lambda s: np.square(wind + s), lambda s: 2.0 * (wind + s)),
+            ('B', v_root, 4, 5, v_root, lambda s: s, lambda s: s, lambda s: 1.0),
         ):
-            pr = self._fit(v[sel], x[sel], h[sel, ci], h[sel, si], v_now, to_speed, to_x, dxdv)
+            sel = vv >= vv[-1] * (1.0 - self.span)
+            pr = self._fit(vv[sel], x[sel], h[sel, ci], h[sel, si], v_now, to_speed, to_x, dxdv)
             if math.isfinite(pr.real_now) and not pr.real_now <= real_now:
                 real_now, real_now_std = pr.real_now, pr.real_now_std
             if math.isfinite(pr.speed) and (best.kind is None or pr.speed < best.speed):
