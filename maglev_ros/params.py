@@ -663,6 +663,16 @@ _PARAMS: tuple[Param, ...] = (
         group='monitor',
     ),
     _p(
+        'root_identification_window',
+        4.0,
+        's',
+        'latest part of the window the data-driven real root (critical state B) is identified '
+        'over (at most identification_window)',
+        0.1,
+        600.0,
+        group='monitor',
+    ),
+    _p(
         'current_filter_tau',
         0.05,
         's',

@@ -42,6 +42,9 @@ class MonitorConfig:
     warn_real_part : float, 1/s
         WARN when the data-driven real part of the pair or the real root rises above this.
     identification_window : float, s
+    root_identification_window : float, s
+        The real root is identified over the window's latest part of this length
+        (:class:`~maglev_ros.monitor.identification.DataDrivenEstimator`, ``root_window``).
     current_filter_tau : float, s
     stale_timeout : float, s
         Input age beyond which the inputs status goes to ERROR.
@@ -64,6 +67,7 @@ class MonitorConfig:
     warn_margin: float = 0.10
     warn_real_part: float = -0.05
     identification_window: float = 8.0
+    root_identification_window: float = 4.0
     current_filter_tau: float = 0.05
     stale_timeout: float = 0.5
     persistence: int = 3
@@ -90,6 +94,7 @@ class MonitorConfig:
             'warn_margin',
             'warn_real_part',
             'identification_window',
+            'root_identification_window',
             'current_filter_tau',
         }
         kw: dict[str, Any] = {k: float(values[k]) for k in keys if k in values}

@@ -111,7 +111,11 @@ class Monitor:
     def __init__(self, config: MonitorConfig, health: InputHealth | None = None):
         self.config = config
         self.model = ModelBasedEstimator(config)
-        self.data = DataDrivenEstimator(config.control_rate, config.identification_window)
+        self.data = DataDrivenEstimator(
+            config.control_rate,
+            config.identification_window,
+            root_window=config.root_identification_window,
+        )
         self.predictor = CriticalSpeedPredictor()
         self.flags = FlagLogic(config.warn_margin, config.warn_real_part, config.persistence)
         if health is None:
