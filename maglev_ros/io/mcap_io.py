@@ -295,10 +295,24 @@ def qos_profiles_yaml(profiles: Iterable[QosSpec]) -> str:
 
 
 def parse_qos_profiles_yaml(text: str) -> list[QosSpec]:
-    """Inverse of :func:`qos_profiles_yaml` (also accepts rosbag2 v8 integer policies)."""
+    """
+    Inverse of :func:`qos_profiles_yaml` (also accepts rosbag2 v8 integer policies).
+
+    Raises
+    ------
+    McapError
+        The text is not a list of QoS profiles (damaged metadata).
+
+    """
     import yaml
 
-    items = yaml.safe_load(text) or []
+    try:
+        return _parse_qos_profiles(yaml.safe_load(text) or [])
+    except (yaml.YAMLError, ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise McapError(f'unreadable QoS profiles ({type(exc).__name__})') from None
+
+
+def _parse_qos_profiles(items) -> list[QosSpec]:
     v8 = {
         'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
         'reliability': {
@@ -845,7 +859,15 @@ class McapRecordingReader:
                 bytes(record.data),
             )
         elif isinstance(record, Schema):
-            self.schemas[record.id] = (record.name, record.encoding, bytes(record.data))
+            data = bytes(record.data)
+            try:
+                data.decode('utf-8')
+            except UnicodeDecodeError:
+                # a ros2msg definition is text: this one is damaged (seen: a flipped bit); kept
+                # empty, so that readers fall back to the type's installed definition
+                self._damage(f'schema {record.id} ({record.name}): definition is not UTF-8 text')
+                data = b''
+            self.schemas[record.id] = (record.name, record.encoding, data)
         elif isinstance(record, Channel):
             self.channels[record.id] = (
                 record.topic,
@@ -962,23 +984,39 @@ def recover(
     run_meta = reader.metadata.get(RUN_METADATA_NAME, {})
     if Path(output).resolve() == Path(source).resolve():
         raise McapError('recover: output must differ from the input')
-    with McapRecordingWriter(output, compression=compression, run_metadata=run_meta) as out:
-        for cid, (topic, sid, _enc, meta) in reader.channels.items():
-            name, _encoding, data = reader.schemas.get(sid, ('', '', b''))
-            qos = (
-                parse_qos_profiles_yaml(meta['offered_qos_profiles'])
-                if meta.get('offered_qos_profiles')
-                else [DEFAULT_QOS]
+    # written under a temporary name and renamed when finished: a recovery that fails leaves
+    # nothing under the output's name
+    target = Path(output)
+    partial = target.with_name(f'.{target.name}.partial')
+    kept: set[str] = set()
+    try:
+        with McapRecordingWriter(partial, compression=compression, run_metadata=run_meta) as out:
+            for _cid, (topic, sid, _enc, meta) in reader.channels.items():
+                name, _encoding, data = reader.schemas.get(sid, ('', '', b''))
+                qos = [DEFAULT_QOS]
+                if meta.get('offered_qos_profiles'):
+                    try:
+                        qos = parse_qos_profiles_yaml(meta['offered_qos_profiles'])
+                    except McapError as exc:
+                        reader.report.errors.append(f'{topic}: {exc}; default QoS written')
+                try:
+                    out.add_channel(topic, name, qos, definition=data.decode() if data else None)
+                except McapError as exc:  # no usable schema (a damaged type name, a conflict)
+                    reader.report.errors.append(f'{topic}: channel dropped ({exc})')
+                    continue
+                kept.add(topic)
+            for m in msgs:
+                if m.topic in kept:
+                    out.write(m.topic, m.data, m.log_time, m.publish_time)
+            out.add_metadata(
+                'recovery',
+                {
+                    'source': str(source),
+                    'source_report': reader.report.summary(),
+                    'recovered_at_ns': str(time.time_ns()),
+                },
             )
-            out.add_channel(topic, name, qos, definition=data.decode())
-        for m in msgs:
-            out.write(m.topic, m.data, m.log_time, m.publish_time)
-        out.add_metadata(
-            'recovery',
-            {
-                'source': str(source),
-                'source_report': reader.report.summary(),
-                'recovered_at_ns': str(time.time_ns()),
-            },
-        )
+        os.replace(partial, target)
+    finally:
+        partial.unlink(missing_ok=True)
     return reader.report
