@@ -38,6 +38,7 @@ from typing import Any, Iterable
 
 from maglev_ros import params
 from maglev_ros.params import ConfigError
+from maglev_ros.testbed.realtime import OBSERVER_NODES
 
 __all__ = [
     'CORE_NODES',
@@ -511,10 +512,15 @@ class Runner:
                             f"node '{name}' (pid {proc.pid}) died during the run: "
                             f'{describe_status(proc.returncode)}'
                         )
+                        status = EXIT_NODE_FAILED
+                        if set(dict(self.plan.processes)[name]) <= set(OBSERVER_NODES):
+                            # an observer never stops the loop (docs/faults.md): the run goes
+                            # on to its end and exits with 3
+                            self.say(self.failures[-1] + '; the loop goes on without it')
+                            continue
                         self.say(self.failures[-1] + '; waiting for the plant to notice')
                         failed_at = time.monotonic() if failed_at is None else failed_at
-                        status = EXIT_NODE_FAILED
-                if failed_at is not None and time.monotonic() - failed_at > timeout + 3.0:
+                if failed_at is not None and time.monotonic() - failed_at > timeout + 10.0:
                     self.say('the plant did not stop by itself; stopping all nodes')
                     break
                 silent = time.monotonic() - self.last_progress_wall
@@ -542,6 +548,15 @@ class Runner:
                     pass
         s = dict(self.summary or {})
         if s.get('aborted') and status == EXIT_OK:
+            status = EXIT_NODE_FAILED
+        if s.get('interrupted') and status == EXIT_OK and not self.stop_requested:
+            # the plant was stopped by a signal that did not come from here (SIGTERM, SIGINT
+            # to its process): an incomplete run, not a completed one
+            self.failures.append(
+                f"plant stopped by a signal from outside at step {s.get('steps')} of "
+                f"{s.get('planned_steps')}"
+            )
+            self.say(self.failures[-1])
             status = EXIT_NODE_FAILED
         s['runner'] = {
             'exit_status': status,

@@ -138,6 +138,7 @@ class PlantNode(Node):
         self.interrupted = False
         self.started_wall = None
         self.last_progress = time.monotonic()
+        self.last_aero = self.last_progress
         self.last_print = 0.0
         self.last_diag = 0.0
 
@@ -184,6 +185,14 @@ class PlantNode(Node):
         self.held_since = None  # wall time a step has been held for the monitor
         self.held_total = 0.0
         self.holds = 0
+        # observers of the run (monitor, recorder, rerun bridge) that left the graph: reported
+        # once each, and the loop goes on without them (docs/faults.md)
+        self.run_observers = [
+            n.strip()
+            for n in str(cfg['wait_for_nodes']).split(',')
+            if n.strip() in realtime.OBSERVER_NODES
+        ]
+        self.observers_gone: list[str] = []
         if self.watch_monitor:
             self.sub_monitor = self.create_subscription(
                 JointState,
@@ -227,7 +236,11 @@ class PlantNode(Node):
         ns, _, values = self.aero_in.read(data)  # speed, wind_speed, lift
         k = int(round(ns * self.rate * 1e-9))
         self.lift[k] = values
-        self.last_progress = time.monotonic()
+        self.last_aero = time.monotonic()
+        if self.mode == 'lockstep':
+            # realtime: progress is the commands; the aero node, alive, would hide a dead
+            # controller (seen: a killed controller went unnoticed, the magnet on the rail)
+            self.last_progress = self.last_aero
         if (
             self.mode == 'lockstep'
             and k == self.k
@@ -599,7 +612,7 @@ class PlantNode(Node):
         if not self.wait_for_peers(loop):
             return self.abort(loop)
         self.started_wall = time.perf_counter()
-        self.last_progress = time.monotonic()
+        self.last_progress = self.last_aero = time.monotonic()
         if self.mode == 'lockstep':
             self.publish_clock()
             while not self.done:
@@ -628,6 +641,7 @@ class PlantNode(Node):
         if now - self.last_diag > DIAG_PERIOD and not self.done:  # done: the end is announced
             self.last_diag = now
             self.publish_diagnostics()
+            self.check_observers()
             return False
         if self.held_since is not None and now - self.held_since > self.timeout:
             self.release_monitor_hold()
@@ -637,7 +651,47 @@ class PlantNode(Node):
         if not self.done and now - self.last_progress > limit:
             self.aborted = self.missing_peer()
             return None
+        if self.mode == 'realtime' and not self.done and now - self.last_aero > limit:
+            self.aborted = (
+                f'no aero state for {now - self.last_aero:.1f} s (> {self.timeout:g} s): aero '
+                'stale'
+            )
+            return None
         return loop.service_due
+
+    def check_observers(self) -> None:
+        """
+        ERROR once for each observer of the run that has left the graph; the loop goes on.
+
+        An observer never stops the loop, not even by dying: its outputs can be rebuilt from the
+        recording (the monitor's exactly, ``maglev analyze log``). A node that exits or is
+        stopped leaves the graph at once; one killed with SIGKILL when DDS's participant lease
+        runs out (Fast DDS: 20 s). A lockstep plant holding a step for a monitor that is gone
+        stops waiting for it.
+        """
+        if not self.run_observers:
+            return
+        present = set(self.get_node_names())
+        for name in self.run_observers:
+            if name in present or name in self.observers_gone:
+                continue
+            self.observers_gone.append(name)
+            k = min(max(self.published, 0), self.n_steps)
+            msg = (
+                f"observer '{name}' has left the graph at step {k} (stopped or dead); the loop "
+                'goes on without it'
+            )
+            self.get_logger().error(msg)
+            self.pub_diag.publish(
+                diagnostic(self.stamps[k], 'maglev/plant/peers', ERROR, msg, {'step': k})
+            )
+            if name == 'monitor' and self.watch_monitor:
+                self.watch_monitor = False
+                if self.held_since is not None and not self.done:
+                    self.held_total += time.monotonic() - self.held_since
+                    self.held_since = None
+                    self.last_progress = time.monotonic()
+                    self.next_step()
 
     def abort(self, executor) -> int:
         msg = f'plant: stopping the run: {self.aborted}'
