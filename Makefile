@@ -8,7 +8,7 @@ export FASTDDS_BUILTIN_TRANSPORTS ?= SHM
 # One BLAS thread: batched 3x3 matrix exponentials are 30x slower with thread oversubscription.
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup vulkan demo test bench clean
+.PHONY: setup vulkan demo test bench soak clean
 
 $(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,10 @@ test: setup vulkan
 
 bench: setup
 	$(BIN)/python benchmarks/run_all.py
+
+# long runs watched for memory/latency growth and drops (~45 min; not part of bench)
+soak: setup
+	$(BIN)/python benchmarks/soak.py
 
 clean:
 	rm -rf out runs build install log .pytest_cache

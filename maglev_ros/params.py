@@ -263,6 +263,38 @@ _PARAMS: tuple[Param, ...] = (
         group='loop',
     ),
     _p(
+        'command_publishers',
+        'controller',
+        '',
+        'plant: node names allowed to publish /maglev/controller/command (comma-separated; '
+        'your own controller: its name)',
+        group='loop',
+    ),
+    _p(
+        'aero_publishers',
+        'aero',
+        '',
+        'plant: node names allowed to publish /maglev/aero/state',
+        group='loop',
+    ),
+    _p(
+        'measurement_publishers',
+        'sensor',
+        '',
+        'plant: node names allowed to publish /maglev/sensor/measurement',
+        group='loop',
+    ),
+    _p(
+        'foreign_publisher_action',
+        'stop',
+        '',
+        'plant, on a publisher of a loop topic that is not one of the graph (its messages cannot '
+        'be told from those of the loop): stop the run (before step 0 if it is there at the '
+        'start) or report it and go on',
+        choices=('stop', 'report'),
+        group='loop',
+    ),
+    _p(
         'observer_max_lag',
         2.0,
         's',

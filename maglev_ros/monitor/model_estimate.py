@@ -190,7 +190,14 @@ class ModelBasedEstimator:
         critical speeds (~40 ms each) are computed once per value.
         """
         d = round(float(delay_steps), 2)
-        if not math.isfinite(d) or d < 0 or d == self.loop_delay_steps:
+        if not math.isfinite(d) or d < 0:
+            return
+        from maglev_ros.testbed.control import MAX_MODELLED_DELAY_STEPS
+
+        # a longer delay (a dead controller) is modelled as the longest: an upper bound of its
+        # critical speed, at a bounded cost per update
+        d = min(d, MAX_MODELLED_DELAY_STEPS)
+        if d == self.loop_delay_steps:
             return
         cfg = self.config
         self.loop_delay_steps = d

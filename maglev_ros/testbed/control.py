@@ -59,7 +59,18 @@ __all__ = [
     'estimator_frequency_response',
     'realistic_critical_speeds',
     'VELOCITY_SOURCES',
+    'MAX_MODELLED_DELAY_STEPS',
 ]
+
+MAX_MODELLED_DELAY_STEPS = 10.0
+"""Longest command delay (steps) a measured loop is modelled with; a longer one is modelled as it.
+
+The loop's critical speed falls with its delay (default gains, 1 kHz: 548 km/h at 1 step, 395 at
+2, 139 at 3, unstable at every speed from 3.5), so the critical speed of a 10-step model is an
+upper bound for any longer delay. The model's size grows with the delay, and so does its cost:
+0.7 s at 58 steps, 4.7 s at 131 (and then its numbers are no longer sound). A realtime plant
+whose controller died saw such delays, and its end-of-run analysis took longer than the run's
+shutdown allowed."""
 
 VELOCITY_SOURCES = ('measured', 'complementary', 'difference', 'lowpass')
 """Gap-rate sources the loop model knows: the sensor's gap rate, this module's estimator, and two

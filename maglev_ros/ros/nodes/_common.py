@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -127,6 +128,73 @@ def _dispatcher(sub) -> Callable[[tuple], None]:
     if getattr(sub, '_callback_type', None) is Subscription.CallbackType.WithMessageInfo:
         return lambda taken: cb(taken[0], taken[1])
     return lambda taken: cb(taken[0])
+
+
+class RefusedInputs:
+    """
+    Inputs a node refused -- malformed CDR, non-finite values -- counted per topic and reported.
+
+    A loop node takes its inputs as raw CDR (``cdr.JointStateReader``), which raises
+    :class:`maglev_ros.io.cdr.CdrError` on bytes that are not the message they claim to be. Such
+    a message, or one whose values are NaN or infinite, comes from a broken or foreign publisher
+    (rclpy gives no per-message publisher identity): it is dropped, counted, and reported at
+    most once a second through ``publish(message, counts)`` (the node's ERROR status) and the
+    log. The loop goes on as if it had not come.
+    """
+
+    REPORT_PERIOD = 1.0
+
+    def __init__(self, node, publish: Callable[[str, dict], None]):
+        self.node = node
+        self.publish = publish
+        self.counts: dict[str, int] = {}
+        self._last_report = -math.inf
+
+    @property
+    def total(self) -> int:
+        """Return how many inputs were refused in all."""
+        return sum(self.counts.values())
+
+    def refuse(self, topic: str, why: str) -> None:
+        """Count one refused message on ``topic`` (``why``: one line) and report if due."""
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        now = time.monotonic()
+        if now - self._last_report >= self.REPORT_PERIOD:
+            self._last_report = now
+            msg = (
+                f'refused {self.counts[topic]} message(s) on {topic} so far: {why} (a broken or '
+                'foreign publisher); the loop goes on without them'
+            )
+            self.node.get_logger().error(msg)
+            self.publish(msg, dict(self.counts))
+
+
+def finite(values) -> bool:
+    """Tell whether every value is a finite number."""
+    return all(math.isfinite(v) for v in values)
+
+
+def foreign_publishers(node, allowed: dict[str, Sequence[str]]) -> list[tuple[str, str]]:
+    """
+    ``(topic, node)`` for each publisher of a topic in ``allowed`` that is not one of its nodes.
+
+    ``allowed`` maps a topic to the node names that may publish on it, plain (``controller``,
+    in the root namespace) or fully qualified (``/ns/controller``). One publisher per allowed
+    name: a second endpoint from a node of the same name (ROS 2 does not forbid two nodes of
+    one name) is foreign too.
+    """
+    out = []
+    for topic, names in allowed.items():
+        ok = {n if n.startswith('/') else '/' + n for n in names}
+        seen: set[str] = set()
+        for info in node.get_publishers_info_by_topic(topic):
+            ns = info.node_namespace.rstrip('/')
+            fq = f'{ns}/{info.node_name}'
+            if fq in ok and fq not in seen:
+                seen.add(fq)
+                continue
+            out.append((topic, fq))
+    return out
 
 
 class LeanLoop:

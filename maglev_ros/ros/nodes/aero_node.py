@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from maglev_ros import params
+from maglev_ros.diagnostic_levels import ERROR
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
 from maglev_ros.ros import qos, ros_params
@@ -22,11 +24,12 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ._common import run_main, wait_matched
+from ._common import diagnostic, RefusedInputs, run_main, wait_matched
 
 KEYS = (
     'wait_for_nodes',
     'control_rate',
+    'duration',
     'lift_coefficient',
     'air_density',
     'reference_area',
@@ -59,17 +62,40 @@ class AeroNode(Node):
         except (ValueError, OSError) as exc:
             raise params.ConfigError(str(exc)) from None
         self.rate = float(cfg['control_rate'])
+        # a tick beyond the run is not the plant's (a foreign /clock): answering it would
+        # publish every step up to it
+        self.last_step = int(round(float(cfg['duration']) * self.rate))
         self.next = 0  # next step to publish
         self.matched = False
         # JointState and Clock as CDR bytes (maglev_ros.io.cdr)
         self.out = cdr.JointStateLayout(T.AERO_STATE_FIELDS)
         self.pub = self.create_publisher(JointState, T.AERO_STATE, qos.LOCKSTEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.refused = RefusedInputs(
+            self,
+            lambda msg, counts: self.pub_diag.publish(
+                diagnostic(
+                    T.stamp_of_step(max(self.next - 1, 0), self.rate),
+                    'maglev/aero',
+                    ERROR,
+                    msg,
+                    counts,
+                )
+            ),
+        )
         self.sub = self.create_subscription(
             Clock, T.CLOCK, self.on_clock, qos.CLOCK_HANDSHAKE, raw=True
         )
 
     def on_clock(self, data: bytes) -> None:
-        k = int(round(cdr.decode_clock(data) * self.rate * 1e-9))
+        try:
+            k = int(round(cdr.decode_clock(data) * self.rate * 1e-9))
+        except cdr.CdrError as exc:
+            self.refused.refuse(T.CLOCK, f'malformed ({exc})')
+            return
+        if not 0 <= k <= self.last_step:
+            self.refused.refuse(T.CLOCK, f'tick {k} outside the run (0..{self.last_step})')
+            return
         if k + 1 < self.next:
             return  # a repeated tick: already answered
         if k > self.next:

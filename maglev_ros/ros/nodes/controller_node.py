@@ -15,6 +15,7 @@ arrive within the timeout -> the last known lift is used and a WARN status says 
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -30,7 +31,14 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import announces_run_complete, diagnostic, run_main, wait_matched
+from ._common import (
+    announces_run_complete,
+    diagnostic,
+    finite,
+    RefusedInputs,
+    run_main,
+    wait_matched,
+)
 
 KEYS = tuple(params.PHYSICS_KEYS) + (
     'clock_mode',
@@ -86,6 +94,7 @@ class ControllerNode(Node):
         self.pub_diag = self.create_publisher(
             type(diagnostic(0, '', OK, '', {})), T.DIAGNOSTICS, qos.DIAGNOSTICS
         )
+        self.refused = RefusedInputs(self, lambda msg, counts: self.report(ERROR, msg))
         self.sub_meas = self.create_subscription(
             JointState, T.SENSOR_MEASUREMENT, self.on_measurement, qos.LOCKSTEP, raw=True
         )
@@ -113,7 +122,14 @@ class ControllerNode(Node):
             self.report(OK, f'run complete: {self.commands} commands; inputs ended with the run')
 
     def on_aero(self, data: bytes) -> None:
-        ns, _, (lift,) = self.aero_in.read(data)
+        try:
+            ns, _, (lift,) = self.aero_in.read(data)
+        except cdr.CdrError as exc:
+            self.refused.refuse(T.AERO_STATE, f'malformed ({exc})')
+            return
+        if not math.isfinite(lift):
+            self.refused.refuse(T.AERO_STATE, f'non-finite lift {lift}')
+            return
         self.lifts[ns] = lift
         self.latest_lift = lift
         if len(self.lifts) > 64:
@@ -125,7 +141,15 @@ class ControllerNode(Node):
             self.respond(ns, meas, lift)
 
     def on_measurement(self, data: bytes) -> None:
-        ns, names, values = self.meas_in.read(data)
+        # refused before it is answered: a command for a foreign sample would race the real one
+        try:
+            ns, names, values = self.meas_in.read(data)
+        except cdr.CdrError as exc:
+            self.refused.refuse(T.SENSOR_MEASUREMENT, f'malformed ({exc})')
+            return
+        if not finite(values):
+            self.refused.refuse(T.SENSOR_MEASUREMENT, f'non-finite values {values}')
+            return
         meas = self.meas
         for name, value in zip(names, values):
             meas[name] = value

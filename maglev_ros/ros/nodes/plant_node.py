@@ -59,9 +59,12 @@ from sensor_msgs.msg import JointState
 
 from ._common import (
     diagnostic,
+    finite,
+    foreign_publishers,
     make_dispatch_loop,
     missing_subscribers,
     PLANT_STATUS,
+    RefusedInputs,
     RUN_COMPLETE_KEY,
     run_main,
     wait_matched,
@@ -83,6 +86,10 @@ KEYS = tuple(params.PHYSICS_KEYS) + (
     'spin_ahead',
     'process_layout',
     'observer_max_lag',
+    'command_publishers',
+    'aero_publishers',
+    'measurement_publishers',
+    'foreign_publisher_action',
 )
 
 EXIT_STALE = 3
@@ -90,6 +97,7 @@ CHAIN = (T.CLOCK, T.AERO_STATE, T.PLANT_STATE, T.SENSOR_MEASUREMENT, T.CONTROLLE
 PROGRESS_PERIOD = 0.5  # s wall
 REALTIME_SERVICE_PERIOD = 2.0  # s wall between turns of the regular executor in realtime
 DIAG_PERIOD = 1.0  # s wall
+GRAPH_CHECK_PERIOD = 0.25  # s wall between checks for foreign publishers on the loop's topics
 LIMIT_NAMES = (
     'rail_contact',
     'gap_stop',
@@ -193,6 +201,24 @@ class PlantNode(Node):
             if n.strip() in realtime.OBSERVER_NODES
         ]
         self.observers_gone: list[str] = []
+        # who may publish on the loop's topics (docs/faults.md, "Intruders")
+        own = self.get_fully_qualified_name()
+
+        def names(key):
+            return [n.strip() for n in str(cfg[key]).split(',') if n.strip()]
+
+        self.allowed_publishers = {
+            T.CLOCK: [own],
+            T.PLANT_STATE: [own],
+            T.AERO_STATE: names('aero_publishers'),
+            T.SENSOR_MEASUREMENT: names('measurement_publishers'),
+            T.CONTROLLER_COMMAND: names('command_publishers'),
+        }
+        self.stop_on_foreign = cfg['foreign_publisher_action'] == 'stop'
+        self.foreign_seen: list[tuple[str, str]] = []
+        self.last_graph_check = 0.0
+        self.graph_turn = 0
+        self.refused = RefusedInputs(self, self._report_refused)
         if self.watch_monitor:
             self.sub_monitor = self.create_subscription(
                 JointState,
@@ -233,7 +259,14 @@ class PlantNode(Node):
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_aero(self, data: bytes) -> None:
-        ns, _, values = self.aero_in.read(data)  # speed, wind_speed, lift
+        try:
+            ns, _, values = self.aero_in.read(data)  # speed, wind_speed, lift
+        except cdr.CdrError as exc:
+            self.refused.refuse(T.AERO_STATE, f'malformed ({exc})')
+            return
+        if not finite(values):
+            self.refused.refuse(T.AERO_STATE, f'non-finite values {values}')
+            return
         k = int(round(ns * self.rate * 1e-9))
         self.lift[k] = values
         self.last_aero = time.monotonic()
@@ -250,8 +283,23 @@ class PlantNode(Node):
         ):
             self.publish_state()
 
+    def read_command(self, data: bytes) -> tuple[int, float] | None:
+        """``(stamp ns, voltage)`` of a command message, or None (refused: counted)."""
+        try:
+            ns, _, (voltage,) = self.cmd_in.read(data)
+        except cdr.CdrError as exc:
+            self.refused.refuse(T.CONTROLLER_COMMAND, f'malformed ({exc})')
+            return None
+        if not math.isfinite(voltage):
+            self.refused.refuse(T.CONTROLLER_COMMAND, f'non-finite voltage {voltage}')
+            return None
+        return ns, voltage
+
     def on_command(self, data: bytes) -> None:
-        ns, _, (voltage,) = self.cmd_in.read(data)
+        cmd = self.read_command(data)
+        if cmd is None:
+            return
+        ns, voltage = cmd
         k = self.k
         if self.done or ns != self.stamps[k] or self.published != k:
             return  # not the command this step waits for (duplicate or stray)
@@ -316,7 +364,10 @@ class PlantNode(Node):
         self.next_step()
 
     def on_command_rt(self, data: bytes) -> None:
-        ns, _, (voltage,) = self.cmd_in.read(data)
+        cmd = self.read_command(data)
+        if cmd is None:
+            return
+        ns, voltage = cmd
         k = int(round(ns * self.rate * 1e-9))
         now = time.perf_counter()
         if 0 <= k <= self.n_steps:
@@ -587,6 +638,10 @@ class PlantNode(Node):
                     executor.spin_once(timeout_sec=0.05)
                 wait_matched(self, self.pub_clock, T.CLOCK, self.cfg['wait_for_nodes'])
                 wait_matched(self, self.pub_state, T.PLANT_STATE, self.cfg['wait_for_nodes'])
+                stop = self.check_foreign()  # before step 0: nothing has been steered yet
+                if stop:
+                    self.aborted = stop
+                    return False
                 return True
         missing = [w for w in wanted if w not in set(self.get_node_names())]
         missing = missing or self.unsubscribed(wanted)
@@ -643,6 +698,14 @@ class PlantNode(Node):
             self.publish_diagnostics()
             self.check_observers()
             return False
+        if now - self.last_graph_check > GRAPH_CHECK_PERIOD / len(CHAIN) and not self.done:
+            # one topic per turn (a graph query is ~30 us: realtime runs this in a tick's
+            # slack), every topic each GRAPH_CHECK_PERIOD
+            self.graph_turn = (self.graph_turn + 1) % len(CHAIN)
+            stop = self.check_foreign([CHAIN[self.graph_turn]])
+            if stop:
+                self.aborted = stop
+                return None
         if self.held_since is not None and now - self.held_since > self.timeout:
             self.release_monitor_hold()
             return False
@@ -658,6 +721,44 @@ class PlantNode(Node):
             )
             return None
         return loop.service_due
+
+    def _report_refused(self, message: str, counts: dict) -> None:
+        k = min(max(self.published, 0), self.n_steps)
+        values = {'step': k, **{f'refused {t}': n for t, n in counts.items()}}
+        self.pub_diag.publish(
+            diagnostic(self.stamps[k], 'maglev/plant/inputs', ERROR, message, values)
+        )
+
+    def check_foreign(self, topics: list[str] | None = None) -> str | None:
+        """
+        Report publishers of the loop's topics that are not the graph's; the reason to stop.
+
+        Each new ``(topic, node)`` is one ERROR (``maglev/plant/peers``) naming both. rclpy gives
+        no publisher identity per message, so a foreign command with the right stamp cannot be
+        told from the controller's: with ``foreign_publisher_action = stop`` (the default) the
+        run stops (before step 0 when the publisher is there at the start), so that no result
+        comes from a loop that something else was steering; with ``report`` it goes on.
+        """
+        self.last_graph_check = time.monotonic()
+        if topics is None:
+            topics = list(self.allowed_publishers)
+        found = foreign_publishers(self, {t: self.allowed_publishers[t] for t in topics})
+        new = [f for f in found if f not in self.foreign_seen]
+        if not new:
+            return None
+        self.foreign_seen += new
+        k = min(max(self.published, 0), self.n_steps)
+        what = '; '.join(f"'{node}' on {topic}" for topic, node in new)
+        action = 'stopping the run' if self.stop_on_foreign else 'going on (report only)'
+        msg = (
+            f'foreign publisher(s) on loop topics at step {k}: {what} (not among the allowed '
+            f'publishers: its messages cannot be told from those of the loop); {action}'
+        )
+        self.get_logger().error(msg)
+        self.pub_diag.publish(
+            diagnostic(self.stamps[k], 'maglev/plant/peers', ERROR, msg, {'step': k})
+        )
+        return msg if self.stop_on_foreign else None
 
     def check_observers(self) -> None:
         """
@@ -770,6 +871,9 @@ class PlantNode(Node):
             'limits': dict(self.counts),
             'limits_first_step': dict(self.first_hit),
             'held_for_monitor': {'steps': self.holds, 'wall_time': self.held_total},
+            'refused_inputs': dict(self.refused.counts),
+            'foreign_publishers': [{'topic': t, 'node': n} for t, n in self.foreign_seen],
+            'observers_gone': list(self.observers_gone),
             'nominal_gap': self.nominal,
         }
         if n >= 2:
@@ -822,8 +926,11 @@ class PlantNode(Node):
         )
         out.update(loop)
         if loop['delay_steps_mean'] is not None:
-            # the loop that ran: the sampled-data model with the measured mean delay
-            model = control.LoopModel.with_delay(loop['delay_steps_mean'] / self.rate, self.rate)
+            # the loop that ran: the sampled-data model with the measured mean delay (at most
+            # MAX_MODELLED_DELAY_STEPS: beyond it the critical speed found is an upper bound)
+            modelled = min(loop['delay_steps_mean'], control.MAX_MODELLED_DELAY_STEPS)
+            out['modelled_delay_steps'] = modelled
+            model = control.LoopModel.with_delay(modelled / self.rate, self.rate)
             crit = model.critical_speeds(self.p)
             out['critical_speed_A_kmh'] = crit.A.speed_kmh
             out['critical_speed_B_kmh'] = crit.B.speed_kmh

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from maglev_ros import params
+from maglev_ros.diagnostic_levels import ERROR
 from maglev_ros.io import cdr
 from maglev_ros.io import topics as T
 from maglev_ros.ros import qos, ros_params
@@ -20,7 +22,7 @@ from maglev_ros.testbed.sensor_model import SensorModel
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import run_main, wait_matched
+from ._common import diagnostic, finite, RefusedInputs, run_main, wait_matched
 
 SAMPLED = (
     'gap',
@@ -63,6 +65,14 @@ class SensorNode(Node):
         self.state_in = cdr.JointStateReader(SAMPLED)
         self.matched = False
         self.pub = self.create_publisher(JointState, T.SENSOR_MEASUREMENT, qos.LOCKSTEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.last_stamp = 0
+        self.refused = RefusedInputs(
+            self,
+            lambda msg, counts: self.pub_diag.publish(
+                diagnostic(self.last_stamp, 'maglev/sensor', ERROR, msg, counts)
+            ),
+        )
         self.sub = self.create_subscription(
             JointState, T.PLANT_STATE, self.on_state, qos.LOCKSTEP, raw=True
         )
@@ -71,8 +81,17 @@ class SensorNode(Node):
         if not self.matched:
             wait_matched(self, self.pub, T.SENSOR_MEASUREMENT, self.run_nodes)
             self.matched = True
-        ns, _, (gap, rate, current, acc) = self.state_in.read(data)
+        try:
+            ns, _, values = self.state_in.read(data)
+        except cdr.CdrError as exc:
+            self.refused.refuse(T.PLANT_STATE, f'malformed ({exc})')
+            return
+        if not finite(values):
+            self.refused.refuse(T.PLANT_STATE, f'non-finite values {values}')
+            return
+        gap, rate, current, acc = values
         k = int(round(ns * self.rate * 1e-9))
+        self.last_stamp = ns
         out = self.model.measure(k, gap, rate, current, acc)
         self.pub.publish(self.out.encode(ns, [out[f] for f in self.fields]))
 
