@@ -77,9 +77,13 @@ def _loop_counts(path: Path) -> dict[str, int]:
         return {summary.channels[c].topic: n for c, n in counts.items()}
 
 
-@pytest.mark.parametrize('mode,node,sig', CASES, ids=[f'{m}-{n}-{s}' for m, n, s in CASES])
-def test_killed_node(env, tmp_path, mode, node, sig):
-    rng = random.Random(f'{mode}-{node}-{sig}')
+def _start(env, tmp_path: Path, mode: str = 'lockstep'):
+    """
+    Start ``maglev run`` (per node, 8 s, handshake 1 s, recorded); return once it steps.
+
+    Returns ``(proc, pids, lines, summary path, record path)``: the runner's process, each
+    node's pid, the stderr lines read so far (up to the first progress line past 1 s).
+    """
     summary, record = tmp_path / 's.json', tmp_path / 'run.mcap'
     cmd = [
         *MAGLEV,
@@ -100,18 +104,33 @@ def test_killed_node(env, tmp_path, mode, node, sig):
     proc = subprocess.Popen(
         cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path
     )
+    pids, lines = {}, []
+    deadline = time.monotonic() + 120
+    for line in proc.stderr:  # progress lines come every 2 s (not a tty)
+        lines.append(line)
+        m = re.search(r'started \d+ node processes \((.*)\)', line)
+        if m:
+            pids = {n: int(p) for n, p in (x.split() for x in m.group(1).split(', '))}
+        if pids and line.startswith('t = ') and float(line.split()[2]) >= 1.0:
+            break
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(''.join(lines))
+    assert set(pids) == set(LOOP + OBSERVERS), pids
+    return proc, pids, lines, summary, record
+
+
+def _none_left(pids: dict[str, int]) -> None:
+    for name, pid in pids.items():
+        alive = psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+        assert not alive, f'{name} (pid {pid}) is still running'
+
+
+@pytest.mark.parametrize('mode,node,sig', CASES, ids=[f'{m}-{n}-{s}' for m, n, s in CASES])
+def test_killed_node(env, tmp_path, mode, node, sig):
+    rng = random.Random(f'{mode}-{node}-{sig}')
+    proc, pids, lines, summary, record = _start(env, tmp_path, mode)
     try:
-        pids, lines = {}, []
-        deadline = time.monotonic() + 120
-        for line in proc.stderr:  # progress lines come every 2 s (not a tty)
-            lines.append(line)
-            m = re.search(r'started \d+ node processes \((.*)\)', line)
-            if m:
-                pids = {n: int(p) for n, p in (x.split() for x in m.group(1).split(', '))}
-            if pids and line.startswith('t = ') and float(line.split()[2]) >= 1.0:
-                break
-            assert time.monotonic() < deadline, ''.join(lines)
-        assert set(pids) == set(LOOP + OBSERVERS), pids
         time.sleep(rng.uniform(0.0, 0.5))
         killed_at = time.monotonic()
         psutil.Process(pids[node]).send_signal(getattr(signal, sig))
@@ -149,10 +168,10 @@ def test_killed_node(env, tmp_path, mode, node, sig):
         assert 'plant exited with status' in failures or 'plant stopped by a signal' in failures
         assert 'plant' in text
     elif proc.returncode == 3:
-        assert named is not None and named < 1.0, text[-2000:]
-    for name, pid in pids.items():  # no process left
-        alive = psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
-        assert not alive, f'{name} (pid {pid}) is still running'
+        # the recorder on SIGTERM first drains (drain_timeout, 3 s) and finishes its file
+        bound = 6.0 if (node, sig) == ('recorder', 'SIGTERM') else 1.0
+        assert named is not None and named < bound, text[-2000:]
+    _none_left(pids)
     if node in OBSERVERS:
         # the loop went on to the end of the run
         assert s['completed'] is True and s['steps'] == int(DURATION * 1000), s
@@ -207,36 +226,8 @@ def test_frozen_past_the_timeout_is_stale(env, tmp_path):
     an ERROR naming the missing command (a freeze shorter than the timeout changes nothing:
     ``tests/test_faults_freeze.py``); exit status 3, no process left after SIGCONT.
     """
-    summary, record = tmp_path / 's.json', tmp_path / 'run.mcap'
-    proc = subprocess.Popen(
-        [
-            *MAGLEV,
-            'run',
-            '--duration',
-            str(DURATION),
-            '--record',
-            str(record),
-            '--summary-json',
-            str(summary),
-            '--set',
-            'handshake_timeout=1.0',
-            '--set',
-            'process_layout=per_node',
-        ],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=tmp_path,
-    )
+    proc, pids, _lines, summary, record = _start(env, tmp_path)
     try:
-        pids = {}
-        for line in proc.stderr:
-            m = re.search(r'started \d+ node processes \((.*)\)', line)
-            if m:
-                pids = {n: int(p) for n, p in (x.split() for x in m.group(1).split(', '))}
-            if pids and line.startswith('t = ') and float(line.split()[2]) >= 1.0:
-                break
         victim = psutil.Process(pids['controller'])
         frozen_at = time.monotonic()
         victim.send_signal(signal.SIGSTOP)
@@ -260,6 +251,4 @@ def test_frozen_past_the_timeout_is_stale(env, tmp_path):
     assert s['completed'] is False and 'controller' in s['aborted']
     errors = [d for d in _diagnostics(record) if d[1] >= 2 and d[2] == 'maglev/plant/peers']
     assert errors and 'no controller command' in errors[0][3]
-    for name, pid in pids.items():
-        alive = psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
-        assert not alive, f'{name} (pid {pid}) is still running'
+    _none_left(pids)

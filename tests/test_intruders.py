@@ -117,12 +117,14 @@ def test_zero_voltage_intruder_stops_the_run_before_step_0(env, tmp_path):
 
 
 def test_garbage_is_refused_and_changes_nothing(env, tmp_path):
-    sets = SCENARIO + ['foreign_publisher_action=report', 'process_layout=per_node']
-    clean = run_graph(env, tmp_path, 'clean', sets, 2.0)
+    # composed (the default): per node, the loop runs at SCHED_FIFO and starves an intruder at the
+    # normal scheduler, which then matches late (seen in CI: 35 measurements of 2,000)
+    sets = SCENARIO + ['foreign_publisher_action=report']
+    clean = run_graph(env, tmp_path, 'clean', sets, 3.0)
     assert clean.rc == 0, clean.stderr[-2000:]
     intruder = _start_intruder(env, 'garbage')
     try:
-        hit = run_graph(env, tmp_path, 'hit', sets, 2.0)
+        hit = run_graph(env, tmp_path, 'hit', sets, 3.0)
     finally:
         sent = _stop(intruder)
     print(
@@ -131,6 +133,7 @@ def test_garbage_is_refused_and_changes_nothing(env, tmp_path):
     )
     assert hit.rc == 0, hit.stderr[-3000:]
     s = hit.summary
+    assert s['foreign_publishers'], hit.stderr[-3000:]
     assert s['completed'] is True
     # named: the intruder publishes commands and measurements
     named = {(f['topic'], f['node']) for f in s['foreign_publishers']}
@@ -138,7 +141,7 @@ def test_garbage_is_refused_and_changes_nothing(env, tmp_path):
     assert ('/maglev/sensor/measurement', '/intruder') in named
     # counted: the bad commands that came while the run lasted (the intruder, a plain rclpy
     # node sending four messages per measurement, keeps up with a fraction of the loop's pace:
-    # measured 183 refused in the 2,000 steps)
+    # measured 183-1,134 refused in 2,000 steps)
     assert s['refused_inputs'].get('/maglev/controller/command', 0) >= 30
     for key in LOG_KEYS:  # and nothing changed
         assert np.array_equal(clean.log[key], hit.log[key], equal_nan=True), key

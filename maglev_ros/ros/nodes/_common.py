@@ -155,6 +155,22 @@ class RefusedInputs:
         """Return how many inputs were refused in all."""
         return sum(self.counts.values())
 
+    def read(self, reader, data: bytes, topic: str):
+        """
+        Read one input with ``reader``: ``(stamp ns, names, values)``, or None when refused.
+
+        Refused (counted, reported): malformed CDR, or a value that is NaN or infinite.
+        """
+        try:
+            taken = reader.read(data)
+        except cdr.CdrError as exc:
+            self.refuse(topic, f'malformed ({exc})')
+            return None
+        if not finite(taken[2]):
+            self.refuse(topic, f'non-finite values {tuple(taken[2])}')
+            return None
+        return taken
+
     def refuse(self, topic: str, why: str) -> None:
         """Count one refused message on ``topic`` (``why``: one line) and report if due."""
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -188,6 +204,9 @@ def foreign_publishers(node, allowed: dict[str, Sequence[str]]) -> list[tuple[st
         ok = {n if n.startswith('/') else '/' + n for n in names}
         seen: set[str] = set()
         for info in node.get_publishers_info_by_topic(topic):
+            if info.node_name == '_NODE_NAME_UNKNOWN_':  # DDS knows the writer, ROS not its node
+                out.append((topic, '(a node whose name is not discovered yet)'))
+                continue
             ns = info.node_namespace.rstrip('/')
             fq = f'{ns}/{info.node_name}'
             if fq in ok and fq not in seen:

@@ -15,7 +15,6 @@ arrive within the timeout -> the last known lift is used and a WARN status says 
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -34,7 +33,6 @@ from sensor_msgs.msg import JointState
 from ._common import (
     announces_run_complete,
     diagnostic,
-    finite,
     RefusedInputs,
     run_main,
     wait_matched,
@@ -122,14 +120,10 @@ class ControllerNode(Node):
             self.report(OK, f'run complete: {self.commands} commands; inputs ended with the run')
 
     def on_aero(self, data: bytes) -> None:
-        try:
-            ns, _, (lift,) = self.aero_in.read(data)
-        except cdr.CdrError as exc:
-            self.refused.refuse(T.AERO_STATE, f'malformed ({exc})')
+        taken = self.refused.read(self.aero_in, data, T.AERO_STATE)
+        if taken is None:
             return
-        if not math.isfinite(lift):
-            self.refused.refuse(T.AERO_STATE, f'non-finite lift {lift}')
-            return
+        ns, _, (lift,) = taken
         self.lifts[ns] = lift
         self.latest_lift = lift
         if len(self.lifts) > 64:
@@ -142,14 +136,10 @@ class ControllerNode(Node):
 
     def on_measurement(self, data: bytes) -> None:
         # refused before it is answered: a command for a foreign sample would race the real one
-        try:
-            ns, names, values = self.meas_in.read(data)
-        except cdr.CdrError as exc:
-            self.refused.refuse(T.SENSOR_MEASUREMENT, f'malformed ({exc})')
+        taken = self.refused.read(self.meas_in, data, T.SENSOR_MEASUREMENT)
+        if taken is None:
             return
-        if not finite(values):
-            self.refused.refuse(T.SENSOR_MEASUREMENT, f'non-finite values {values}')
-            return
+        ns, names, values = taken
         meas = self.meas
         for name, value in zip(names, values):
             meas[name] = value

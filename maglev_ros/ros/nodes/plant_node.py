@@ -59,7 +59,6 @@ from sensor_msgs.msg import JointState
 
 from ._common import (
     diagnostic,
-    finite,
     foreign_publishers,
     make_dispatch_loop,
     missing_subscribers,
@@ -259,14 +258,10 @@ class PlantNode(Node):
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_aero(self, data: bytes) -> None:
-        try:
-            ns, _, values = self.aero_in.read(data)  # speed, wind_speed, lift
-        except cdr.CdrError as exc:
-            self.refused.refuse(T.AERO_STATE, f'malformed ({exc})')
+        taken = self.refused.read(self.aero_in, data, T.AERO_STATE)
+        if taken is None:
             return
-        if not finite(values):
-            self.refused.refuse(T.AERO_STATE, f'non-finite values {values}')
-            return
+        ns, _, values = taken  # speed, wind_speed, lift
         k = int(round(ns * self.rate * 1e-9))
         self.lift[k] = values
         self.last_aero = time.monotonic()
@@ -285,14 +280,10 @@ class PlantNode(Node):
 
     def read_command(self, data: bytes) -> tuple[int, float] | None:
         """``(stamp ns, voltage)`` of a command message, or None (refused: counted)."""
-        try:
-            ns, _, (voltage,) = self.cmd_in.read(data)
-        except cdr.CdrError as exc:
-            self.refused.refuse(T.CONTROLLER_COMMAND, f'malformed ({exc})')
+        taken = self.refused.read(self.cmd_in, data, T.CONTROLLER_COMMAND)
+        if taken is None:
             return None
-        if not math.isfinite(voltage):
-            self.refused.refuse(T.CONTROLLER_COMMAND, f'non-finite voltage {voltage}')
-            return None
+        ns, _, (voltage,) = taken
         return ns, voltage
 
     def on_command(self, data: bytes) -> None:

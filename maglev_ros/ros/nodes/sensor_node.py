@@ -22,7 +22,7 @@ from maglev_ros.testbed.sensor_model import SensorModel
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ._common import diagnostic, finite, RefusedInputs, run_main, wait_matched
+from ._common import diagnostic, RefusedInputs, run_main, wait_matched
 
 SAMPLED = (
     'gap',
@@ -81,15 +81,10 @@ class SensorNode(Node):
         if not self.matched:
             wait_matched(self, self.pub, T.SENSOR_MEASUREMENT, self.run_nodes)
             self.matched = True
-        try:
-            ns, _, values = self.state_in.read(data)
-        except cdr.CdrError as exc:
-            self.refused.refuse(T.PLANT_STATE, f'malformed ({exc})')
+        taken = self.refused.read(self.state_in, data, T.PLANT_STATE)
+        if taken is None:
             return
-        if not finite(values):
-            self.refused.refuse(T.PLANT_STATE, f'non-finite values {values}')
-            return
-        gap, rate, current, acc = values
+        ns, _, (gap, rate, current, acc) = taken
         k = int(round(ns * self.rate * 1e-9))
         self.last_stamp = ns
         out = self.model.measure(k, gap, rate, current, acc)
