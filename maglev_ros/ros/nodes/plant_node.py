@@ -97,6 +97,7 @@ PROGRESS_PERIOD = 0.5  # s wall
 REALTIME_SERVICE_PERIOD = 2.0  # s wall between turns of the regular executor in realtime
 DIAG_PERIOD = 1.0  # s wall
 GRAPH_CHECK_PERIOD = 0.25  # s wall between checks for foreign publishers on the loop's topics
+UNNAMED_WAIT = 1.0  # s wall a stopping plant waits for a foreign writer's node name
 LIMIT_NAMES = (
     'rail_contact',
     'gap_stop',
@@ -733,10 +734,21 @@ class PlantNode(Node):
         self.last_graph_check = time.monotonic()
         if topics is None:
             topics = list(self.allowed_publishers)
-        found = foreign_publishers(self, {t: self.allowed_publishers[t] for t in topics})
+        allowed = {t: self.allowed_publishers[t] for t in topics}
+        found = foreign_publishers(self, allowed)
         new = [f for f in found if f not in self.foreign_seen]
         if not new:
             return None
+        # DDS announces a writer before ROS says which node it belongs to: the run is about to
+        # stop, so wait (bounded; the loop is not stepping meanwhile) for the name to report
+        deadline = time.monotonic() + UNNAMED_WAIT
+        while (
+            self.stop_on_foreign
+            and any(n.startswith('(') for _, n in new)
+            and time.monotonic() < deadline
+        ):
+            time.sleep(0.02)
+            new = [f for f in foreign_publishers(self, allowed) if f not in self.foreign_seen]
         self.foreign_seen += new
         k = min(max(self.published, 0), self.n_steps)
         what = '; '.join(f"'{node}' on {topic}" for topic, node in new)
