@@ -38,7 +38,7 @@ from typing import Any, Iterable
 
 from maglev_ros import params
 from maglev_ros.params import ConfigError
-from maglev_ros.testbed.realtime import OBSERVER_NODES
+from maglev_ros.testbed.realtime import role_of
 
 __all__ = [
     'CORE_NODES',
@@ -399,14 +399,14 @@ class Runner:
 
     def _read_policies(self) -> None:
         """Read what each process runs with from the kernel, once the run has started."""
-        from maglev_ros.testbed.realtime import LOOP_NODES, policy_for, read_policy
+        from maglev_ros.testbed.realtime import policy_for, read_policy
 
         nodes = dict(self.plan.processes)
         for name, proc in self.procs.items():
             if proc.poll() is None:
                 applied = read_policy(proc.pid)
                 # not an OS setting, so not in /proc: the process's dispatch loop applies it
-                role = 'loop' if set(nodes.get(name, ())) & set(LOOP_NODES) else 'observer'
+                role = role_of(nodes.get(name, ()))
                 applied.dispatch_period = policy_for(role, self.plan.config).dispatch_period
                 self.policies[name] = applied.as_dict()
 
@@ -513,7 +513,7 @@ class Runner:
                             f'{describe_status(proc.returncode)}'
                         )
                         status = EXIT_NODE_FAILED
-                        if set(dict(self.plan.processes)[name]) <= set(OBSERVER_NODES):
+                        if role_of(dict(self.plan.processes)[name]) == 'observer':
                             # an observer never stops the loop (docs/faults.md): the run goes
                             # on to its end and exits with 3
                             self.say(self.failures[-1] + '; the loop goes on without it')

@@ -47,6 +47,7 @@ __all__ = [
     'AppliedPolicy',
     'parse_cpus',
     'policy_for',
+    'role_of',
     'apply_policy',
     'read_policy',
     'drop_priority',
@@ -154,6 +155,11 @@ class ProcessPolicy:
     @property
     def empty(self) -> bool:
         return not (self.priority or self.cpus or self.nice or self.lock_memory)
+
+
+def role_of(nodes: Iterable[str]) -> str:
+    """Return the role of a process holding ``nodes``: ``'loop'`` if any is a loop node."""
+    return 'loop' if set(nodes) & set(LOOP_NODES) else 'observer'
 
 
 def policy_for(role: str, cfg: Mapping[str, Any]) -> ProcessPolicy:

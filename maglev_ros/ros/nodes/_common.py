@@ -150,11 +150,6 @@ class RefusedInputs:
         self.counts: dict[str, int] = {}
         self._last_report = -math.inf
 
-    @property
-    def total(self) -> int:
-        """Return how many inputs were refused in all."""
-        return sum(self.counts.values())
-
     def read(self, reader, data: bytes, topic: str):
         """
         Read one input with ``reader``: ``(stamp ns, names, values)``, or None when refused.
@@ -190,6 +185,10 @@ def finite(values) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+UNNAMED_NODE = '(a node whose name is not discovered yet)'
+"""What :func:`foreign_publishers` names a writer DDS knows but whose ROS node is not known yet."""
+
+
 def foreign_publishers(node, allowed: dict[str, Sequence[str]]) -> list[tuple[str, str]]:
     """
     ``(topic, node)`` for each publisher of a topic in ``allowed`` that is not one of its nodes.
@@ -205,7 +204,7 @@ def foreign_publishers(node, allowed: dict[str, Sequence[str]]) -> list[tuple[st
         seen: set[str] = set()
         for info in node.get_publishers_info_by_topic(topic):
             if info.node_name == '_NODE_NAME_UNKNOWN_':  # DDS knows the writer, ROS not its node
-                out.append((topic, '(a node whose name is not discovered yet)'))
+                out.append((topic, UNNAMED_NODE))
                 continue
             ns = info.node_namespace.rstrip('/')
             fq = f'{ns}/{info.node_name}'
@@ -650,7 +649,7 @@ def apply_process_policy(nodes: Sequence[object]) -> realtime.AppliedPolicy:
     ros_params.declare(node, declared)
     cfg = ros_params.read(node, REALTIME_KEYS)
     names = {n.get_name() for n in nodes}
-    role = 'loop' if names & set(realtime.LOOP_NODES) else 'observer'
+    role = realtime.role_of(names)
     policy = realtime.policy_for(role, cfg)
     applied = realtime.apply_policy(policy) if not policy.empty else realtime.read_policy()
     applied.dispatch_period = policy.dispatch_period

@@ -66,6 +66,7 @@ from ._common import (
     RefusedInputs,
     RUN_COMPLETE_KEY,
     run_main,
+    UNNAMED_NODE,
     wait_matched,
 )
 
@@ -325,12 +326,16 @@ class PlantNode(Node):
             return
         self.monitor_ns = max(self.monitor_ns, ns)
         if self.held_since is not None and not self.done:
-            now = time.monotonic()
             if self.stamps[self.k] - self.monitor_ns <= self.max_lag_ns:
-                self.held_total += now - self.held_since
-                self.held_since = None
-                self.last_progress = now
-                self.next_step()
+                self.end_hold()
+
+    def end_hold(self) -> None:
+        """End a step held for the monitor (counted in held_total) and take the step."""
+        now = time.monotonic()
+        self.held_total += now - self.held_since
+        self.held_since = None
+        self.last_progress = now
+        self.next_step()
 
     def release_monitor_hold(self) -> None:
         """Stop waiting for the monitor: it has not caught up within handshake_timeout (WARN)."""
@@ -350,10 +355,7 @@ class PlantNode(Node):
             )
         )
         self.watch_monitor = False
-        self.held_total += time.monotonic() - self.held_since
-        self.held_since = None
-        self.last_progress = time.monotonic()
-        self.next_step()
+        self.end_hold()
 
     def on_command_rt(self, data: bytes) -> None:
         cmd = self.read_command(data)
@@ -744,7 +746,7 @@ class PlantNode(Node):
         deadline = time.monotonic() + UNNAMED_WAIT
         while (
             self.stop_on_foreign
-            and any(n.startswith('(') for _, n in new)
+            and any(n == UNNAMED_NODE for _, n in new)
             and time.monotonic() < deadline
         ):
             time.sleep(0.02)
@@ -792,10 +794,7 @@ class PlantNode(Node):
             if name == 'monitor' and self.watch_monitor:
                 self.watch_monitor = False
                 if self.held_since is not None and not self.done:
-                    self.held_total += time.monotonic() - self.held_since
-                    self.held_since = None
-                    self.last_progress = time.monotonic()
-                    self.next_step()
+                    self.end_hold()
 
     def abort(self, executor) -> int:
         msg = f'plant: stopping the run: {self.aborted}'
